@@ -1,0 +1,8 @@
+//! Zero signals, transfer coefficients and misalignments of a triad: the rotary-table fit
+//! (`rotary`) and the stage that applies `v = S^-1 (u - o)` (`stage`).
+
+pub mod rotary;
+pub mod stage;
+
+pub use rotary::*;
+pub use stage::{MisalignmentConfig, MisalignmentStage};

@@ -1,0 +1,6 @@
+//! Zenith, azimuth, sighting angle, heading, biaxial tilt and the quality figures from
+//! corrected body components.
+
+pub mod stage;
+
+pub use stage::{OrientationConfig, OrientationStage};

@@ -1,0 +1,102 @@
+//! Per-sample flags: a bit set, printed as `|`-separated words in the results CSV.
+
+/// One flag bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Flag(pub u32);
+
+/// The flags with their words, in print order. The words are an interface (results CSV).
+pub const FLAG_WORDS: &[(Flag, &str, &str)] = &[
+    (
+        Flag::NEAR_VERTICAL,
+        "near_vertical",
+        "zenith within the configured limit of 0 or 180 deg: azimuth and sighting are ill-conditioned and left empty; heading (alpha + phi) is reported",
+    ),
+    (
+        Flag::ANOMALY,
+        "anomaly",
+        "|T| or the dip differs from the site reference by more than the tolerance: magnetic anomaly",
+    ),
+    (
+        Flag::ANOMALY_CORRECTED,
+        "anomaly_corrected",
+        "the azimuth was corrected for a known stationary external anomaly",
+    ),
+    (
+        Flag::GRAVITY,
+        "gravity",
+        "|g| differs from the site reference by more than the tolerance (vibration, shock or accelerometer fault)",
+    ),
+    (
+        Flag::GAP,
+        "gap",
+        "samples are missing before this one (time step beyond the gap factor, or a sequence jump)",
+    ),
+    (
+        Flag::INVALID_INPUT,
+        "invalid_input",
+        "a reading needed for this sample is empty, NaN or infinite; the quantities it feeds are left empty",
+    ),
+];
+
+impl Flag {
+    pub const NEAR_VERTICAL: Flag = Flag(1 << 0);
+    pub const ANOMALY: Flag = Flag(1 << 1);
+    pub const ANOMALY_CORRECTED: Flag = Flag(1 << 2);
+    pub const GRAVITY: Flag = Flag(1 << 3);
+    pub const GAP: Flag = Flag(1 << 4);
+    pub const INVALID_INPUT: Flag = Flag(1 << 5);
+
+    /// Whether `bits` holds this flag.
+    pub fn is_set(self, bits: u32) -> bool {
+        bits & self.0 != 0
+    }
+}
+
+/// Writes the words of `bits` joined by `|` (nothing when no flag is set).
+pub fn write_flag_words(bits: u32, out: &mut String) {
+    let mut first = true;
+    for (flag, word, _) in FLAG_WORDS {
+        if flag.is_set(bits) {
+            if !first {
+                out.push('|');
+            }
+            out.push_str(word);
+            first = false;
+        }
+    }
+}
+
+/// Parses `|`-separated words back into bits; `None` on an unknown word.
+pub fn parse_flag_words(text: &str) -> Option<u32> {
+    let mut bits = 0;
+    for word in text.split('|').filter(|w| !w.is_empty()) {
+        let (flag, _, _) = FLAG_WORDS.iter().find(|(_, w, _)| *w == word)?;
+        bits |= flag.0;
+    }
+    Some(bits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn words_round_trip() {
+        let bits = Flag::NEAR_VERTICAL.0 | Flag::GAP.0 | Flag::INVALID_INPUT.0;
+        let mut s = String::new();
+        write_flag_words(bits, &mut s);
+        assert_eq!(s, "near_vertical|gap|invalid_input");
+        assert_eq!(parse_flag_words(&s), Some(bits));
+        assert_eq!(parse_flag_words(""), Some(0));
+        assert_eq!(parse_flag_words("nonsense"), None);
+    }
+
+    #[test]
+    fn bits_are_distinct() {
+        let mut all = 0;
+        for (f, _, _) in FLAG_WORDS {
+            assert_eq!(all & f.0, 0);
+            all |= f.0;
+        }
+    }
+}

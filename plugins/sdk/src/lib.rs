@@ -1,0 +1,24 @@
+//! inclino's plugin SDK: the contract shared by the runtime and every stage.
+//!
+//! - `model`: frames, the Euler-Krylov rotation and the angles (MATH.md).
+//! - `calibration`: a sensor's calibration file and its forward model.
+//! - `batch`: the structure-of-arrays batch that stages work on.
+//! - `stage`: the `Stage` lifecycle and the context a stage is built against.
+//! - `flags`: per-sample flag bits and their words.
+//! - `lsq`: least squares with the statistics calibration reports need.
+
+pub mod batch;
+pub mod calibration;
+pub mod flags;
+pub mod lsq;
+pub mod model;
+pub mod stage;
+
+pub use batch::{Batch, RawInput, Results, TriadColumns};
+pub use calibration::{CalibrationError, SensorCalibration, TemperatureCoefficients, TriadCalibration, TriadKind};
+pub use flags::{FLAG_WORDS, Flag};
+pub use model::{Angles, Mat3, Orientation, Vec3};
+pub use stage::{
+    BuildError, ChannelContext, InputColumns, ReferenceSource, SiteContext, SiteReference, Stage,
+    StageError, StagePlugin,
+};

@@ -1,0 +1,113 @@
+//! The stage contract: a small lifecycle (build from config, then process batches) and the
+//! site context a stage is built against.
+
+use serde::de::DeserializeOwned;
+
+use crate::batch::Batch;
+use crate::calibration::SensorCalibration;
+
+/// One processing step. The hot path (`process`) allocates nothing, does no I/O, never
+/// panics on data and never reads the clock: time comes from the samples.
+pub trait Stage: Send {
+    /// The `type` name it was built from.
+    fn type_name(&self) -> &'static str;
+    /// Works on every sample of the batch in place.
+    fn process(&mut self, batch: &mut Batch) -> Result<(), StageError>;
+}
+
+/// A failure inside `process` that stops the pipeline (data problems are flags, not errors).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StageError {
+    #[error("stage `{stage}`: sample of channel slot {slot} is outside the site's channel table")]
+    UnknownSlot { stage: &'static str, slot: u32 },
+}
+
+/// A failure to build a stage from its configuration.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BuildError {
+    #[error("stage `{stage}`: key `{key}`: {reason}")]
+    BadOption {
+        stage: &'static str,
+        key: &'static str,
+        reason: String,
+    },
+    #[error("stage `{stage}` needs {what}")]
+    MissingInput { stage: &'static str, what: String },
+}
+
+/// A stage type that can be built from its TOML table (the registry's entry).
+pub trait StagePlugin {
+    /// The `type` name in `[[stages]]`.
+    const TYPE: &'static str;
+    /// Its options; `#[serde(deny_unknown_fields)]`, every field with a default.
+    type Config: DeserializeOwned;
+    fn build(config: Self::Config, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError>;
+}
+
+/// Where the site's reference field values came from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReferenceSource {
+    /// `[site.reference]`, measured at installation.
+    Measured,
+    /// The World Magnetic Model for the site's position and date.
+    Wmm { model: String },
+    /// No location and no measurement: only gravity (G = 1) is known.
+    None,
+}
+
+/// The reference vectors at the site (MATH.md, "External stationary anomaly").
+#[derive(Debug, Clone, PartialEq)]
+pub struct SiteReference {
+    /// |g| in g.
+    pub gravity: f64,
+    /// |T| in nT, when known.
+    pub field_nt: Option<f64>,
+    /// Dip in degrees, positive down, when known.
+    pub dip_deg: Option<f64>,
+    /// Magnetic declination D in degrees (true = magnetic + D), when known.
+    pub declination_deg: Option<f64>,
+    /// Site latitude, degrees, when known (Earth rate).
+    pub latitude_deg: Option<f64>,
+    pub source: ReferenceSource,
+}
+
+impl Default for SiteReference {
+    fn default() -> Self {
+        Self {
+            gravity: 1.0,
+            field_nt: None,
+            dip_deg: None,
+            declination_deg: None,
+            latitude_deg: None,
+            source: ReferenceSource::None,
+        }
+    }
+}
+
+/// One configured channel, by slot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChannelContext {
+    pub id: u32,
+    /// Where its calibration came from (for messages).
+    pub sensor_path: String,
+    pub sensor: SensorCalibration,
+    pub installation_azimuth_deg: Option<f64>,
+}
+
+/// Which optional input columns the data source carries.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InputColumns {
+    pub magnetometer: bool,
+    pub gyro: bool,
+    pub temperature: bool,
+}
+
+/// What a stage is built against.
+#[derive(Debug, Clone, Default)]
+pub struct SiteContext {
+    pub name: String,
+    pub reference: SiteReference,
+    /// The channel table; `Batch::slot` indexes it.
+    pub channels: Vec<ChannelContext>,
+    pub inputs: InputColumns,
+}

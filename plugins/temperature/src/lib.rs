@@ -1,0 +1,8 @@
+//! Second-order temperature compensation per sensing axis: the thermal-run fit (`thermal`)
+//! and the stage that removes the drift (`stage`).
+
+pub mod stage;
+pub mod thermal;
+
+pub use stage::{TemperatureConfig, TemperatureStage};
+pub use thermal::*;
