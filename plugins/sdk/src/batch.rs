@@ -24,10 +24,12 @@ pub struct Results {
     pub dip_deg: Vec<f64>,
     /// Geographic azimuth from the gyro triad and the Earth rate.
     pub gyro_azimuth_deg: Vec<f64>,
+    /// Magnetic azimuth plus the site declination.
+    pub true_azimuth_deg: Vec<f64>,
 }
 
 impl Results {
-    fn columns_mut(&mut self) -> [&mut Vec<f64>; 10] {
+    fn columns_mut(&mut self) -> [&mut Vec<f64>; 11] {
         [
             &mut self.zenith_deg,
             &mut self.azimuth_deg,
@@ -39,6 +41,7 @@ impl Results {
             &mut self.field_nt,
             &mut self.dip_deg,
             &mut self.gyro_azimuth_deg,
+            &mut self.true_azimuth_deg,
         ]
     }
 }
@@ -102,6 +105,7 @@ impl Batch {
                 field_nt: col(),
                 dip_deg: col(),
                 gyro_azimuth_deg: col(),
+                true_azimuth_deg: col(),
             },
             flags: Vec::with_capacity(capacity),
         }

@@ -64,7 +64,9 @@ impl Default for TriadCalibration {
 pub enum CalibrationError {
     #[error("`{key}` holds a value that is not finite")]
     NotFinite { key: &'static str },
-    #[error("`matrix` is singular or nearly so (condition number {condition:.3e}); the triad cannot be corrected")]
+    #[error(
+        "`matrix` is singular or nearly so (condition number {condition:.3e}); the triad cannot be corrected"
+    )]
     SingularMatrix { condition: f64 },
     #[error("`{key}` applies to the magnetometer only")]
     MagnetometerOnly { key: &'static str },
@@ -212,7 +214,11 @@ impl SensorCalibration {
 
     /// Validates every present triad; the error names the section.
     pub fn validate(&self) -> Result<(), (TriadKind, CalibrationError)> {
-        for kind in [TriadKind::Accelerometer, TriadKind::Magnetometer, TriadKind::Gyro] {
+        for kind in [
+            TriadKind::Accelerometer,
+            TriadKind::Magnetometer,
+            TriadKind::Gyro,
+        ] {
             if let Some(t) = self.triad(kind) {
                 t.validate(kind == TriadKind::Magnetometer)
                     .map_err(|e| (kind, e))?;

@@ -15,7 +15,9 @@ pub mod model;
 pub mod stage;
 
 pub use batch::{Batch, RawInput, Results, TriadColumns};
-pub use calibration::{CalibrationError, SensorCalibration, TemperatureCoefficients, TriadCalibration, TriadKind};
+pub use calibration::{
+    CalibrationError, SensorCalibration, TemperatureCoefficients, TriadCalibration, TriadKind,
+};
 pub use flags::{FLAG_WORDS, Flag};
 pub use model::{Angles, Mat3, Orientation, Vec3};
 pub use stage::{

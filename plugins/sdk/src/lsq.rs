@@ -74,18 +74,21 @@ pub fn solve(a: &DMatrix<f64>, y: &DVector<f64>) -> Result<LeastSquares, LsqErro
     let sv = &svd.singular_values;
     let (imin, smin) = sv.argmin();
     let smax = sv.max();
-    let condition_number = if smin > 0.0 { smax / smin } else { f64::INFINITY };
+    let condition_number = if smin > 0.0 {
+        smax / smin
+    } else {
+        f64::INFINITY
+    };
     let v_t = svd.v_t.as_ref().expect("SVD asked for V^T");
-    if !(condition_number <= MAX_CONDITION) {
+    // NaN (an unusable design) must fail too, hence no plain `>`.
+    if condition_number.is_nan() || condition_number > MAX_CONDITION {
         let null_vector = v_t.row(imin).iter().copied().collect();
         return Err(LsqError::Degenerate {
             condition_number,
             null_vector,
         });
     }
-    let z = svd
-        .solve(y, 0.0)
-        .map_err(|_| LsqError::NotFinite)?;
+    let z = svd.solve(y, 0.0).map_err(|_| LsqError::NotFinite)?;
     let params = DVector::from_iterator(p, z.iter().zip(&scales).map(|(z, s)| z / s));
     let residuals = y - a * &params;
     let rss = residuals.norm_squared();
@@ -128,7 +131,9 @@ mod tests {
         // y = 2 + 3 x with residuals +-0.1 alternating: closed-form check.
         let xs: Vec<f64> = (0..10).map(|i| i as f64).collect();
         let a = DMatrix::from_fn(10, 2, |i, j| if j == 0 { 1.0 } else { xs[i] });
-        let y = DVector::from_fn(10, |i, _| 2.0 + 3.0 * xs[i] + if i % 2 == 0 { 0.1 } else { -0.1 });
+        let y = DVector::from_fn(10, |i, _| {
+            2.0 + 3.0 * xs[i] + if i % 2 == 0 { 0.1 } else { -0.1 }
+        });
         let fit = solve(&a, &y).unwrap();
         // Closed form from the normal equations, computed independently here.
         let n = 10.0;

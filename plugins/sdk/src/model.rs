@@ -137,10 +137,10 @@ pub fn azimuth_rad(t: &Vec3, zenith_rad: f64, sighting_rad: f64) -> f64 {
 }
 
 /// Biaxial tilt: `(asin(g1/|g|), asin(g2/|g|))`, radians. Positive when the axis points
-/// below the horizontal (towards gravity).
+/// below the horizontal (towards gravity). Computed as the equal `atan2(g1, hypot(g2, g3))`:
+/// asin near +-1 rounds to about 1e-6 deg; atan2 keeps full precision everywhere.
 pub fn tilt_rad(g: &Vec3) -> (f64, f64) {
-    let n = g.norm();
-    ((g[0] / n).clamp(-1.0, 1.0).asin(), (g[1] / n).clamp(-1.0, 1.0).asin())
+    (g[0].atan2(g[1].hypot(g[2])), g[1].atan2(g[0].hypot(g[2])))
 }
 
 /// Tilt as a slope in mm/m (`1000 tan(tilt)`), the unit structural monitoring reports.
@@ -148,9 +148,10 @@ pub fn tilt_mm_per_m(tilt_rad: f64) -> f64 {
     1000.0 * tilt_rad.tan()
 }
 
-/// Dip seen by the sensor: `asin((g . t) / (|g| |t|))`, radians, positive down.
+/// Dip seen by the sensor: `asin((g . t) / (|g| |t|))`, radians, positive down. Computed as
+/// the equal `atan2(g . t, |g x t|)`, which keeps full precision near +-90 deg.
 pub fn dip_rad(g: &Vec3, t: &Vec3) -> f64 {
-    (g.dot(t) / (g.norm() * t.norm())).clamp(-1.0, 1.0).asin()
+    g.dot(t).atan2(g.cross(t).norm())
 }
 
 /// Every angle and quality figure of one sample, radians where an angle.
