@@ -1,6 +1,7 @@
 //! Zenith, azimuth, sighting angle, heading, biaxial tilt and the quality figures from
 //! corrected body components.
 
+pub mod kernel;
 pub mod stage;
 
 pub use stage::{OrientationConfig, OrientationStage};
