@@ -1,1 +1,23 @@
+//! inclino: raw inclinometer signals to trustworthy orientation.
+//!
+//! The runtime around the stages of `plugins/`: configuration (`site`, `sensor_file`), file
+//! formats (`table`, `raw_csv`, `results_csv`), the stage `registry` and the `pipeline`,
+//! the Earth field (`wmm`), and the commands (`commands`, `cli`).
 
+pub mod atomic;
+pub mod cli;
+pub mod commands;
+pub mod pipeline;
+pub mod raw_csv;
+pub mod registry;
+pub mod results_csv;
+pub mod sensor_file;
+pub mod sim;
+pub mod site;
+pub mod table;
+pub mod wmm;
+
+pub use inclino_sdk as sdk;
+pub use pipeline::Pipeline;
+pub use registry::Registry;
+pub use site::Site;

@@ -1,0 +1,189 @@
+//! The command line (INTERFACES.md): parsing, dispatch, and the one-message error path.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+use crate::commands::{calibrate, field, process};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "inclino",
+    version,
+    about = "Raw inclinometer signals to corrected orientation: zenith, azimuth, sighting angle, tilt",
+    long_about = None
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the configured stages over a raw samples CSV, offline.
+    Process {
+        /// The site configuration (TOML).
+        #[arg(long)]
+        config: PathBuf,
+        /// Raw samples CSV: channel,t_s,a1,a2,a3[,m1,m2,m3][,w1,w2,w3][,temp_c].
+        #[arg(long)]
+        input: PathBuf,
+        /// Results CSV to write (appears only when complete).
+        #[arg(long)]
+        output: PathBuf,
+    },
+    /// Fit calibration parameters from lab or site runs and write the sensor file.
+    #[command(subcommand)]
+    Calibrate(CalibrateCommand),
+    /// The Earth's magnetic field from the World Magnetic Model.
+    Field {
+        /// Latitude, degrees north (WGS 84).
+        #[arg(long, allow_hyphen_values = true)]
+        lat: f64,
+        /// Longitude, degrees east (WGS 84).
+        #[arg(long, allow_hyphen_values = true)]
+        lon: f64,
+        /// Height above the WGS 84 ellipsoid, metres.
+        #[arg(long = "height-m", default_value_t = 0.0, allow_hyphen_values = true)]
+        height_m: f64,
+        /// Date, YYYY-MM-DD.
+        #[arg(long)]
+        date: String,
+    },
+}
+
+/// Which triad a rotary or thermal run calibrates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SensorArg {
+    Accelerometer,
+    Magnetometer,
+    Gyro,
+}
+
+impl From<SensorArg> for inclino_sdk::TriadKind {
+    fn from(s: SensorArg) -> Self {
+        match s {
+            SensorArg::Accelerometer => inclino_sdk::TriadKind::Accelerometer,
+            SensorArg::Magnetometer => inclino_sdk::TriadKind::Magnetometer,
+            SensorArg::Gyro => inclino_sdk::TriadKind::Gyro,
+        }
+    }
+}
+
+/// The reference field of a table run.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReferenceArgs {
+    /// Reference magnitude: g for the accelerometer (default 1), nT for the magnetometer
+    /// (required), deg/h for the gyro (default 15.041).
+    #[arg(long, allow_hyphen_values = true)]
+    pub field: Option<f64>,
+    /// Magnetic dip at the table, degrees, positive down (magnetometer; required).
+    #[arg(long, allow_hyphen_values = true)]
+    pub dip: Option<f64>,
+    /// Latitude of the table, degrees north (gyro; required).
+    #[arg(long, allow_hyphen_values = true)]
+    pub lat: Option<f64>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum CalibrateCommand {
+    /// Zero signals, transfer coefficients and misalignments from rotary-table positions.
+    Rotary {
+        #[arg(long, value_enum)]
+        sensor: SensorArg,
+        /// CSV: sighting_deg,zenith_deg,u1,u2,u3 (+ azimuth_deg for magnetometer and gyro).
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long)]
+        output: PathBuf,
+        /// A sensor file to start from (its other sections are kept).
+        #[arg(long)]
+        base: Option<PathBuf>,
+        /// Serial number to record when there is no base file.
+        #[arg(long)]
+        serial: Option<String>,
+        #[command(flatten)]
+        reference: ReferenceArgs,
+    },
+    /// Second-order temperature coefficients per axis from a thermal run.
+    Thermal {
+        #[arg(long, value_enum)]
+        sensor: SensorArg,
+        /// CSV: the rotary columns plus temp_c.
+        #[arg(long)]
+        input: PathBuf,
+        /// The sensor file with the rotary calibration of this triad.
+        #[arg(long)]
+        base: PathBuf,
+        #[arg(long)]
+        output: PathBuf,
+        /// Reference temperature, Celsius (default: the base file's, else the rotary run's
+        /// mean temperature, else 20).
+        #[arg(long = "reference-c", allow_hyphen_values = true)]
+        reference_c: Option<f64>,
+        #[command(flatten)]
+        reference: ReferenceArgs,
+    },
+    /// Constant body-fixed magnetic field from a 360 degree turn about axis 3.
+    HardIron {
+        /// CSV: m1,m2,m3 (optional turn_deg; optional a1,a2,a3 for the axis-3 part from the dip).
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long)]
+        base: PathBuf,
+        #[arg(long)]
+        output: PathBuf,
+        /// Reference total field, nT.
+        #[arg(long)]
+        field: Option<f64>,
+        /// Reference dip, degrees.
+        #[arg(long, allow_hyphen_values = true)]
+        dip: Option<f64>,
+    },
+    /// Deviation coefficients A..E from a swing.
+    Deviation {
+        /// CSV: reference_azimuth_deg,measured_azimuth_deg.
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long)]
+        base: PathBuf,
+        #[arg(long)]
+        output: PathBuf,
+    },
+}
+
+/// Runs a parsed command; the error is one message for stderr.
+pub fn run(cli: Cli) -> Result<String, String> {
+    match cli.command {
+        Command::Process {
+            config,
+            input,
+            output,
+        } => process::process_file(&config, &input, &output)
+            .map(|s| s.to_string())
+            .map_err(|e| e.to_string()),
+        Command::Field {
+            lat,
+            lon,
+            height_m,
+            date,
+        } => field::field_report(lat, lon, height_m, &date).map_err(|e| e.to_string()),
+        Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),
+    }
+}
+
+/// The binary's entry point.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(out) => {
+            print!("{out}");
+            ExitCode::SUCCESS
+        }
+        Err(message) => {
+            eprintln!("inclino: error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

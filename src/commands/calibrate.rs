@@ -1,0 +1,448 @@
+//! `inclino calibrate rotary|thermal|hard-iron|deviation`: read a run, fit, write the sensor
+//! file (with a `[fit.<method>...]` report table) and print a readable report.
+
+use std::path::{Path, PathBuf};
+
+use inclino_deviation::{DeviationPair, ReferenceField, TurnRow, fit_deviation, fit_hard_iron};
+use inclino_misalignment::{RotaryPosition, fit_rotary};
+use inclino_sdk::model::{self, Vec3};
+use inclino_sdk::{TriadCalibration, TriadKind};
+use inclino_temperature::{ThermalRow, fit_thermal};
+use serde::Serialize;
+
+use crate::cli::{CalibrateCommand, ReferenceArgs};
+use crate::sensor_file::{self, SensorDocument, SensorFileError};
+use crate::table::{TableError, TableReader};
+
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrateError {
+    #[error(transparent)]
+    Input(#[from] TableError),
+    #[error(transparent)]
+    Sensor(#[from] SensorFileError),
+    #[error("{0}")]
+    Usage(String),
+    #[error("{path}: {message}")]
+    Fit { path: PathBuf, message: String },
+    #[error("{path}: the base file has no [{section}] section to build on")]
+    NoBase {
+        path: PathBuf,
+        section: &'static str,
+    },
+}
+
+/// Runs one calibrate command; returns the report to print.
+pub fn run(command: CalibrateCommand) -> Result<String, CalibrateError> {
+    match command {
+        CalibrateCommand::Rotary {
+            sensor,
+            input,
+            output,
+            base,
+            serial,
+            reference,
+        } => rotary(
+            sensor.into(),
+            &input,
+            &output,
+            base.as_deref(),
+            serial,
+            &reference,
+        ),
+        CalibrateCommand::Thermal {
+            sensor,
+            input,
+            base,
+            output,
+            reference_c,
+            reference,
+        } => thermal(
+            sensor.into(),
+            &input,
+            &base,
+            &output,
+            reference_c,
+            &reference,
+        ),
+        CalibrateCommand::HardIron {
+            input,
+            base,
+            output,
+            field,
+            dip,
+        } => hard_iron(&input, &base, &output, field, dip),
+        CalibrateCommand::Deviation {
+            input,
+            base,
+            output,
+        } => deviation(&input, &base, &output),
+    }
+}
+
+/// The reference vector in the fixed frame for a triad kind.
+pub fn reference_vector(kind: TriadKind, r: &ReferenceArgs) -> Result<Vec3, CalibrateError> {
+    let positive = |name: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(CalibrateError::Usage(format!(
+                "--{name} {v}: give a positive number"
+            )))
+        }
+    };
+    match kind {
+        TriadKind::Accelerometer => Ok(model::gravity_fixed(positive(
+            "field",
+            r.field.unwrap_or(1.0),
+        )?)),
+        TriadKind::Magnetometer => {
+            let (Some(f), Some(dip)) = (r.field, r.dip) else {
+                return Err(CalibrateError::Usage(
+                    "a magnetometer run needs the table's field: --field NT --dip DEG \
+                     (`inclino field` gives them from WMM)"
+                        .into(),
+                ));
+            };
+            if !(-90.0..=90.0).contains(&dip) {
+                return Err(CalibrateError::Usage(format!(
+                    "--dip {dip} is outside [-90, 90]"
+                )));
+            }
+            Ok(model::field_fixed(positive("field", f)?, dip.to_radians()))
+        }
+        TriadKind::Gyro => {
+            let Some(lat) = r.lat else {
+                return Err(CalibrateError::Usage(
+                    "a gyro run needs the table's latitude: --lat DEG".into(),
+                ));
+            };
+            if !(-90.0..=90.0).contains(&lat) {
+                return Err(CalibrateError::Usage(format!(
+                    "--lat {lat} is outside [-90, 90]"
+                )));
+            }
+            let rate = positive("field", r.field.unwrap_or(model::EARTH_RATE_DEG_PER_H))?;
+            Ok(model::earth_rate_fixed(lat.to_radians()) * (rate / model::EARTH_RATE_DEG_PER_H))
+        }
+    }
+}
+
+/// Table-position columns shared by rotary and thermal runs.
+struct PositionColumns {
+    sighting: usize,
+    zenith: usize,
+    azimuth: Option<usize>,
+    u: [usize; 3],
+    temp: Option<usize>,
+}
+
+fn position_columns(
+    t: &TableReader,
+    kind: TriadKind,
+    temp_required: bool,
+) -> Result<PositionColumns, TableError> {
+    t.refuse_unknown_columns(&[
+        "sighting_deg",
+        "zenith_deg",
+        "azimuth_deg",
+        "u1",
+        "u2",
+        "u3",
+        "temp_c",
+    ])?;
+    let azimuth = if kind == TriadKind::Accelerometer {
+        t.column("azimuth_deg")?
+    } else {
+        Some(t.required_column("azimuth_deg")?)
+    };
+    Ok(PositionColumns {
+        sighting: t.required_column("sighting_deg")?,
+        zenith: t.required_column("zenith_deg")?,
+        azimuth,
+        u: [
+            t.required_column("u1")?,
+            t.required_column("u2")?,
+            t.required_column("u3")?,
+        ],
+        temp: if temp_required {
+            Some(t.required_column("temp_c")?)
+        } else {
+            t.column("temp_c")?
+        },
+    })
+}
+
+struct PositionRow {
+    sighting_deg: f64,
+    zenith_deg: f64,
+    azimuth_deg: f64,
+    u: [f64; 3],
+    temp_c: Option<f64>,
+}
+
+fn read_positions(
+    path: &Path,
+    kind: TriadKind,
+    temp_required: bool,
+) -> Result<Vec<PositionRow>, TableError> {
+    let mut t = TableReader::open(path)?;
+    let c = position_columns(&t, kind, temp_required)?;
+    let mut rows = Vec::new();
+    while t.next_row()? {
+        rows.push(PositionRow {
+            sighting_deg: t.number(c.sighting)?,
+            zenith_deg: t.number(c.zenith)?,
+            azimuth_deg: match c.azimuth {
+                Some(a) => t.number(a)?,
+                None => 0.0,
+            },
+            u: [t.number(c.u[0])?, t.number(c.u[1])?, t.number(c.u[2])?],
+            temp_c: match c.temp {
+                Some(col) => Some(t.number(col)?),
+                None => None,
+            },
+        });
+    }
+    Ok(rows)
+}
+
+fn load_or_new(
+    base: Option<&Path>,
+    serial: Option<String>,
+) -> Result<SensorDocument, CalibrateError> {
+    let mut doc = match base {
+        Some(p) => sensor_file::load(p)?,
+        None => SensorDocument::default(),
+    };
+    if serial.is_some() {
+        doc.calibration.serial = serial;
+    }
+    Ok(doc)
+}
+
+/// Puts a fit report under `[fit.<method>]` or `[fit.<method>.<kind>]`.
+fn record_fit<S: Serialize>(
+    doc: &mut SensorDocument,
+    method: &str,
+    kind: Option<TriadKind>,
+    summary: &S,
+) {
+    let value = toml::Value::try_from(summary).unwrap_or_else(|e| {
+        toml::Value::String(format!("the fit report could not be recorded: {e}"))
+    });
+    match kind {
+        None => {
+            doc.fit.insert(method.into(), value);
+        }
+        Some(kind) => {
+            let entry = doc
+                .fit
+                .entry(method.to_string())
+                .or_insert_with(|| toml::Value::Table(Default::default()));
+            if !entry.is_table() {
+                *entry = toml::Value::Table(Default::default());
+            }
+            if let Some(t) = entry.as_table_mut() {
+                t.insert(kind.name().into(), value);
+            }
+        }
+    }
+}
+
+fn finish(doc: &SensorDocument, output: &Path, report: String) -> Result<String, CalibrateError> {
+    // The written file must load as it will at run time.
+    doc.calibration
+        .validate()
+        .map_err(|(kind, e)| CalibrateError::Fit {
+            path: output.to_owned(),
+            message: format!("the fitted [{}] is not usable: {e}", kind.name()),
+        })?;
+    sensor_file::save(output, doc)?;
+    Ok(format!("{report}\nwrote {}\n", output.display()))
+}
+
+fn fit_error(path: &Path, e: impl std::fmt::Display) -> CalibrateError {
+    CalibrateError::Fit {
+        path: path.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+fn rotary(
+    kind: TriadKind,
+    input: &Path,
+    output: &Path,
+    base: Option<&Path>,
+    serial: Option<String>,
+    reference: &ReferenceArgs,
+) -> Result<String, CalibrateError> {
+    let reference_fixed = reference_vector(kind, reference)?;
+    let rows = read_positions(input, kind, false)?;
+    let positions: Vec<RotaryPosition> = rows
+        .iter()
+        .map(|r| RotaryPosition {
+            sighting_deg: r.sighting_deg,
+            zenith_deg: r.zenith_deg,
+            azimuth_deg: r.azimuth_deg,
+            u: r.u,
+        })
+        .collect();
+    let fit = fit_rotary(kind, &positions, reference_fixed).map_err(|e| fit_error(input, e))?;
+    let mut doc = load_or_new(base, serial)?;
+    let slot = doc.calibration.triad_mut(kind);
+    let mut triad = slot.take().unwrap_or_default();
+    triad.offset = fit.offset;
+    triad.matrix = fit.matrix;
+    *slot = Some(triad);
+    record_fit(&mut doc, "rotary", Some(kind), &fit.summary());
+    let temps: Vec<f64> = rows.iter().filter_map(|r| r.temp_c).collect();
+    if !temps.is_empty()
+        && let Some(toml::Value::Table(t)) = doc.fit.get_mut("rotary")
+        && let Some(toml::Value::Table(k)) = t.get_mut(kind.name())
+    {
+        k.insert(
+            "temperature_c".into(),
+            toml::Value::Float(temps.iter().sum::<f64>() / temps.len() as f64),
+        );
+    }
+    finish(&doc, output, fit.report())
+}
+
+fn thermal(
+    kind: TriadKind,
+    input: &Path,
+    base: &Path,
+    output: &Path,
+    reference_c: Option<f64>,
+    reference: &ReferenceArgs,
+) -> Result<String, CalibrateError> {
+    let reference_fixed = reference_vector(kind, reference)?;
+    let mut doc = sensor_file::load(base)?;
+    let triad: TriadCalibration =
+        doc.calibration
+            .triad(kind)
+            .cloned()
+            .ok_or(CalibrateError::NoBase {
+                path: base.to_owned(),
+                section: kind.name(),
+            })?;
+    let rotary_temp = doc
+        .fit
+        .get("rotary")
+        .and_then(|r| r.get(kind.name()))
+        .and_then(|k| k.get("temperature_c"))
+        .and_then(|v| v.as_float());
+    let reference_c = reference_c
+        .or(triad.temperature.as_ref().map(|t| t.reference_c))
+        .or(rotary_temp)
+        .unwrap_or(20.0);
+    let rows: Vec<ThermalRow> = read_positions(input, kind, true)?
+        .into_iter()
+        .map(|r| ThermalRow {
+            sighting_deg: r.sighting_deg,
+            zenith_deg: r.zenith_deg,
+            azimuth_deg: r.azimuth_deg,
+            u: r.u,
+            temp_c: r.temp_c.unwrap_or(f64::NAN),
+        })
+        .collect();
+    let fit = fit_thermal(kind, &triad, &rows, reference_fixed, reference_c)
+        .map_err(|e| fit_error(input, e))?;
+    let mut updated = triad;
+    updated.temperature = Some(fit.coefficients.clone());
+    *doc.calibration.triad_mut(kind) = Some(updated);
+    record_fit(&mut doc, "thermal", Some(kind), &fit.summary());
+    finish(&doc, output, fit.report())
+}
+
+fn hard_iron(
+    input: &Path,
+    base: &Path,
+    output: &Path,
+    field: Option<f64>,
+    dip: Option<f64>,
+) -> Result<String, CalibrateError> {
+    let mut doc = sensor_file::load(base)?;
+    if doc.calibration.magnetometer.is_none() {
+        return Err(CalibrateError::NoBase {
+            path: base.to_owned(),
+            section: "magnetometer",
+        });
+    }
+    let mut t = TableReader::open(input)?;
+    t.refuse_unknown_columns(&["m1", "m2", "m3", "turn_deg", "a1", "a2", "a3"])?;
+    let m = [
+        t.required_column("m1")?,
+        t.required_column("m2")?,
+        t.required_column("m3")?,
+    ];
+    let turn = t.column("turn_deg")?;
+    let a = [t.column("a1")?, t.column("a2")?, t.column("a3")?];
+    let accel = match a {
+        [Some(x), Some(y), Some(z)] => Some([x, y, z]),
+        [None, None, None] => None,
+        _ => {
+            return Err(t
+                .header_error("accelerometer columns a1, a2, a3: give all three or none".into())
+                .into());
+        }
+    };
+    let mut rows = Vec::new();
+    while t.next_row()? {
+        rows.push(TurnRow {
+            m: [t.number(m[0])?, t.number(m[1])?, t.number(m[2])?],
+            turn_deg: match turn {
+                Some(c) => Some(t.number(c)?),
+                None => None,
+            },
+            accel: match accel {
+                Some([x, y, z]) => Some([t.number(x)?, t.number(y)?, t.number(z)?]),
+                None => None,
+            },
+        });
+    }
+    if let Some(f) = field
+        && !(f.is_finite() && f > 0.0)
+    {
+        return Err(CalibrateError::Usage(format!(
+            "--field {f}: give a positive number of nT"
+        )));
+    }
+    let reference = field.map(|field_nt| ReferenceField {
+        field_nt,
+        dip_deg: dip,
+    });
+    let fit = fit_hard_iron(&doc.calibration, &rows, reference).map_err(|e| fit_error(input, e))?;
+    if let Some(mag) = doc.calibration.magnetometer.as_mut() {
+        mag.hard_iron = Some(fit.hard_iron);
+    }
+    record_fit(&mut doc, "hard_iron", None, &fit.summary());
+    finish(&doc, output, fit.report())
+}
+
+fn deviation(input: &Path, base: &Path, output: &Path) -> Result<String, CalibrateError> {
+    let mut doc = sensor_file::load(base)?;
+    if doc.calibration.magnetometer.is_none() {
+        return Err(CalibrateError::NoBase {
+            path: base.to_owned(),
+            section: "magnetometer",
+        });
+    }
+    let mut t = TableReader::open(input)?;
+    t.refuse_unknown_columns(&["reference_azimuth_deg", "measured_azimuth_deg"])?;
+    let r = t.required_column("reference_azimuth_deg")?;
+    let m = t.required_column("measured_azimuth_deg")?;
+    let mut pairs = Vec::new();
+    while t.next_row()? {
+        pairs.push(DeviationPair {
+            reference_azimuth_deg: t.number(r)?,
+            measured_azimuth_deg: t.number(m)?,
+        });
+    }
+    let fit = fit_deviation(&pairs).map_err(|e| fit_error(input, e))?;
+    if let Some(mag) = doc.calibration.magnetometer.as_mut() {
+        mag.deviation = Some(fit.coefficients);
+    }
+    record_fit(&mut doc, "deviation", None, &fit.summary());
+    finish(&doc, output, fit.report())
+}

@@ -1,0 +1,144 @@
+//! The raw samples CSV (INTERFACES.md): `channel,t_s,a1,a2,a3[,m1,m2,m3][,w1,w2,w3][,temp_c]`,
+//! any column order, `x_` columns carried along unread.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use inclino_sdk::{Flag, InputColumns, RawInput};
+
+use crate::table::{TableError, TableReader};
+
+const KNOWN: &[&str] = &[
+    "channel", "t_s", "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
+];
+
+/// Column indices of one optional triad (all three or none).
+fn triad_columns(
+    table: &TableReader,
+    names: [&str; 3],
+    what: &str,
+) -> Result<Option<[usize; 3]>, TableError> {
+    let found = [
+        table.column(names[0])?,
+        table.column(names[1])?,
+        table.column(names[2])?,
+    ];
+    match found {
+        [Some(a), Some(b), Some(c)] => Ok(Some([a, b, c])),
+        [None, None, None] => Ok(None),
+        _ => Err(table.header_error(format!(
+            "{what} columns {}: give all three or none",
+            names.join(", ")
+        ))),
+    }
+}
+
+/// Reads raw samples with every check the contract asks for.
+pub struct RawCsvReader {
+    table: TableReader,
+    channel: usize,
+    t_s: usize,
+    accel: [usize; 3],
+    mag: Option<[usize; 3]>,
+    gyro: Option<[usize; 3]>,
+    temp_c: Option<usize>,
+    slots: HashMap<u32, u32>,
+}
+
+impl RawCsvReader {
+    /// Opens `path` and checks its header; `channel_ids` is the site's channel table in
+    /// slot order.
+    pub fn open(path: &Path, channel_ids: &[u32]) -> Result<Self, TableError> {
+        let table = TableReader::open(path)?;
+        table.refuse_unknown_columns(KNOWN)?;
+        let reader = RawCsvReader {
+            channel: table.required_column("channel")?,
+            t_s: table.required_column("t_s")?,
+            accel: [
+                table.required_column("a1")?,
+                table.required_column("a2")?,
+                table.required_column("a3")?,
+            ],
+            mag: triad_columns(&table, ["m1", "m2", "m3"], "magnetometer")?,
+            gyro: triad_columns(&table, ["w1", "w2", "w3"], "gyro")?,
+            temp_c: table.column("temp_c")?,
+            slots: channel_ids
+                .iter()
+                .enumerate()
+                .map(|(slot, id)| (*id, slot as u32))
+                .collect(),
+            table,
+        };
+        Ok(reader)
+    }
+
+    /// The optional columns this file carries.
+    pub fn inputs(&self) -> InputColumns {
+        InputColumns {
+            magnetometer: self.mag.is_some(),
+            gyro: self.gyro.is_some(),
+            temperature: self.temp_c.is_some(),
+        }
+    }
+
+    /// Line number of the last row read.
+    pub fn line(&self) -> usize {
+        self.table.line()
+    }
+
+    pub fn table(&self) -> &TableReader {
+        &self.table
+    }
+
+    /// The next sample, or `None` at the end. A failed reading (empty, NaN, inf) is a
+    /// sample flagged `invalid_input`, not an error.
+    pub fn next_sample(&mut self) -> Result<Option<RawInput>, TableError> {
+        if !self.table.next_row()? {
+            return Ok(None);
+        }
+        let t = &self.table;
+        let text = &t.fields()[self.channel];
+        let channel: u32 = text.parse().map_err(|_| {
+            t.cell_error(
+                self.channel,
+                "is not a channel id (an integer from 0 to 4294967295)",
+            )
+        })?;
+        let slot = *self.slots.get(&channel).ok_or_else(|| {
+            t.cell_error(self.channel, "is not a channel configured in the site file")
+        })?;
+        let t_s = t.number(self.t_s)?;
+        let mut flags = 0;
+        let mut reading = |col: usize| -> Result<f64, TableError> {
+            Ok(t.reading(col)?.unwrap_or_else(|| {
+                flags |= Flag::INVALID_INPUT.0;
+                f64::NAN
+            }))
+        };
+        let triad = |cols: Option<[usize; 3]>,
+                     reading: &mut dyn FnMut(usize) -> Result<f64, TableError>|
+         -> Result<[f64; 3], TableError> {
+            match cols {
+                Some([a, b, c]) => Ok([reading(a)?, reading(b)?, reading(c)?]),
+                None => Ok([f64::NAN; 3]),
+            }
+        };
+        let accel = triad(Some(self.accel), &mut reading)?;
+        let mag = triad(self.mag, &mut reading)?;
+        let gyro = triad(self.gyro, &mut reading)?;
+        let temp_c = match self.temp_c {
+            Some(c) => reading(c)?,
+            None => f64::NAN,
+        };
+        Ok(Some(RawInput {
+            slot,
+            channel,
+            t_s,
+            temp_c,
+            accel,
+            mag,
+            gyro,
+            flags,
+        }))
+    }
+}

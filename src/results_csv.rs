@@ -1,0 +1,105 @@
+//! The results CSV (INTERFACES.md). Numbers are printed in Rust's shortest form that
+//! reads back to the same f64, so no digit the computation holds is lost; a quantity that
+//! cannot be computed is an empty cell.
+
+use std::fmt::Write as _;
+use std::io::Write;
+
+use inclino_sdk::Batch;
+use inclino_sdk::flags::write_flag_words;
+use inclino_sdk::model::tilt_mm_per_m;
+
+/// Which optional columns follow `flags`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ResultColumns {
+    /// `true_azimuth_deg`: when the site declination is known.
+    pub true_azimuth: bool,
+    /// `gyro_azimuth_deg`: when the input has gyro columns.
+    pub gyro_azimuth: bool,
+}
+
+impl ResultColumns {
+    /// The header row, without the newline.
+    pub fn header(&self) -> String {
+        let mut h = String::from(
+            "channel,t_s,zenith_deg,azimuth_deg,sighting_deg,heading_deg,tilt1_deg,tilt2_deg,gravity,field_nt,dip_deg,flags",
+        );
+        if self.true_azimuth {
+            h.push_str(",true_azimuth_deg");
+        }
+        if self.gyro_azimuth {
+            h.push_str(",gyro_azimuth_deg");
+        }
+        h.push_str(",tilt1_mm_per_m,tilt2_mm_per_m");
+        h
+    }
+}
+
+fn number(out: &mut String, v: f64) {
+    out.push(',');
+    if v.is_finite() {
+        // `{}` on f64 is the shortest representation that round-trips.
+        let _ = write!(out, "{v}");
+    }
+}
+
+/// Appends the rows of `batch` to `out`.
+pub fn format_batch(batch: &Batch, columns: ResultColumns, out: &mut String) {
+    let r = &batch.results;
+    for i in 0..batch.len() {
+        let _ = write!(out, "{}", batch.channel[i]);
+        number(out, batch.t_s[i]);
+        for col in [
+            &r.zenith_deg,
+            &r.azimuth_deg,
+            &r.sighting_deg,
+            &r.heading_deg,
+            &r.tilt1_deg,
+            &r.tilt2_deg,
+            &r.gravity,
+            &r.field_nt,
+            &r.dip_deg,
+        ] {
+            number(out, col[i]);
+        }
+        out.push(',');
+        write_flag_words(batch.flags[i], out);
+        if columns.true_azimuth {
+            number(out, r.true_azimuth_deg[i]);
+        }
+        if columns.gyro_azimuth {
+            number(out, r.gyro_azimuth_deg[i]);
+        }
+        number(out, tilt_mm_per_m(r.tilt1_deg[i].to_radians()));
+        number(out, tilt_mm_per_m(r.tilt2_deg[i].to_radians()));
+        out.push('\n');
+    }
+}
+
+/// Writes batches as CSV rows.
+pub struct ResultsWriter<W: Write> {
+    out: W,
+    columns: ResultColumns,
+    text: String,
+}
+
+impl<W: Write> ResultsWriter<W> {
+    pub fn new(mut out: W, columns: ResultColumns) -> std::io::Result<Self> {
+        writeln!(out, "{}", columns.header())?;
+        Ok(Self {
+            out,
+            columns,
+            text: String::with_capacity(1 << 20),
+        })
+    }
+
+    pub fn write_batch(&mut self, batch: &Batch) -> std::io::Result<()> {
+        self.text.clear();
+        format_batch(batch, self.columns, &mut self.text);
+        self.out.write_all(self.text.as_bytes())
+    }
+
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}

@@ -1,0 +1,104 @@
+//! Sensor calibration files (TOML, INTERFACES.md): reading with messages that name the
+//! file, line and key; writing whole or not at all, keeping the `[fit.<kind>]` reports.
+
+use std::path::{Path, PathBuf};
+
+use inclino_sdk::{SensorCalibration, TriadCalibration};
+use serde::{Deserialize, Serialize};
+
+/// A sensor file as written: the calibration and the fit reports that produced it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SensorDocument {
+    pub calibration: SensorCalibration,
+    /// `[fit.<kind>]` tables, kept as they are.
+    pub fit: toml::Table,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorFileRepr {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    serial: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    accelerometer: Option<TriadCalibration>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    magnetometer: Option<TriadCalibration>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    gyro: Option<TriadCalibration>,
+    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    fit: toml::Table,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SensorFileError {
+    #[error("sensor file {path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("sensor file {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("sensor file {path}: [{section}]: {source}")]
+    Invalid {
+        path: PathBuf,
+        section: &'static str,
+        source: inclino_sdk::CalibrationError,
+    },
+    #[error("sensor file {path}: cannot write: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// Reads and validates a sensor file.
+pub fn load(path: &Path) -> Result<SensorDocument, SensorFileError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SensorFileError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let repr: SensorFileRepr = toml::from_str(&text).map_err(|e| SensorFileError::Parse {
+        path: path.to_owned(),
+        message: crate::site::describe_toml_error(&text, &e),
+    })?;
+    let doc = SensorDocument {
+        calibration: SensorCalibration {
+            serial: repr.serial,
+            accelerometer: repr.accelerometer,
+            magnetometer: repr.magnetometer,
+            gyro: repr.gyro,
+        },
+        fit: repr.fit,
+    };
+    doc.calibration
+        .validate()
+        .map_err(|(kind, source)| SensorFileError::Invalid {
+            path: path.to_owned(),
+            section: kind.name(),
+            source,
+        })?;
+    Ok(doc)
+}
+
+/// The file's text.
+pub fn to_toml(doc: &SensorDocument) -> String {
+    let c = doc.calibration.clone();
+    let repr = SensorFileRepr {
+        serial: c.serial,
+        accelerometer: c.accelerometer,
+        magnetometer: c.magnetometer,
+        gyro: c.gyro,
+        fit: doc.fit.clone(),
+    };
+    toml::to_string(&repr).expect("a sensor calibration always serializes")
+}
+
+/// Writes the file atomically.
+pub fn save(path: &Path, doc: &SensorDocument) -> Result<(), SensorFileError> {
+    crate::atomic::write_atomic(path, to_toml(doc).as_bytes()).map_err(|source| {
+        SensorFileError::Write {
+            path: path.to_owned(),
+            source,
+        }
+    })
+}

@@ -1,0 +1,308 @@
+//! The site configuration (TOML, INTERFACES.md): read into `deny_unknown_fields` structs,
+//! then resolved into the runtime's `SiteContext` (sensor files loaded, reference field
+//! from measurement or WMM) and the stage tables the registry builds from.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use inclino_sdk::{ChannelContext, ReferenceSource, SiteContext, SiteReference};
+use serde::Deserialize;
+
+use crate::sensor_file::{self, SensorFileError};
+use crate::wmm::{self, FieldError};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SiteFile {
+    site: SiteSection,
+    #[serde(default)]
+    channels: Vec<ChannelSection>,
+    #[serde(default)]
+    stages: Vec<toml::Spanned<toml::Table>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SiteSection {
+    name: String,
+    latitude_deg: Option<f64>,
+    longitude_deg: Option<f64>,
+    #[serde(default)]
+    height_m: f64,
+    /// For WMM, `YYYY-MM-DD`.
+    date: Option<String>,
+    reference: Option<ReferenceSection>,
+    /// A time step longer than this many nominal steps flags `gap` (0 turns it off).
+    #[serde(default = "default_gap_factor")]
+    gap_factor: f64,
+}
+
+fn default_gap_factor() -> f64 {
+    1.5
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ReferenceSection {
+    #[serde(default = "one")]
+    gravity: f64,
+    field_nt: Option<f64>,
+    dip_deg: Option<f64>,
+    declination_deg: Option<f64>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ChannelSection {
+    id: u32,
+    sensor: String,
+    installation_azimuth_deg: Option<f64>,
+}
+
+/// One `[[stages]]` entry, not yet built.
+#[derive(Debug, Clone)]
+pub struct StageSpec {
+    /// Its position in the file, from 1.
+    pub index: usize,
+    /// Line of the `[[stages]]` table in the site file.
+    pub line: usize,
+    pub type_name: String,
+    /// The options (the table without `type`).
+    pub options: toml::Table,
+}
+
+/// A resolved site.
+#[derive(Debug, Clone)]
+pub struct Site {
+    pub path: PathBuf,
+    pub context: SiteContext,
+    pub stages: Vec<StageSpec>,
+    pub gap_factor: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SiteError {
+    #[error("site file {path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("site file {path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("site file {path}: channel {channel}: {source}")]
+    Sensor {
+        path: PathBuf,
+        channel: u32,
+        source: SensorFileError,
+    },
+    #[error("site file {path}: [site]: {source}")]
+    Field { path: PathBuf, source: FieldError },
+}
+
+/// A TOML parse error as one message: `line L, column C: what`.
+pub fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
+    let what = e.message().trim().to_string();
+    match e.span() {
+        Some(span) => {
+            let (line, column) = line_column(text, span.start);
+            format!("line {line}, column {column}: {what}")
+        }
+        None => what,
+    }
+}
+
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+    (line, column)
+}
+
+impl Site {
+    /// Reads the site file at `path` and everything it refers to.
+    pub fn load(path: &Path) -> Result<Site, SiteError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SiteError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_text(path, &text)
+    }
+
+    /// Resolves a site from its text; `path` names it and anchors relative sensor paths.
+    pub fn from_text(path: &Path, text: &str) -> Result<Site, SiteError> {
+        let invalid = |message: String| SiteError::Invalid {
+            path: path.to_owned(),
+            message,
+        };
+        let file: SiteFile =
+            toml::from_str(text).map_err(|e| invalid(describe_toml_error(text, &e)))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+
+        let s = &file.site;
+        let gap_factor = s.gap_factor;
+        if !(s.gap_factor.is_finite() && (s.gap_factor == 0.0 || s.gap_factor > 1.0)) {
+            return Err(invalid(format!(
+                "[site] gap_factor = {}: give a number above 1, or 0 to turn gap flags off",
+                s.gap_factor
+            )));
+        }
+        let reference = resolve_reference(s).map_err(|e| match e {
+            Resolve::Field(source) => SiteError::Field {
+                path: path.to_owned(),
+                source,
+            },
+            Resolve::Invalid(m) => invalid(m),
+        })?;
+
+        let mut seen = HashSet::new();
+        let mut channels = Vec::with_capacity(file.channels.len());
+        for c in &file.channels {
+            if !seen.insert(c.id) {
+                return Err(invalid(format!("channel id {} is configured twice", c.id)));
+            }
+            let sensor_path = base.join(&c.sensor);
+            let doc = sensor_file::load(&sensor_path).map_err(|source| SiteError::Sensor {
+                path: path.to_owned(),
+                channel: c.id,
+                source,
+            })?;
+            if doc.calibration.accelerometer.is_none() {
+                return Err(invalid(format!(
+                    "channel {}: sensor file {} has no [accelerometer] section; an inclinometer \
+                     channel needs one (an empty `[accelerometer]` means an ideal triad)",
+                    c.id,
+                    sensor_path.display()
+                )));
+            }
+            if let Some(a) = c.installation_azimuth_deg
+                && !a.is_finite()
+            {
+                return Err(invalid(format!(
+                    "channel {}: installation_azimuth_deg is not finite",
+                    c.id
+                )));
+            }
+            channels.push(ChannelContext {
+                id: c.id,
+                sensor_path: sensor_path.display().to_string(),
+                sensor: doc.calibration,
+                installation_azimuth_deg: c.installation_azimuth_deg,
+            });
+        }
+        if channels.is_empty() {
+            return Err(invalid("no [[channels]] are configured".into()));
+        }
+
+        let mut stages = Vec::with_capacity(file.stages.len());
+        for (i, spanned) in file.stages.into_iter().enumerate() {
+            let (line, _) = line_column(text, spanned.span().start);
+            let mut options = spanned.into_inner();
+            let type_name = match options.remove("type") {
+                Some(toml::Value::String(t)) => t,
+                Some(other) => {
+                    return Err(invalid(format!(
+                        "line {line}: stage {}: `type` must be a string, not {other}",
+                        i + 1
+                    )));
+                }
+                None => {
+                    return Err(invalid(format!(
+                        "line {line}: stage {} has no `type`",
+                        i + 1
+                    )));
+                }
+            };
+            stages.push(StageSpec {
+                index: i + 1,
+                line,
+                type_name,
+                options,
+            });
+        }
+
+        Ok(Site {
+            path: path.to_owned(),
+            context: SiteContext {
+                name: file.site.name,
+                reference,
+                channels,
+                inputs: Default::default(),
+            },
+            stages,
+            gap_factor,
+        })
+    }
+}
+
+enum Resolve {
+    Field(FieldError),
+    Invalid(String),
+}
+
+fn resolve_reference(s: &SiteSection) -> Result<SiteReference, Resolve> {
+    let location = match (s.latitude_deg, s.longitude_deg, &s.date) {
+        (Some(lat), Some(lon), Some(date)) => Some((lat, lon, date)),
+        (None, None, _) => None,
+        _ => {
+            return Err(Resolve::Invalid(
+                "[site]: give latitude_deg and longitude_deg together (and a date for the \
+                 World Magnetic Model)"
+                    .into(),
+            ));
+        }
+    };
+    if let Some(lat) = s.latitude_deg
+        && !(-90.0..=90.0).contains(&lat)
+    {
+        return Err(Resolve::Invalid(format!(
+            "[site] latitude_deg = {lat} is outside [-90, 90]"
+        )));
+    }
+    let wmm = match location {
+        Some((lat, lon, date)) => {
+            let date = wmm::parse_date(date).map_err(Resolve::Field)?;
+            Some(wmm::earth_field(lat, lon, s.height_m, date).map_err(Resolve::Field)?)
+        }
+        None => None,
+    };
+    let measured = s.reference.as_ref();
+    if let Some(m) = measured {
+        if !(m.gravity.is_finite() && m.gravity > 0.0) {
+            return Err(Resolve::Invalid(format!(
+                "[site.reference] gravity = {} is not a positive number",
+                m.gravity
+            )));
+        }
+        if m.field_nt.is_some() != m.dip_deg.is_some() {
+            return Err(Resolve::Invalid(
+                "[site.reference]: give field_nt and dip_deg together".into(),
+            ));
+        }
+    }
+    let measured_field = measured.and_then(|m| m.field_nt.zip(m.dip_deg));
+    let (field_nt, dip_deg, source) = match (measured_field, &wmm) {
+        (Some((f, d)), _) => (Some(f), Some(d), ReferenceSource::Measured),
+        (None, Some(w)) => (
+            Some(w.f_nt),
+            Some(w.inclination_deg),
+            ReferenceSource::Wmm {
+                model: "World Magnetic Model (world_magnetic_model 1.2025)".into(),
+            },
+        ),
+        (None, None) => (None, None, ReferenceSource::None),
+    };
+    Ok(SiteReference {
+        gravity: measured.map_or(1.0, |m| m.gravity),
+        field_nt,
+        dip_deg,
+        declination_deg: measured
+            .and_then(|m| m.declination_deg)
+            .or(wmm.map(|w| w.declination_deg)),
+        latitude_deg: s.latitude_deg,
+        source,
+    })
+}

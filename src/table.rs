@@ -1,0 +1,250 @@
+//! A small reader of comma-separated tables with a header row, that knows the file and
+//! line of every cell, so every message can name them.
+//!
+//! Fields may be wrapped in double quotes (a doubled quote inside stands for one); blank
+//! lines are skipped.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+
+/// What is wrong with a table file; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum TableError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: the file is empty; a header row is required")]
+    Empty { path: PathBuf },
+    #[error("{path}:{line}: {message}")]
+    Line {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("{path}: header: {message}")]
+    Header { path: PathBuf, message: String },
+}
+
+/// Splits one line into fields, unquoting. `None` on an unterminated quote.
+pub fn split_fields(line: &str, out: &mut Vec<String>) -> Option<()> {
+    out.clear();
+    let mut chars = line.chars().peekable();
+    loop {
+        let mut field = String::new();
+        while chars.peek() == Some(&' ') {
+            chars.next();
+        }
+        if chars.peek() == Some(&'"') {
+            chars.next();
+            loop {
+                match chars.next() {
+                    Some('"') if chars.peek() == Some(&'"') => {
+                        chars.next();
+                        field.push('"');
+                    }
+                    Some('"') => break,
+                    Some(c) => field.push(c),
+                    None => return None,
+                }
+            }
+            while let Some(&c) = chars.peek() {
+                if c == ',' {
+                    break;
+                }
+                chars.next();
+            }
+        } else {
+            while let Some(&c) = chars.peek() {
+                if c == ',' {
+                    break;
+                }
+                field.push(c);
+                chars.next();
+            }
+        }
+        out.push(field.trim().to_string());
+        if chars.next().is_none() {
+            return Some(());
+        }
+    }
+}
+
+/// A table being read row by row.
+pub struct TableReader {
+    path: PathBuf,
+    lines: std::io::Lines<BufReader<File>>,
+    line: usize,
+    header: Vec<String>,
+    fields: Vec<String>,
+}
+
+impl TableReader {
+    /// Opens `path` and reads its header row.
+    pub fn open(path: &Path) -> Result<Self, TableError> {
+        let file = File::open(path).map_err(|source| TableError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut reader = TableReader {
+            path: path.to_owned(),
+            lines: BufReader::new(file).lines(),
+            line: 0,
+            header: Vec::new(),
+            fields: Vec::new(),
+        };
+        if !reader.next_row()? {
+            return Err(TableError::Empty {
+                path: path.to_owned(),
+            });
+        }
+        reader.header = std::mem::take(&mut reader.fields);
+        if let Some(first) = reader.header.first_mut() {
+            // A byte-order mark from spreadsheet exports.
+            *first = first.trim_start_matches('\u{feff}').to_string();
+        }
+        Ok(reader)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn header(&self) -> &[String] {
+        &self.header
+    }
+
+    /// 1-based line number of the current row.
+    pub fn line(&self) -> usize {
+        self.line
+    }
+
+    /// The fields of the current row.
+    pub fn fields(&self) -> &[String] {
+        &self.fields
+    }
+
+    /// Reads the next non-blank row; `false` at the end.
+    pub fn next_row(&mut self) -> Result<bool, TableError> {
+        loop {
+            let Some(text) = self.lines.next() else {
+                return Ok(false);
+            };
+            self.line += 1;
+            let text = text.map_err(|e| self.line_error(format!("cannot read: {e}")))?;
+            if text.trim().is_empty() {
+                continue;
+            }
+            if split_fields(&text, &mut self.fields).is_none() {
+                return Err(self.line_error("a quoted field is not closed".into()));
+            }
+            if !self.header.is_empty() && self.fields.len() != self.header.len() {
+                return Err(self.line_error(format!(
+                    "{} fields, but the header has {} columns",
+                    self.fields.len(),
+                    self.header.len()
+                )));
+            }
+            return Ok(true);
+        }
+    }
+
+    /// An error at the current line.
+    pub fn line_error(&self, message: String) -> TableError {
+        TableError::Line {
+            path: self.path.clone(),
+            line: self.line,
+            message,
+        }
+    }
+
+    /// An error about the header.
+    pub fn header_error(&self, message: String) -> TableError {
+        TableError::Header {
+            path: self.path.clone(),
+            message,
+        }
+    }
+
+    /// Index of column `name`, if present. A repeated column name is an error.
+    pub fn column(&self, name: &str) -> Result<Option<usize>, TableError> {
+        let mut found = self.header.iter().enumerate().filter(|(_, h)| *h == name);
+        let first = found.next().map(|(i, _)| i);
+        if found.next().is_some() {
+            return Err(self.header_error(format!("column `{name}` appears more than once")));
+        }
+        Ok(first)
+    }
+
+    /// Index of a required column.
+    pub fn required_column(&self, name: &str) -> Result<usize, TableError> {
+        self.column(name)?.ok_or_else(|| {
+            self.header_error(format!(
+                "required column `{name}` is missing (found: {})",
+                self.header.join(", ")
+            ))
+        })
+    }
+
+    /// Refuses any column not in `known` (columns prefixed `x_` are always allowed).
+    pub fn refuse_unknown_columns(&self, known: &[&str]) -> Result<(), TableError> {
+        for h in &self.header {
+            if !h.starts_with("x_") && !known.contains(&h.as_str()) {
+                return Err(self.header_error(format!(
+                    "unknown column `{h}` (known: {}; prefix a column with `x_` to carry it along unread)",
+                    known.join(", ")
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// A number that must be present and finite, in column `col`.
+    pub fn number(&self, col: usize) -> Result<f64, TableError> {
+        let text = &self.fields[col];
+        match text.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            _ => Err(self.cell_error(col, "is not a finite number")),
+        }
+    }
+
+    /// A sensor reading: a number, or `None` when empty, NaN or infinite (a failed reading,
+    /// not a file error). Text that is no number at all is an error.
+    pub fn reading(&self, col: usize) -> Result<Option<f64>, TableError> {
+        let text = &self.fields[col];
+        if text.is_empty() {
+            return Ok(None);
+        }
+        match text.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(Some(v)),
+            Ok(_) => Ok(None),
+            Err(_) => Err(self.cell_error(
+                col,
+                "is not a number (leave it empty or write NaN for a failed reading)",
+            )),
+        }
+    }
+
+    /// An error naming the current line, the column and the cell's text.
+    pub fn cell_error(&self, col: usize, what: &str) -> TableError {
+        self.line_error(format!(
+            "column `{}`: `{}` {what}",
+            self.header[col], self.fields[col]
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splits_quoted_fields() {
+        let mut out = Vec::new();
+        split_fields(r#"1, "a,b" ,"say ""hi""",,x"#, &mut out).unwrap();
+        assert_eq!(out, vec!["1", "a,b", r#"say "hi""#, "", "x"]);
+        assert!(split_fields(r#""open"#, &mut out).is_none());
+    }
+}
