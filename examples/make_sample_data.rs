@@ -1,0 +1,332 @@
+//! Writes the shipped example data under `config/example/` from the forward model: the
+//! lab runs of one sensor (rotary, thermal), its on-site turn and swing, a site file with
+//! four channels, and a raw samples file for `inclino process`.
+//!
+//! `cargo run --example make_sample_data` regenerates them (deterministic). The sensor
+//! files are NOT written here: they are what the README's calibration walk-through makes
+//! from these runs (`tests/integration/examples.rs` checks it still does).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use clap::Parser;
+use inclino::cli::Cli;
+use inclino::sim::{self, ErrorRanges, Rng, TablePosition};
+use inclino::site::{Site, StageSpec};
+use inclino::{Pipeline, Registry};
+use inclino_sdk::model::{self, Orientation, Vec3};
+use inclino_sdk::{
+    Batch, ChannelContext, InputColumns, RawInput, SensorCalibration, SiteContext, SiteReference,
+    TriadCalibration,
+};
+
+/// The site: Dnipro (the paper's city), WMM2025 for the date below.
+const LAT: f64 = 48.46;
+const LON: f64 = 35.04;
+const DATE: &str = "2026-12-13";
+
+fn write(path: &Path, text: &str) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    std::fs::write(path, text).unwrap();
+    println!("wrote {}", path.display());
+}
+
+fn f(x: f64) -> String {
+    format!("{x}")
+}
+
+fn rotary_csv(
+    triad: &TriadCalibration,
+    reference: Vec3,
+    positions: &[TablePosition],
+    temps: &[f64],
+    noise: f64,
+    rng: &mut Rng,
+    azimuth: bool,
+) -> String {
+    let mut s = String::from(if azimuth {
+        "sighting_deg,zenith_deg,azimuth_deg,u1,u2,u3,temp_c\n"
+    } else {
+        "sighting_deg,zenith_deg,u1,u2,u3,temp_c\n"
+    });
+    for &temp in temps {
+        for p in positions {
+            let v = p.orientation().to_body(&reference);
+            let u = sim::raw_signal(triad, &v, temp, noise, rng);
+            if azimuth {
+                let _ = writeln!(
+                    s,
+                    "{},{},{},{},{},{},{}",
+                    f(p.sighting_deg),
+                    f(p.zenith_deg),
+                    f(p.azimuth_deg),
+                    f(u[0]),
+                    f(u[1]),
+                    f(u[2]),
+                    f(temp)
+                );
+            } else {
+                let _ = writeln!(
+                    s,
+                    "{},{},{},{},{},{}",
+                    f(p.sighting_deg),
+                    f(p.zenith_deg),
+                    f(u[0]),
+                    f(u[1]),
+                    f(u[2]),
+                    f(temp)
+                );
+            }
+        }
+    }
+    s
+}
+
+/// Runs the README's calibration steps 1-4 (rotary, thermal, hard-iron) into a scratch
+/// sensor file and returns the calibration.
+fn calibrate_steps_1_to_4(root: &Path) -> SensorCalibration {
+    let cal = root.join("calibration/INC-0001");
+    let scratch = std::env::temp_dir().join(format!("inclino-sample-{}.toml", std::process::id()));
+    let (c, sc) = (cal.to_str().unwrap(), scratch.to_str().unwrap());
+    let steps: [Vec<String>; 5] = [
+        format!("calibrate rotary --sensor accelerometer --serial INC-0001 --input {c}/rotary-accelerometer.csv --output {sc}"),
+        format!("calibrate rotary --sensor magnetometer --field {FIELD} --dip {DIP} --base {sc} --input {c}/rotary-magnetometer.csv --output {sc}"),
+        format!("calibrate thermal --sensor accelerometer --base {sc} --input {c}/thermal-accelerometer.csv --output {sc}"),
+        format!("calibrate thermal --sensor magnetometer --field {FIELD} --dip {DIP} --base {sc} --input {c}/thermal-magnetometer.csv --output {sc}"),
+        format!("calibrate hard-iron --field {FIELD} --dip {DIP} --base {sc} --input {c}/turn.csv --output {sc}"),
+    ]
+    .map(|line| line.split_whitespace().map(String::from).collect());
+    for args in steps {
+        let cli = Cli::try_parse_from(std::iter::once("inclino".to_string()).chain(args)).unwrap();
+        inclino::cli::run(cli).unwrap();
+    }
+    let doc = inclino::sensor_file::load(&scratch).unwrap();
+    let _ = std::fs::remove_file(&scratch);
+    doc.calibration
+}
+
+/// The azimuths the given stages report for one channel's samples.
+fn run_stages(sensor: SensorCalibration, stages: &[&str], samples: &[RawInput]) -> Vec<f64> {
+    let site = Site {
+        path: "swing".into(),
+        context: SiteContext {
+            name: "swing".into(),
+            reference: SiteReference::default(),
+            channels: vec![ChannelContext {
+                id: 1,
+                sensor_path: "swing".into(),
+                sensor,
+                installation_azimuth_deg: None,
+            }],
+            inputs: InputColumns::default(),
+        },
+        stages: stages
+            .iter()
+            .enumerate()
+            .map(|(i, t)| StageSpec {
+                index: i + 1,
+                line: 0,
+                type_name: t.to_string(),
+                options: Default::default(),
+            })
+            .collect(),
+        gap_factor: 0.0,
+    };
+    let inputs = InputColumns {
+        magnetometer: true,
+        gyro: false,
+        temperature: true,
+    };
+    let mut pipeline = Pipeline::build(&site, inputs, &Registry::builtin()).unwrap();
+    let mut batch = Batch::with_capacity(samples.len());
+    for s in samples {
+        batch.push(s);
+    }
+    pipeline.process(&mut batch).unwrap();
+    batch.results.azimuth_deg.clone()
+}
+
+/// The lab's and the turn's field as the README passes it.
+const FIELD: f64 = 51060.0;
+const DIP: f64 = 66.36;
+
+fn main() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/example");
+    let field = inclino::wmm::earth_field(LAT, LON, 100.0, inclino::wmm::parse_date(DATE).unwrap())
+        .unwrap();
+    // The lab's and the turn's field, as the README passes it (WMM to 0.1 nT, 0.01 deg).
+    let (f_nt, dip) = (FIELD, DIP);
+    assert!(
+        (field.f_nt - FIELD).abs() < 0.5 && (field.inclination_deg - DIP).abs() < 0.005,
+        "WMM moved: {field:?}"
+    );
+    let mut rng = Rng::new(20_201_124);
+    let errors = ErrorRanges {
+        offset_ratio: 0.02,
+        gain_mismatch: 0.02,
+        misalignment_deg: 0.5,
+        temp_offset: [1e-4, 2e-6],
+        temp_scale: [2e-4, 3e-6],
+        hard_iron_ratio: 0.05,
+    };
+    let truth: SensorCalibration = sim::random_sensor(&mut rng, f_nt, &errors);
+    let accel = truth.accelerometer.clone().unwrap();
+    let mag = truth.magnetometer.clone().unwrap();
+    let lab_mag = sim::in_the_lab(&mag);
+    let cal = root.join("calibration/INC-0001");
+
+    // Lab: rotary table at 20 C (accelerometer; magnetometer in the lab's field, here the
+    // site's field for simplicity), then a thermal chamber at five temperatures.
+    let noise_a = 2.5e-5; // V, about 10 micro-g
+    let noise_m = 0.05; // counts, about 0.5 nT
+    let pos_a = sim::table_positions(&mut rng, false, 3.0);
+    let pos_m = sim::table_positions(&mut rng, true, 3.0);
+    let g = model::gravity_fixed(1.0);
+    let t = model::field_fixed(f_nt, dip.to_radians());
+    write(
+        &cal.join("rotary-accelerometer.csv"),
+        &rotary_csv(&accel, g, &pos_a, &[20.0], noise_a, &mut rng, false),
+    );
+    write(
+        &cal.join("rotary-magnetometer.csv"),
+        &rotary_csv(&lab_mag, t, &pos_m, &[20.0], noise_m, &mut rng, true),
+    );
+    let thermal_positions: Vec<TablePosition> = pos_a.iter().step_by(5).copied().collect();
+    let thermal_positions_m: Vec<TablePosition> = pos_m.iter().step_by(7).copied().collect();
+    let temps = [-10.0, 5.0, 20.0, 35.0, 50.0];
+    write(
+        &cal.join("thermal-accelerometer.csv"),
+        &rotary_csv(
+            &accel,
+            g,
+            &thermal_positions,
+            &temps,
+            noise_a,
+            &mut rng,
+            false,
+        ),
+    );
+    write(
+        &cal.join("thermal-magnetometer.csv"),
+        &rotary_csv(
+            &lab_mag,
+            t,
+            &thermal_positions_m,
+            &temps,
+            noise_m,
+            &mut rng,
+            true,
+        ),
+    );
+
+    // The mounting distorts the field a little (soft iron), which no lab run can see and
+    // the deviation curve takes up.
+    let soft = sim::random_soft_iron(&mut rng, 0.002);
+
+    // Site: a turn about axis 3 at 20 C through unequal steps, mounted (hard iron present).
+    let mut s = String::from("turn_deg,m1,m2,m3,a1,a2,a3\n");
+    let mut turn = 0.0;
+    while turn < 360.0 {
+        let o = Orientation::from_deg(72.0, 35.0, 10.0 + turn);
+        let (gb, tb) = sim::body_vectors(&o, 1.0, f_nt, dip);
+        let m = sim::raw_signal(&mag, &(soft * tb), 20.0, noise_m, &mut rng);
+        let a = sim::raw_signal(&accel, &gb, 20.0, noise_a, &mut rng);
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{}",
+            f(turn),
+            f(m[0]),
+            f(m[1]),
+            f(m[2]),
+            f(a[0]),
+            f(a[1]),
+            f(a[2])
+        );
+        turn += rng.uniform(12.0, 30.0);
+    }
+    write(&cal.join("turn.csv"), &s);
+
+    // Site: a swing at the installed attitude of channel 1 (zenith 92, sighting 15). The
+    // reference azimuths come from a survey; the measured ones are what inclino reports
+    // with the sensor file of walk-through steps 1-4, so they are computed here by running
+    // exactly those steps (the same library code as the CLI) and the pipeline.
+    let steps = calibrate_steps_1_to_4(&root);
+    let stages = ["temperature", "misalignment", "orientation"];
+    let mut reference = Vec::new();
+    let mut samples = Vec::new();
+    let mut az: f64 = 3.0;
+    while az < 360.0 {
+        let o = Orientation::from_deg(az, 92.0, 15.0);
+        let (gb, tb) = sim::body_vectors(&o, 1.0, f_nt, dip);
+        samples.push(RawInput {
+            slot: 0,
+            channel: 1,
+            t_s: samples.len() as f64,
+            temp_c: 20.0,
+            accel: sim::raw_signal(&accel, &gb, 20.0, noise_a, &mut rng),
+            mag: sim::raw_signal(&mag, &(soft * tb), 20.0, noise_m, &mut rng),
+            gyro: [f64::NAN; 3],
+            flags: 0,
+        });
+        reference.push(az);
+        az += rng.uniform(20.0, 45.0);
+    }
+    let measured = run_stages(steps, &stages, &samples);
+    let mut s = String::from("reference_azimuth_deg,measured_azimuth_deg\n");
+    for (r, m) in reference.iter().zip(&measured) {
+        let _ = writeln!(s, "{},{}", f(*r), f(*m));
+    }
+    write(&cal.join("swing.csv"), &s);
+
+    // Raw samples of four channels on a foundation, 1 Hz for 10 minutes, a temperature
+    // ramp, slow tilt, and one failed magnetometer reading. Channel 1 is INC-0001
+    // (calibrated by the walk-through); channels 2-4 use ideal sensor files.
+    let mut s = String::from("channel,t_s,a1,a2,a3,m1,m2,m3,temp_c\n");
+    let ideal = TriadCalibration::default();
+    let bases = [
+        (1u32, 92.0, 40.0, 15.0),
+        (2, 91.0, 130.0, 200.0),
+        (3, 89.5, 220.0, 75.0),
+        (4, 0.2, 310.0, 0.0),
+    ];
+    for k in 0..600 {
+        let t_s = k as f64;
+        let temp = 12.0 + 8.0 * (t_s / 600.0);
+        for &(ch, zen, az, sig) in &bases {
+            let o = Orientation::from_deg(az, zen + 1e-4 * t_s / 600.0, sig);
+            let (gb, tb) = sim::body_vectors(&o, 1.0, f_nt, dip);
+            let (a, m) = if ch == 1 {
+                (
+                    sim::raw_signal(&accel, &gb, temp, noise_a, &mut rng),
+                    sim::raw_signal(&mag, &(soft * tb), temp, noise_m, &mut rng),
+                )
+            } else {
+                (
+                    sim::raw_signal(&ideal, &gb, temp, 1e-5, &mut rng),
+                    sim::raw_signal(&ideal, &tb, temp, 0.5, &mut rng),
+                )
+            };
+            let m1 = if ch == 2 && k == 300 {
+                String::from("NaN")
+            } else {
+                f(m[0])
+            };
+            let _ = writeln!(
+                s,
+                "{ch},{},{},{},{},{m1},{},{},{}",
+                f(t_s),
+                f(a[0]),
+                f(a[1]),
+                f(a[2]),
+                f(m[1]),
+                f(m[2]),
+                f(temp)
+            );
+        }
+    }
+    write(&root.join("raw.csv"), &s);
+    println!(
+        "WMM at the site: F {} nT, I {} deg; the README passes --field {FIELD} --dip {DIP}",
+        field.f_nt, field.inclination_deg
+    );
+}
