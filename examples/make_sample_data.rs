@@ -261,6 +261,7 @@ fn main() {
         samples.push(RawInput {
             slot: 0,
             channel: 1,
+            seq: samples.len() as u64,
             t_s: samples.len() as f64,
             temp_c: 20.0,
             accel: sim::raw_signal(&accel, &gb, 20.0, noise_a, &mut rng),

@@ -43,6 +43,8 @@ pub struct RawCsvReader {
     gyro: Option<[usize; 3]>,
     temp_c: Option<usize>,
     slots: HashMap<u32, u32>,
+    /// Rows seen per slot: the sequence number of a file's samples.
+    rows_per_slot: Vec<u64>,
 }
 
 impl RawCsvReader {
@@ -67,6 +69,7 @@ impl RawCsvReader {
                 .enumerate()
                 .map(|(slot, id)| (*id, slot as u32))
                 .collect(),
+            rows_per_slot: vec![0; channel_ids.len()],
             table,
         };
         Ok(reader)
@@ -130,9 +133,12 @@ impl RawCsvReader {
             Some(c) => reading(c)?,
             None => f64::NAN,
         };
+        let seq = self.rows_per_slot[slot as usize];
+        self.rows_per_slot[slot as usize] += 1;
         Ok(Some(RawInput {
             slot,
             channel,
+            seq,
             t_s,
             temp_c,
             accel,

@@ -74,6 +74,7 @@ fn raw(t_s: f64, temp_c: f64, accel: [f64; 3], mag: [f64; 3]) -> RawInput {
     RawInput {
         slot: 0,
         channel: 1,
+        seq: t_s as u64,
         t_s,
         temp_c,
         accel,

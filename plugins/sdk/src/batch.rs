@@ -53,6 +53,8 @@ pub struct Batch {
     pub slot: Vec<u32>,
     /// Channel id as configured.
     pub channel: Vec<u32>,
+    /// Per-channel sequence number from the source (a jump is a gap, a repeat a duplicate).
+    pub seq: Vec<u64>,
     /// Time, seconds, any origin.
     pub t_s: Vec<f64>,
     /// Sensor temperature, Celsius (`NaN` when not given).
@@ -73,6 +75,7 @@ pub struct Batch {
 pub struct RawInput {
     pub slot: u32,
     pub channel: u32,
+    pub seq: u64,
     pub t_s: f64,
     pub temp_c: f64,
     pub accel: [f64; 3],
@@ -89,6 +92,7 @@ impl Batch {
         Self {
             slot: Vec::with_capacity(capacity),
             channel: Vec::with_capacity(capacity),
+            seq: Vec::with_capacity(capacity),
             t_s: col(),
             temp_c: col(),
             accel: triad(),
@@ -123,6 +127,7 @@ impl Batch {
     pub fn clear(&mut self) {
         self.slot.clear();
         self.channel.clear();
+        self.seq.clear();
         self.t_s.clear();
         self.temp_c.clear();
         for c in self
@@ -143,6 +148,7 @@ impl Batch {
     pub fn push(&mut self, s: &RawInput) {
         self.slot.push(s.slot);
         self.channel.push(s.channel);
+        self.seq.push(s.seq);
         self.t_s.push(s.t_s);
         self.temp_c.push(s.temp_c);
         for i in 0..3 {
