@@ -5,6 +5,8 @@
 //! Inside a batch `NaN` means "absent or not computable"; writers print it as an empty
 //! cell, never as a number.
 
+use crate::event::Event;
+
 /// Triad columns: `[axis1, axis2, axis3]`, one value per sample each.
 pub type TriadColumns = [Vec<f64>; 3];
 
@@ -68,7 +70,14 @@ pub struct Batch {
     pub results: Results,
     /// `Flag` bits per sample.
     pub flags: Vec<u32>,
+    /// Events raised while processing this batch (bounded: see `push_event`).
+    pub events: Vec<Event>,
+    /// Events that did not fit (counted, never silently lost).
+    pub events_dropped: u64,
 }
+
+/// Events one batch holds before it counts the rest as dropped.
+pub const EVENTS_PER_BATCH: usize = 1024;
 
 /// One sample's raw input, for `Batch::push`.
 #[derive(Debug, Clone, Copy)]
@@ -112,6 +121,8 @@ impl Batch {
                 true_azimuth_deg: col(),
             },
             flags: Vec::with_capacity(capacity),
+            events: Vec::with_capacity(EVENTS_PER_BATCH),
+            events_dropped: 0,
         }
     }
 
@@ -142,6 +153,18 @@ impl Batch {
             c.clear();
         }
         self.flags.clear();
+        self.events.clear();
+        self.events_dropped = 0;
+    }
+
+    /// Records an event without growing past `EVENTS_PER_BATCH` (the hot path never
+    /// allocates); the rest are counted in `events_dropped`.
+    pub fn push_event(&mut self, event: Event) {
+        if self.events.len() < EVENTS_PER_BATCH {
+            self.events.push(event);
+        } else {
+            self.events_dropped += 1;
+        }
     }
 
     /// Appends one raw sample with empty results.

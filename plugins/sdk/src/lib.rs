@@ -9,12 +9,14 @@
 
 pub mod batch;
 pub mod calibration;
+pub mod event;
 pub mod flags;
 pub mod lsq;
 pub mod model;
 pub mod stage;
 
-pub use batch::{Batch, RawInput, Results, TriadColumns};
+pub use batch::{Batch, EVENTS_PER_BATCH, RawInput, Results, TriadColumns};
+pub use event::{Event, EventKind, EventLevel};
 pub use calibration::{
     CalibrationError, SensorCalibration, TemperatureCoefficients, TriadCalibration, TriadKind,
 };

@@ -1,0 +1,14 @@
+//! inclino's shared-memory contract (iceoryx2, `ipc` service type): the payload types
+//! other processes subscribe to, the service names of a site, and the ports that publish
+//! and receive batches with every drop counted.
+
+pub mod payload;
+pub mod services;
+
+pub use payload::{BatchHeader, EventSample, OrientationSample, RawSample};
+pub use services::{
+    BatchPublisher, BatchSubscriber, DropCounter, EventTopic, Limits, OpenError,
+    OrientationTopic, PublishError, RawTopic, ReceiveError, SiteServices, Topic, cleanup_dead_nodes,
+    node,
+};
+pub use iceoryx2;

@@ -1,0 +1,465 @@
+//! The three services of a site (INTERFACES.md) and the ports on them: slices of samples
+//! with a `BatchHeader` on publish-subscribe services, each paired with an event service
+//! of the same name that wakes subscribers, so nobody busy-polls.
+//!
+//! Delivery policy: the services disable iceoryx2's safe overflow, so a subscriber whose
+//! buffer is full does not get the batch, and only that subscriber: a slow consumer never
+//! stalls the publisher or the others. Nothing is lost unseen: the publisher counts every
+//! delivery it could not make (connected subscribers minus recipients, per batch), and the
+//! subscriber counts the batches it missed from the header's sequence numbers.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{PortFactory, event, publish_subscribe};
+
+use crate::payload::{BatchHeader, EventSample, OrientationSample, RawSample};
+
+/// The service names of a site: `inclino/<site>/raw`, `.../orientation`, `.../events`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SiteServices {
+    pub raw: String,
+    pub orientation: String,
+    pub events: String,
+}
+
+impl SiteServices {
+    pub fn for_site(site: &str) -> Self {
+        Self {
+            raw: format!("inclino/{site}/raw"),
+            orientation: format!("inclino/{site}/orientation"),
+            events: format!("inclino/{site}/events"),
+        }
+    }
+}
+
+/// Sizes of a service; every subscriber and publisher of it must agree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub max_nodes: usize,
+    /// Batches a subscriber can hold unread before its publisher must decide.
+    pub subscriber_buffer: usize,
+    /// Batches a late subscriber gets on connecting.
+    pub history: usize,
+}
+
+impl Limits {
+    /// Raw samples: a few acquisition publishers; the pipeline, the recorder, tools.
+    pub const RAW: Limits = Limits {
+        max_publishers: 8,
+        max_subscribers: 8,
+        max_nodes: 32,
+        subscriber_buffer: 64,
+        history: 0,
+    };
+    /// Results: one pipeline (or a few), many consumers.
+    pub const ORIENTATION: Limits = Limits {
+        max_publishers: 4,
+        max_subscribers: 16,
+        max_nodes: 32,
+        subscriber_buffer: 64,
+        history: 0,
+    };
+    /// Events: rare, small; a late subscriber sees the recent ones.
+    pub const EVENTS: Limits = Limits {
+        max_publishers: 8,
+        max_subscribers: 16,
+        max_nodes: 32,
+        subscriber_buffer: 1024,
+        history: 64,
+    };
+}
+
+/// Why a node, service or port could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("`{name}` is not a valid iceoryx2 name: {reason}")]
+    Name { name: String, reason: String },
+    #[error("cannot create the iceoryx2 node: {0}")]
+    Node(String),
+    #[error("cannot open service `{service}`: {reason}")]
+    Service { service: String, reason: String },
+    #[error("cannot create a {port} on `{service}`: {reason}")]
+    Port {
+        service: String,
+        port: &'static str,
+        reason: String,
+    },
+}
+
+/// Why a batch could not be published.
+#[derive(Debug, thiserror::Error)]
+pub enum PublishError {
+    #[error("`{service}`: cannot loan {samples} samples: {reason}")]
+    Loan {
+        service: String,
+        samples: usize,
+        reason: String,
+    },
+    #[error("`{service}`: cannot send: {reason}")]
+    Send { service: String, reason: String },
+}
+
+/// Why receiving failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReceiveError {
+    #[error("`{service}`: cannot receive: {reason}")]
+    Receive { service: String, reason: String },
+}
+
+fn service_name(name: &str) -> Result<ServiceName, OpenError> {
+    ServiceName::new(name).map_err(|e| OpenError::Name {
+        name: name.to_string(),
+        reason: format!("{e:?}"),
+    })
+}
+
+/// Removes what processes that died left behind (their nodes, ports and segments);
+/// returns how many dead nodes were cleaned up.
+pub fn cleanup_dead_nodes(config: &Config) -> usize {
+    let mut cleaned = 0;
+    let _ = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            cleaned += 1;
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
+}
+
+/// A node for this process, after cleaning up dead nodes. iceoryx2's defaults are used
+/// explicitly (no config-file lookup in the working directory).
+pub fn node(name: &str) -> Result<(Node<ipc::Service>, usize), OpenError> {
+    let config = Config::default();
+    let cleaned = cleanup_dead_nodes(&config);
+    let node_name = NodeName::new(name).map_err(|e| OpenError::Name {
+        name: name.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    let node = NodeBuilder::new()
+        .name(&node_name)
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<ipc::Service>()
+        .map_err(|e| OpenError::Node(format!("{e:?}")))?;
+    Ok((node, cleaned))
+}
+
+/// A publish-subscribe service of slices of `T` and its wake-up event service.
+pub struct Topic<T: Debug + ZeroCopySend + 'static> {
+    pub name: String,
+    pub limits: Limits,
+    pubsub: Arc<publish_subscribe::PortFactory<ipc::Service, [T], BatchHeader>>,
+    event: event::PortFactory<ipc::Service>,
+}
+
+use core::fmt::Debug;
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
+    /// Opens the service, or creates it with `limits`.
+    pub fn open(node: &Node<ipc::Service>, name: &str, limits: Limits) -> Result<Self, OpenError> {
+        let sn = service_name(name)?;
+        let err = |reason: String| OpenError::Service {
+            service: name.to_string(),
+            reason,
+        };
+        let pubsub = node
+            .service_builder(&sn)
+            .publish_subscribe::<[T]>()
+            .user_header::<BatchHeader>()
+            .enable_safe_overflow(false)
+            .max_publishers(limits.max_publishers)
+            .max_subscribers(limits.max_subscribers)
+            .max_nodes(limits.max_nodes)
+            .subscriber_max_buffer_size(limits.subscriber_buffer)
+            .history_size(limits.history)
+            .subscriber_max_borrowed_samples(4)
+            .open_or_create()
+            .map_err(|e| err(format!("{e:?}")))?;
+        let event = node
+            .service_builder(&sn)
+            .event()
+            .max_notifiers(limits.max_publishers + 4)
+            .max_listeners(limits.max_subscribers + 4)
+            .max_nodes(limits.max_nodes)
+            .open_or_create()
+            .map_err(|e| err(format!("event service: {e:?}")))?;
+        Ok(Self {
+            name: name.to_string(),
+            limits,
+            pubsub: Arc::new(pubsub),
+            event,
+        })
+    }
+
+    /// A publisher that sends batches of up to `max_batch` samples (it grows if needed).
+    pub fn publisher(&self, source_id: u64, max_batch: usize) -> Result<BatchPublisher<T>, OpenError> {
+        let err = |port: &'static str, reason: String| OpenError::Port {
+            service: self.name.clone(),
+            port,
+            reason,
+        };
+        let publisher = self
+            .pubsub
+            .publisher_builder()
+            .initial_max_slice_len(max_batch.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|e| err("publisher", format!("{e:?}")))?;
+        let notifier = self
+            .event
+            .notifier_builder()
+            .create()
+            .map_err(|e| err("notifier", format!("{e:?}")))?;
+        Ok(BatchPublisher {
+            service: self.name.clone(),
+            publisher,
+            notifier,
+            source_id,
+            batch_seq: 0,
+            factory: self.pubsub.clone(),
+            drops: DropCounter::default(),
+        })
+    }
+
+    /// A subscriber that holds up to `buffer` unread batches (at most the service's limit).
+    pub fn subscriber(&self, buffer: usize) -> Result<BatchSubscriber<T>, OpenError> {
+        let err = |port: &'static str, reason: String| OpenError::Port {
+            service: self.name.clone(),
+            port,
+            reason,
+        };
+        let subscriber = self
+            .pubsub
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, self.limits.subscriber_buffer))
+            .create()
+            .map_err(|e| err("subscriber", format!("{e:?}")))?;
+        let listener = self
+            .event
+            .listener_builder()
+            .create()
+            .map_err(|e| err("listener", format!("{e:?}")))?;
+        Ok(BatchSubscriber {
+            service: self.name.clone(),
+            subscriber,
+            listener,
+            next_batch: HashMap::new(),
+            batches_missed: 0,
+            batches: 0,
+            samples: 0,
+        })
+    }
+}
+
+/// Deliveries a publisher could not make because a subscriber's buffer was full.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct DropCounter {
+    /// Batches not delivered, summed over subscribers.
+    pub batches: u64,
+    /// Samples in them.
+    pub samples: u64,
+}
+
+/// Publishes batches (slices) of `T` with a header, then wakes the subscribers.
+pub struct BatchPublisher<T: Debug + ZeroCopySend + 'static> {
+    service: String,
+    publisher: Publisher<ipc::Service, [T], BatchHeader>,
+    notifier: Notifier<ipc::Service>,
+    source_id: u64,
+    batch_seq: u64,
+    factory: Arc<publish_subscribe::PortFactory<ipc::Service, [T], BatchHeader>>,
+    drops: DropCounter,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> BatchPublisher<T> {
+    /// Sends one batch of `n` samples made by `fill(i)`; returns the batch sequence number.
+    pub fn publish_with(&mut self, n: usize, fill: impl FnMut(usize) -> T) -> Result<u64, PublishError> {
+        let mut sample = self.publisher.loan_slice_uninit(n).map_err(|e| PublishError::Loan {
+            service: self.service.clone(),
+            samples: n,
+            reason: format!("{e:?}"),
+        })?;
+        let seq = self.batch_seq;
+        *sample.user_header_mut() = BatchHeader {
+            batch_seq: seq,
+            source_id: self.source_id,
+            sample_count: n as u32,
+            reserved: 0,
+        };
+        let sample = sample.write_from_fn(fill);
+        let subscribers = self.factory.dynamic_config().number_of_subscribers();
+        let recipients = sample.send().map_err(|e| PublishError::Send {
+            service: self.service.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        // A subscriber that connected or left during the send can skew one batch's count
+        // by one; a full buffer is what this counts.
+        let missed = subscribers.saturating_sub(recipients) as u64;
+        self.drops.batches += missed;
+        self.drops.samples += missed * n as u64;
+        self.batch_seq += 1;
+        // A subscriber that misses a wake-up still finds the batch on its next one.
+        let _ = self.notifier.notify();
+        Ok(seq)
+    }
+
+    /// Sends a batch copied from a slice.
+    pub fn publish(&mut self, samples: &[T]) -> Result<u64, PublishError> {
+        self.publish_with(samples.len(), |i| samples[i])
+    }
+
+    /// Batches dropped for full subscribers so far.
+    pub fn drops(&self) -> DropCounter {
+        self.drops
+    }
+
+    pub fn batches_sent(&self) -> u64 {
+        self.batch_seq
+    }
+}
+
+/// Receives batches, counting any it missed (from each publisher's batch sequence).
+pub struct BatchSubscriber<T: Debug + ZeroCopySend + 'static> {
+    service: String,
+    subscriber: Subscriber<ipc::Service, [T], BatchHeader>,
+    listener: Listener<ipc::Service>,
+    next_batch: HashMap<u64, u64>,
+    /// Batches of known publishers that never arrived here.
+    pub batches_missed: u64,
+    pub batches: u64,
+    pub samples: u64,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> BatchSubscriber<T> {
+    /// The listener to attach to a `WaitSet`.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Consumes pending wake-ups (call when the waitset reports this listener).
+    pub fn drain_wakeups(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+
+    /// Hands every pending batch to `f(header, samples)`; returns how many batches.
+    pub fn receive_all(&mut self, mut f: impl FnMut(&BatchHeader, &[T])) -> Result<usize, ReceiveError> {
+        let mut n = 0;
+        loop {
+            let sample = self.subscriber.receive().map_err(|e| ReceiveError::Receive {
+                service: self.service.clone(),
+                reason: format!("{e:?}"),
+            })?;
+            let Some(sample) = sample else { break };
+            let header = *sample.user_header();
+            let expected = self.next_batch.entry(header.source_id).or_insert(header.batch_seq);
+            if header.batch_seq > *expected {
+                self.batches_missed += header.batch_seq - *expected;
+            }
+            *expected = header.batch_seq + 1;
+            self.batches += 1;
+            self.samples += sample.payload().len() as u64;
+            f(&header, sample.payload());
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
+/// The raw service of a site.
+pub type RawTopic = Topic<RawSample>;
+/// The orientation service of a site.
+pub type OrientationTopic = Topic<OrientationSample>;
+/// The events service of a site.
+pub type EventTopic = Topic<EventSample>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unique(tag: &str) -> String {
+        format!("inclino-test/{tag}/{}/{}", std::process::id(), fastrand_suffix())
+    }
+
+    fn fastrand_suffix() -> u64 {
+        use std::time::{SystemTime, UNIX_EPOCH};
+        SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+    }
+
+    fn raw(seq: u64) -> RawSample {
+        RawSample {
+            t_s: seq as f64 * 0.1,
+            seq,
+            channel: 3,
+            flags: 0,
+            accel_raw: [0.0, 0.0, 1.0],
+            mag_raw: [0.2, 0.0, 0.5],
+            gyro_raw: [0.0; 3],
+            temp_c: 20.0,
+        }
+    }
+
+    #[test]
+    fn batches_arrive_whole_and_in_order() {
+        let (node, _) = node("inclino-test-node").unwrap();
+        let topic = RawTopic::open(&node, &unique("order"), Limits::RAW).unwrap();
+        let mut sub = topic.subscriber(16).unwrap();
+        let mut publisher = topic.publisher(7, 8).unwrap();
+        for b in 0..5u64 {
+            let samples: Vec<RawSample> = (0..(b + 1) * 3).map(|i| raw(b * 100 + i)).collect();
+            assert_eq!(publisher.publish(&samples).unwrap(), b);
+        }
+        let mut got = Vec::new();
+        sub.receive_all(|h, s| {
+            assert_eq!(h.source_id, 7);
+            assert_eq!(h.sample_count as usize, s.len());
+            got.push((h.batch_seq, s.to_vec()));
+        })
+        .unwrap();
+        assert_eq!(got.len(), 5);
+        for (b, (seq, samples)) in got.iter().enumerate() {
+            assert_eq!(*seq, b as u64);
+            assert_eq!(samples.len(), (b + 1) * 3);
+            assert_eq!(samples[0], raw(b as u64 * 100));
+        }
+        assert_eq!(sub.batches_missed, 0);
+    }
+
+    #[test]
+    fn a_slow_subscriber_loses_only_its_own_batches_and_it_is_counted() {
+        let (node, _) = node("inclino-test-node").unwrap();
+        let limits = Limits { subscriber_buffer: 16, ..Limits::RAW };
+        let topic = RawTopic::open(&node, &unique("slow"), limits).unwrap();
+        let mut fast = topic.subscriber(16).unwrap();
+        let mut slow = topic.subscriber(2).unwrap();
+        let mut publisher = topic.publisher(1, 4).unwrap();
+        let mut fast_seen = Vec::new();
+        for b in 0..10u64 {
+            publisher.publish(&[raw(b)]).unwrap();
+            // The fast one keeps up.
+            fast.receive_all(|h, _| fast_seen.push(h.batch_seq)).unwrap();
+        }
+        assert_eq!(fast_seen, (0..10).collect::<Vec<_>>());
+        // The slow one kept its first two; the publisher dropped the other eight for it.
+        let mut slow_seen = Vec::new();
+        slow.receive_all(|h, _| slow_seen.push(h.batch_seq)).unwrap();
+        assert_eq!(slow_seen, vec![0, 1]);
+        assert_eq!(publisher.drops(), DropCounter { batches: 8, samples: 8 });
+        // When it catches up it sees the jump and counts what it missed.
+        publisher.publish(&[raw(10)]).unwrap();
+        fast.receive_all(|h, _| fast_seen.push(h.batch_seq)).unwrap();
+        assert_eq!(fast.batches_missed, 0);
+        slow.receive_all(|h, _| slow_seen.push(h.batch_seq)).unwrap();
+        assert_eq!(*slow_seen.last().unwrap(), 10);
+        assert_eq!(slow.batches_missed, 8);
+    }
+}
