@@ -3,7 +3,7 @@
 mathematics as the stages temperature -> misalignment -> orientation -> deviation ->
 anomaly, vectorised, on the samples the bench wrote.
 
-Usage: python3 scripts/bench_numpy.py DIR [--repeats 5] [--chunk 65536]
+Usage: python3 scripts/bench_numpy.py DIR [--repeats 5] [--chunk 16384]
 
 DIR (written by the bench; all little-endian):
   meta.json    samples, channels, site reference and stage tolerances
@@ -57,10 +57,12 @@ PARAMS = 2 * TRIAD + 5
 
 
 def wrap(x, period):
-    """Rust's wrap_two_pi / wrap_360: rem_euclid, and `period` itself becomes 0."""
-    r = np.fmod(x, period)
-    r = np.where(r < 0.0, r + period, r)
-    return np.where(r >= period, 0.0, r)
+    """Rust's wrap_two_pi / wrap_360 (`rem_euclid`, and `period` itself becomes 0), for x
+    in [-period, 2 period), which holds at every use here (an atan2, a sum of two wrapped
+    angles, an angle plus a deviation). There the Rust's fmod is exact (x, or x - period),
+    so this gives the same bits without numpy's slower fmod."""
+    r = np.where(x < 0.0, x + period, x)
+    return np.where(r >= period, r - period, r)
 
 
 def calibration_table(params):
@@ -166,8 +168,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dir", type=Path)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--chunk", type=int, default=1 << 16,
-                    help="samples per vectorised step (cache-sized; default 65536)")
+    ap.add_argument("--chunk", type=int, default=1 << 14,
+                    help="samples per vectorised step (cache-sized; default 16384, the fastest here)")
     args = ap.parse_args()
 
     d = args.dir
