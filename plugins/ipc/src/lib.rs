@@ -7,8 +7,8 @@ pub mod services;
 
 pub use payload::{BatchHeader, EventSample, OrientationSample, RawSample};
 pub use services::{
-    BatchPublisher, BatchSubscriber, DropCounter, EventTopic, Limits, OpenError,
-    OrientationTopic, PublishError, RawTopic, ReceiveError, SiteServices, Topic, cleanup_dead_nodes,
+    BatchPublisher, BatchSubscriber, Delivery, DropCounter, EventTopic, Limits, OpenError,
+    OrientationTopic, PublishError, RawTopic, ReceiveError, SiteServices, Topic, Wakeups, cleanup_dead_nodes, dead_node_names,
     node,
 };
 pub use iceoryx2;

@@ -2,11 +2,14 @@
 //! with a `BatchHeader` on publish-subscribe services, each paired with an event service
 //! of the same name that wakes subscribers, so nobody busy-polls.
 //!
-//! Delivery policy: the services disable iceoryx2's safe overflow, so a subscriber whose
-//! buffer is full does not get the batch, and only that subscriber: a slow consumer never
-//! stalls the publisher or the others. Nothing is lost unseen: the publisher counts every
-//! delivery it could not make (connected subscribers minus recipients, per batch), and the
-//! subscriber counts the batches it missed from the header's sequence numbers.
+//! Delivery policy: the services disable iceoryx2's safe overflow, and each publisher says
+//! what happens at a full subscriber buffer (`Delivery`): results and events are dropped
+//! for that subscriber only, so a slow consumer never stalls the pipeline or the others;
+//! raw samples wait for a slow consumer up to a grace period (a short stall of acquisition
+//! beats a lost sample), then are dropped for it. Nothing is lost unseen: the publisher
+//! counts every delivery it could not make (connected subscribers minus recipients, per
+//! batch), and the subscriber counts the batches it missed from the header's sequence
+//! numbers.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -16,6 +19,8 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::service::port_factory::{PortFactory, event, publish_subscribe};
 
 use crate::payload::{BatchHeader, EventSample, OrientationSample, RawSample};
@@ -136,6 +141,21 @@ pub fn cleanup_dead_nodes(config: &Config) -> usize {
     cleaned
 }
 
+/// The names of nodes whose process died and whose resources are still there.
+pub fn dead_node_names(config: &Config) -> Vec<String> {
+    use iceoryx2::node::NodeView;
+    let mut names = Vec::new();
+    let _ = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Dead(view) = state
+            && let Some(d) = view.details()
+        {
+            names.push(d.name().to_string());
+        }
+        CallbackProgression::Continue
+    });
+    names
+}
+
 /// A node for this process, after cleaning up dead nodes. iceoryx2's defaults are used
 /// explicitly (no config-file lookup in the working directory).
 pub fn node(name: &str) -> Result<(Node<ipc::Service>, usize), OpenError> {
@@ -201,18 +221,36 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
         })
     }
 
+    /// Subscribers connected now.
+    pub fn subscribers(&self) -> usize {
+        self.pubsub.dynamic_config().number_of_subscribers()
+    }
+
     /// A publisher that sends batches of up to `max_batch` samples (it grows if needed).
-    pub fn publisher(&self, source_id: u64, max_batch: usize) -> Result<BatchPublisher<T>, OpenError> {
+    pub fn publisher(&self, source_id: u64, max_batch: usize, delivery: Delivery) -> Result<BatchPublisher<T>, OpenError> {
         let err = |port: &'static str, reason: String| OpenError::Port {
             service: self.name.clone(),
             port,
             reason,
         };
-        let publisher = self
+        let builder = self
             .pubsub
             .publisher_builder()
             .initial_max_slice_len(max_batch.max(1))
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo);
+        let builder = match delivery {
+            Delivery::DropForSlowSubscriber => builder.backpressure_strategy(BackpressureStrategy::DiscardData),
+            Delivery::WaitForSlowSubscriber(grace) => builder
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                .set_backpressure_handler(move |info: &BackpressureInfo| {
+                    if info.elapsed_time < grace {
+                        BackpressureAction::Retry
+                    } else {
+                        BackpressureAction::DiscardData
+                    }
+                }),
+        };
+        let publisher = builder
             .create()
             .map_err(|e| err("publisher", format!("{e:?}")))?;
         let notifier = self
@@ -231,6 +269,17 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
         })
     }
 
+    /// Wake-ups: a listener that fires when a publisher sent a batch (attach it to a
+    /// `WaitSet`, then call `drain` and receive).
+    pub fn wakeups(&self) -> Result<Wakeups, OpenError> {
+        let listener = self.event.listener_builder().create().map_err(|e| OpenError::Port {
+            service: self.name.clone(),
+            port: "listener",
+            reason: format!("{e:?}"),
+        })?;
+        Ok(Wakeups(listener))
+    }
+
     /// A subscriber that holds up to `buffer` unread batches (at most the service's limit).
     pub fn subscriber(&self, buffer: usize) -> Result<BatchSubscriber<T>, OpenError> {
         let err = |port: &'static str, reason: String| OpenError::Port {
@@ -244,21 +293,24 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
             .buffer_size(buffer.clamp(1, self.limits.subscriber_buffer))
             .create()
             .map_err(|e| err("subscriber", format!("{e:?}")))?;
-        let listener = self
-            .event
-            .listener_builder()
-            .create()
-            .map_err(|e| err("listener", format!("{e:?}")))?;
         Ok(BatchSubscriber {
             service: self.name.clone(),
             subscriber,
-            listener,
             next_batch: HashMap::new(),
             batches_missed: 0,
             batches: 0,
             samples: 0,
         })
     }
+}
+
+/// What a publisher does when a subscriber's buffer is full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Drop the batch for that subscriber at once (counted).
+    DropForSlowSubscriber,
+    /// Wait up to this long for it to make room, then drop for it (counted).
+    WaitForSlowSubscriber(std::time::Duration),
 }
 
 /// Deliveries a publisher could not make because a subscriber's buffer was full.
@@ -328,11 +380,25 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> BatchPublisher<T> {
     }
 }
 
+/// A listener for a topic's wake-ups.
+pub struct Wakeups(pub Listener<ipc::Service>);
+
+impl Wakeups {
+    /// Consumes pending wake-ups (after the waitset reported them).
+    pub fn drain(&self) {
+        let _ = self.0.try_wait(|_| {});
+    }
+
+    /// Waits up to `timeout` for a wake-up (for simple loops without a WaitSet).
+    pub fn wait(&self, timeout: std::time::Duration) {
+        let _ = self.0.timed_wait(|_| {}, timeout);
+    }
+}
+
 /// Receives batches, counting any it missed (from each publisher's batch sequence).
 pub struct BatchSubscriber<T: Debug + ZeroCopySend + 'static> {
     service: String,
     subscriber: Subscriber<ipc::Service, [T], BatchHeader>,
-    listener: Listener<ipc::Service>,
     next_batch: HashMap<u64, u64>,
     /// Batches of known publishers that never arrived here.
     pub batches_missed: u64,
@@ -341,16 +407,6 @@ pub struct BatchSubscriber<T: Debug + ZeroCopySend + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> BatchSubscriber<T> {
-    /// The listener to attach to a `WaitSet`.
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
-    }
-
-    /// Consumes pending wake-ups (call when the waitset reports this listener).
-    pub fn drain_wakeups(&self) {
-        let _ = self.listener.try_wait(|_| {});
-    }
-
     /// Hands every pending batch to `f(header, samples)`; returns how many batches.
     pub fn receive_all(&mut self, mut f: impl FnMut(&BatchHeader, &[T])) -> Result<usize, ReceiveError> {
         let mut n = 0;
@@ -413,7 +469,7 @@ mod tests {
         let (node, _) = node("inclino-test-node").unwrap();
         let topic = RawTopic::open(&node, &unique("order"), Limits::RAW).unwrap();
         let mut sub = topic.subscriber(16).unwrap();
-        let mut publisher = topic.publisher(7, 8).unwrap();
+        let mut publisher = topic.publisher(7, 8, Delivery::DropForSlowSubscriber).unwrap();
         for b in 0..5u64 {
             let samples: Vec<RawSample> = (0..(b + 1) * 3).map(|i| raw(b * 100 + i)).collect();
             assert_eq!(publisher.publish(&samples).unwrap(), b);
@@ -441,7 +497,7 @@ mod tests {
         let topic = RawTopic::open(&node, &unique("slow"), limits).unwrap();
         let mut fast = topic.subscriber(16).unwrap();
         let mut slow = topic.subscriber(2).unwrap();
-        let mut publisher = topic.publisher(1, 4).unwrap();
+        let mut publisher = topic.publisher(1, 4, Delivery::DropForSlowSubscriber).unwrap();
         let mut fast_seen = Vec::new();
         for b in 0..10u64 {
             publisher.publish(&[raw(b)]).unwrap();

@@ -1,0 +1,430 @@
+//! The live pipeline on shared memory (`inclino run`): a source publishes raw samples on
+//! the site's raw service; the pipeline subscribes, runs the stages and publishes results
+//! and events; any number of other processes subscribe. The roles can run in one process
+//! (two threads, still through iceoryx2, so there is one code path) or in separate ones.
+//!
+//! Waiting is on iceoryx2 events (a WaitSet), never a busy poll; time stamps come from the
+//! samples; the wall clock only paces sources, prints status and ends a `--duration`.
+
+pub mod convert;
+pub mod source;
+pub mod status;
+
+use std::collections::HashMap;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use inclino_ipc::iceoryx2::prelude::{WaitSetBuilder, ipc};
+use inclino_ipc::iceoryx2::waitset::WaitSetRunResult;
+use inclino_ipc::{Delivery, EventTopic, Limits, OpenError, OrientationTopic, PublishError, RawTopic, ReceiveError, SiteServices};
+use inclino_sdk::{Batch, Event, EventKind, EventLevel, Flag, InputColumns, RawInput, StageError};
+
+use crate::pipeline::{GapDetector, Pipeline, SequenceTracker, SequenceVerdict};
+use crate::registry::{Registry, StageBuildError};
+use crate::site::Site;
+use crate::table::TableError;
+
+pub use source::{CsvReplay, Simulator, Source, SourceConfig, Speed};
+pub use status::Counters;
+
+/// Which parts run in this process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Role {
+    /// Source and pipeline (two threads, through shared memory).
+    All,
+    /// Only the source: publishes raw samples.
+    Publisher,
+    /// Only the pipeline: subscribes to raw samples, publishes results and events.
+    Pipeline,
+}
+
+/// How `inclino run` runs.
+#[derive(Debug, Clone)]
+pub struct LiveOptions {
+    pub role: Role,
+    /// Stop after this many wall seconds.
+    pub duration_s: Option<f64>,
+    /// No status line (the summary is still returned).
+    pub quiet: bool,
+    /// Created once this process's ports are up (for scripts and tests to wait on).
+    pub ready_file: Option<PathBuf>,
+    /// The publisher waits until the raw service has this many subscribers.
+    pub wait_for_subscribers: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    #[error(transparent)]
+    Publish(#[from] PublishError),
+    #[error(transparent)]
+    Receive(#[from] ReceiveError),
+    #[error(transparent)]
+    Stage(#[from] StageError),
+    #[error("site file {path}: {source}")]
+    Build { path: PathBuf, source: StageBuildError },
+    #[error(transparent)]
+    Source(#[from] TableError),
+    #[error("site file {path}: [source]: {message}")]
+    SourceConfig { path: PathBuf, message: String },
+    #[error("waiting on shared memory failed: {0}")]
+    Wait(String),
+    #[error("the source thread stopped unexpectedly")]
+    SourceThread,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default)]
+pub struct RunSummary {
+    pub counters: Counters,
+    /// Raw samples the source published (when this process ran one).
+    pub published: u64,
+    pub wall_s: f64,
+    pub dead_nodes_cleaned: usize,
+}
+
+impl std::fmt::Display for RunSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "inclino run: {:.1} s", self.wall_s)?;
+        if self.published > 0 {
+            writeln!(f, "  raw samples published      {}", self.published)?;
+        }
+        if self.dead_nodes_cleaned > 0 {
+            writeln!(f, "  stale resources of {} dead process(es) cleaned up", self.dead_nodes_cleaned)?;
+        }
+        write!(f, "{}", self.counters)
+    }
+}
+
+fn touch(path: &Option<PathBuf>) {
+    if let Some(p) = path {
+        let _ = std::fs::write(p, b"ready\n");
+    }
+}
+
+/// The source a site's `[source]` table describes (`None` for `ipc`).
+pub fn open_source(site: &Site, t0_s: f64) -> Result<Option<Box<dyn Source>>, RunError> {
+    let config_error = |message: String| RunError::SourceConfig {
+        path: site.path.clone(),
+        message,
+    };
+    let Some(table) = site.source.clone() else {
+        return Err(config_error("no [source] table: say where raw samples come from (type = \"simulator\", \"csv\" or \"ipc\")".into()));
+    };
+    let config: SourceConfig = table.try_into().map_err(|e: toml::de::Error| config_error(e.message().trim().to_string()))?;
+    match config {
+        SourceConfig::Ipc {} => Ok(None),
+        SourceConfig::Simulator(c) => {
+            let sim = Simulator::new(c, &site.context, &site.positions, t0_s).map_err(config_error)?;
+            Ok(Some(Box::new(sim)))
+        }
+        SourceConfig::Csv(c) => {
+            let base = site.path.parent().unwrap_or(std::path::Path::new("."));
+            let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
+            let replay = CsvReplay::open(&base.join(&c.path), &ids, c.speed, 0.01)?;
+            Ok(Some(Box::new(replay)))
+        }
+    }
+}
+
+/// Runs `inclino run` for a site.
+pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSummary, RunError> {
+    let start = Instant::now();
+    let t0_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0);
+    let stop = Arc::new(AtomicBool::new(false));
+    let source_done = Arc::new(AtomicBool::new(false));
+    let mut summary = RunSummary::default();
+    match opts.role {
+        Role::Publisher => {
+            let source = open_source(site, t0_s)?.ok_or_else(|| RunError::SourceConfig {
+                path: site.path.clone(),
+                message: "type = \"ipc\" has nothing to publish; run the publisher role with a simulator or csv source".into(),
+            })?;
+            let (published, cleaned) = publisher_loop(source, &site.context.name, opts, &stop, &source_done)?;
+            summary.published = published;
+            summary.dead_nodes_cleaned = cleaned;
+        }
+        Role::Pipeline => {
+            let (counters, cleaned) = pipeline_loop(site, registry, opts, &stop, None)?;
+            summary.counters = counters;
+            summary.dead_nodes_cleaned = cleaned;
+        }
+        Role::All => {
+            let source = open_source(site, t0_s)?;
+            let publisher = source.map(|source| {
+                let name = site.context.name.clone();
+                let opts = LiveOptions { ready_file: None, wait_for_subscribers: 1, ..opts.clone() };
+                let (stop, done) = (stop.clone(), source_done.clone());
+                std::thread::spawn(move || publisher_loop(source, &name, &opts, &stop, &done))
+            });
+            let result = pipeline_loop(site, registry, opts, &stop, publisher.as_ref().map(|_| source_done.as_ref()));
+            stop.store(true, Ordering::SeqCst);
+            if let Some(handle) = publisher {
+                let (published, _) = handle.join().map_err(|_| RunError::SourceThread)??;
+                summary.published = published;
+            }
+            let (counters, cleaned) = result?;
+            summary.counters = counters;
+            summary.dead_nodes_cleaned = cleaned;
+        }
+    }
+    summary.wall_s = start.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+/// How long a raw publisher waits for a full subscriber before dropping for it.
+pub const RAW_GRACE: Duration = Duration::from_millis(500);
+
+fn pid_source_id(role: u64) -> u64 {
+    (u64::from(std::process::id()) << 8) | role
+}
+
+/// Publishes a source's ticks on the raw service, paced by the source's own time.
+fn publisher_loop(
+    mut source: Box<dyn Source>,
+    site_name: &str,
+    opts: &LiveOptions,
+    stop: &AtomicBool,
+    done: &AtomicBool,
+) -> Result<(u64, usize), RunError> {
+    let (node, cleaned) = inclino_ipc::node(&format!("inclino-source-{}", std::process::id()))?;
+    let names = SiteServices::for_site(site_name);
+    let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
+    // Acquisition waits a little for a slow consumer rather than lose a sample.
+    let mut publisher = raw.publisher(pid_source_id(1), 1024, Delivery::WaitForSlowSubscriber(RAW_GRACE))?;
+    touch(&opts.ready_file);
+    let started = Instant::now();
+    let out_of_time = |started: Instant| opts.duration_s.is_some_and(|d| started.elapsed().as_secs_f64() >= d);
+    while raw.subscribers() < opts.wait_for_subscribers {
+        if stop.load(Ordering::SeqCst) || out_of_time(started) || node.wait(Duration::from_millis(10)).is_err() {
+            done.store(true, Ordering::SeqCst);
+            return Ok((0, cleaned));
+        }
+    }
+    let (tick_s, wall_per_s) = source.pacing();
+    let start = Instant::now();
+    let mut ticks: u64 = 0;
+    let mut published: u64 = 0;
+    let mut buffer: Vec<RawInput> = Vec::with_capacity(4096);
+    while !stop.load(Ordering::SeqCst) && !out_of_time(started) {
+        if !source.next_tick(&mut buffer)? {
+            break;
+        }
+        for chunk in buffer.chunks(4096) {
+            publisher.publish_with(chunk.len(), |i| convert::raw_sample(&chunk[i]))?;
+            published += chunk.len() as u64;
+        }
+        ticks += 1;
+        if wall_per_s > 0.0 {
+            let due = Duration::from_secs_f64(ticks as f64 * tick_s * wall_per_s);
+            let now = start.elapsed();
+            if due > now && node.wait(due - now).is_err() {
+                break;
+            }
+        } else if node.wait(Duration::ZERO).is_err() {
+            break;
+        }
+    }
+    done.store(true, Ordering::SeqCst);
+    Ok((published, cleaned))
+}
+
+/// The pipeline's state between wake-ups.
+struct Worker {
+    pipeline: Pipeline,
+    batch: Batch,
+    slots: HashMap<u32, u32>,
+    sequence: SequenceTracker,
+    gaps: GapDetector,
+    counters: Counters,
+}
+
+impl Worker {
+    fn take(&mut self, s: &inclino_ipc::RawSample) {
+        self.counters.received += 1;
+        let Some(&slot) = self.slots.get(&s.channel) else {
+            self.counters.unknown_channel += 1;
+            return;
+        };
+        let mut input = convert::raw_input(s, slot);
+        match self.sequence.observe(slot as usize, s.seq) {
+            SequenceVerdict::Duplicate => {
+                self.counters.duplicates += 1;
+                return;
+            }
+            SequenceVerdict::Gap { first_missing, missing } => {
+                self.counters.gaps += 1;
+                self.counters.missing += missing;
+                input.flags |= Flag::GAP.0;
+                self.batch.push_event(
+                    Event::new(EventKind::Gap, EventLevel::Warning, s.channel, s.seq, s.t_s)
+                        .with_values(&[first_missing as f64, missing as f64]),
+                );
+            }
+            SequenceVerdict::InOrder => {}
+        }
+        match self.gaps.observe(slot as usize, s.t_s) {
+            Ok(flags) => input.flags |= flags,
+            // Time that does not advance is a sensor or logger fault: flagged, kept.
+            Err(_) => input.flags |= Flag::INVALID_INPUT.0,
+        }
+        self.batch.push(&input);
+    }
+
+    fn flush(
+        &mut self,
+        out: &mut inclino_ipc::BatchPublisher<inclino_ipc::OrientationSample>,
+        events: &mut inclino_ipc::BatchPublisher<inclino_ipc::EventSample>,
+    ) -> Result<(), RunError> {
+        if self.batch.is_empty() {
+            return Ok(());
+        }
+        self.pipeline.process(&mut self.batch)?;
+        let b = &self.batch;
+        out.publish_with(b.len(), |i| convert::orientation_sample(b, i))?;
+        self.counters.processed += b.len() as u64;
+        self.counters.invalid += b.flags.iter().filter(|f| Flag::INVALID_INPUT.is_set(**f)).count() as u64;
+        let drops = out.drops();
+        if drops.batches > self.counters.subscriber_batches_dropped {
+            // A subscriber lost results: said on the events service, not only counted.
+            let (t_s, seq, channel) = (b.t_s[0], b.seq[0], b.channel[0]);
+            self.batch.push_event(
+                Event::new(EventKind::SubscriberOverflow, EventLevel::Warning, channel, seq, t_s)
+                    .with_values(&[drops.batches as f64, drops.samples as f64]),
+            );
+        }
+        self.counters.subscriber_batches_dropped = drops.batches;
+        self.counters.subscriber_samples_dropped = drops.samples;
+        let b = &self.batch;
+        if !b.events.is_empty() {
+            self.counters.anomalies += b.events.iter().filter(|e| e.kind == EventKind::AnomalyOnset).count() as u64;
+            events.publish_with(b.events.len(), |i| convert::event_sample(&b.events[i]))?;
+            self.counters.events += b.events.len() as u64;
+        }
+        self.counters.events_dropped += b.events_dropped;
+        self.batch.clear();
+        Ok(())
+    }
+}
+
+/// Takes every pending raw batch through the pipeline, a full batch at a time.
+fn drain(
+    raw_in: &mut inclino_ipc::BatchSubscriber<inclino_ipc::RawSample>,
+    worker: &mut Worker,
+    out: &mut inclino_ipc::BatchPublisher<inclino_ipc::OrientationSample>,
+    events: &mut inclino_ipc::BatchPublisher<inclino_ipc::EventSample>,
+) -> Result<(), RunError> {
+    let mut failed = None;
+    raw_in.receive_all(|_, samples| {
+        for s in samples {
+            worker.take(s);
+            if worker.batch.len() >= crate::commands::process::BATCH_SAMPLES
+                && failed.is_none()
+                && let Err(e) = worker.flush(out, events)
+            {
+                failed = Some(e);
+            }
+        }
+    })?;
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    worker.flush(out, events)
+}
+
+/// Subscribes to raw samples and publishes results until stopped.
+fn pipeline_loop(
+    site: &Site,
+    registry: &Registry,
+    opts: &LiveOptions,
+    stop: &AtomicBool,
+    source_done: Option<&AtomicBool>,
+) -> Result<(Counters, usize), RunError> {
+    let (node, cleaned) = inclino_ipc::node(&format!("inclino-pipeline-{}", std::process::id()))?;
+    let names = SiteServices::for_site(&site.context.name);
+    let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
+    let orientation = OrientationTopic::open(&node, &names.orientation, Limits::ORIENTATION)?;
+    let event_topic = EventTopic::open(&node, &names.events, Limits::EVENTS)?;
+    let mut raw_in = raw.subscriber(Limits::RAW.subscriber_buffer)?;
+    let raw_wakeups = raw.wakeups()?;
+    // A slow consumer of results or events never stalls the pipeline.
+    let mut out = orientation.publisher(pid_source_id(2), 4096, Delivery::DropForSlowSubscriber)?;
+    let mut events = event_topic.publisher(pid_source_id(2), 64, Delivery::DropForSlowSubscriber)?;
+    // Live input may carry any triad; a sensor file decides which it has.
+    let inputs = InputColumns {
+        magnetometer: true,
+        gyro: true,
+        temperature: true,
+    };
+    let pipeline = Pipeline::build(site, inputs, registry).map_err(|source| RunError::Build {
+        path: site.path.clone(),
+        source,
+    })?;
+    let n = site.context.channels.len();
+    let mut worker = Worker {
+        pipeline,
+        batch: Batch::with_capacity(crate::commands::process::BATCH_SAMPLES),
+        slots: site.context.channels.iter().enumerate().map(|(s, c)| (c.id, s as u32)).collect(),
+        sequence: SequenceTracker::new(n),
+        gaps: GapDetector::new(n, site.gap_factor),
+        counters: Counters::default(),
+    };
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| RunError::Wait(format!("{e:?}")))?;
+    let _raw_guard = waitset
+        .attach_notification(&raw_wakeups.0)
+        .map_err(|e| RunError::Wait(format!("{e:?}")))?;
+    let tick = Duration::from_millis(100);
+    let _tick_guard = waitset.attach_interval(tick).map_err(|e| RunError::Wait(format!("{e:?}")))?;
+    touch(&opts.ready_file);
+
+    let started = Instant::now();
+    let tty = std::io::stderr().is_terminal();
+    let status_every = if tty { Duration::from_secs(1) } else { Duration::from_secs(10) };
+    let mut last_status = Instant::now();
+    let mut last_processed = 0;
+    loop {
+        let result = waitset
+            .wait_and_process_once(|_| inclino_ipc::iceoryx2::prelude::CallbackProgression::Continue)
+            .map_err(|e| RunError::Wait(format!("{e:?}")))?;
+        raw_wakeups.drain();
+        let before = worker.counters.received;
+        drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
+        worker.counters.raw_batches_missed = raw_in.batches_missed;
+        let idle = worker.counters.received == before;
+
+        if !opts.quiet && last_status.elapsed() >= status_every {
+            let dt = last_status.elapsed().as_secs_f64();
+            let rate = (worker.counters.processed - last_processed) as f64 / dt;
+            last_processed = worker.counters.processed;
+            last_status = Instant::now();
+            let line = worker.counters.status_line(started.elapsed().as_secs_f64(), rate);
+            if tty {
+                eprint!("\r{line}");
+            } else {
+                eprintln!("{line}");
+            }
+        }
+        let signalled = matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt);
+        let out_of_time = opts.duration_s.is_some_and(|d| started.elapsed().as_secs_f64() >= d);
+        let source_ended = source_done.is_some_and(|d| d.load(Ordering::SeqCst)) && idle;
+        if signalled || out_of_time || source_ended || stop.load(Ordering::SeqCst) {
+            break;
+        }
+    }
+    // Whatever arrived last is processed and published before stopping.
+    drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
+    worker.counters.raw_batches_missed = raw_in.batches_missed;
+    if !opts.quiet && tty {
+        eprintln!();
+    }
+    Ok((worker.counters, cleaned))
+}

@@ -1,0 +1,413 @@
+//! The live pipeline with real processes on real iceoryx2 shared memory: a publisher
+//! process, a pipeline process, subscribers in Rust and Python; slow and dying
+//! subscribers; a killed pipeline's stale resources. Each test has its own site name, so
+//! its services are its own.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{inclino, read_results, repo, scratch};
+
+/// A child process killed on drop, so a failing test leaves nothing running.
+struct Proc {
+    name: &'static str,
+    child: Option<Child>,
+}
+
+impl Proc {
+    fn spawn(name: &'static str, cmd: &mut Command) -> Proc {
+        let child = cmd
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        Proc { name, child: Some(child) }
+    }
+
+    fn pid(&self) -> i32 {
+        self.child.as_ref().unwrap().id() as i32
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc_kill(self.pid(), sig) };
+    }
+
+    /// Waits for the exit (bounded); returns (status code, stdout, stderr).
+    fn finish(mut self, limit: Duration) -> (Option<i32>, String, String) {
+        let mut child = self.child.take().unwrap();
+        let start = Instant::now();
+        loop {
+            if let Some(_status) = child.try_wait().unwrap() {
+                break;
+            }
+            if start.elapsed() > limit {
+                let _ = child.kill();
+                let out = child.wait_with_output().unwrap();
+                panic!(
+                    "{} did not finish within {limit:?}; stderr: {}",
+                    self.name,
+                    String::from_utf8_lossy(&out.stderr)
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let out = child.wait_with_output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+unsafe extern "C" {
+    #[link_name = "kill"]
+    fn libc_kill(pid: i32, sig: i32) -> i32;
+}
+const SIGTERM: i32 = 15;
+const SIGKILL: i32 = 9;
+
+fn wait_for(path: &Path, limit: Duration) {
+    let start = Instant::now();
+    while !path.exists() {
+        assert!(start.elapsed() < limit, "{} did not appear within {limit:?}", path.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn unique_site(tag: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos();
+    format!("test-{tag}-{}-{nanos}", std::process::id())
+}
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_inclino"))
+}
+
+/// The example site (its sensors, stages and raw data), renamed, with a csv source.
+fn example_site(dir: &Path, name: &str, speed: &str) -> PathBuf {
+    let text = std::fs::read_to_string(repo().join("config/example/site.toml")).unwrap();
+    let text = text.replace("name = \"example-foundation\"", &format!("name = \"{name}\""));
+    let example = repo().join("config/example");
+    let text = text.replace("sensor = \"sensors/", &format!("sensor = \"{}/sensors/", example.display()));
+    let text = format!(
+        "{text}\n[source]\ntype = \"csv\"\npath = \"{}\"\nspeed = {speed}\n",
+        example.join("raw.csv").display()
+    );
+    let path = dir.join("site.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Parses a results CSV into (header, rows).
+fn results(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    read_results(path)
+}
+
+fn column(header: &[String], name: &str) -> usize {
+    header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"))
+}
+
+/// The same f64 (bit for bit), or both empty.
+fn same_number(a: &str, b: &str) -> bool {
+    match (a.is_empty(), b.is_empty()) {
+        (true, true) => true,
+        (false, false) => a.parse::<f64>().unwrap().to_bits() == b.parse::<f64>().unwrap().to_bits(),
+        _ => false,
+    }
+}
+
+#[test]
+fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bit_for_bit() {
+    let dir = scratch();
+    let d = dir.path();
+    let site_name = unique_site("chain");
+    let site = example_site(d, &site_name, "400.0");
+    let expected = 2400u64;
+
+    let rust_sub = Proc::spawn(
+        "rust subscriber",
+        bin().args(["subscribe", "--site", &site_name, "--output"])
+            .arg(d.join("rust.csv"))
+            .args(["--count", &expected.to_string(), "--duration", "60", "--ready-file"])
+            .arg(d.join("rust.ready")),
+    );
+    let py_sub = Proc::spawn(
+        "python subscriber",
+        Command::new("python3")
+            .arg(repo().join("plugins/python/subscribe.py"))
+            .args(["--site", &site_name, "--output"])
+            .arg(d.join("python.csv"))
+            .args(["--count", &expected.to_string(), "--duration", "60", "--ready-file"])
+            .arg(d.join("python.ready")),
+    );
+    // Subscribers first: the results service has no history.
+    wait_for(&d.join("rust.ready"), Duration::from_secs(20));
+    wait_for(&d.join("python.ready"), Duration::from_secs(20));
+    let pipeline = Proc::spawn(
+        "pipeline",
+        bin().args(["run", "--role", "pipeline", "--quiet", "--config"])
+            .arg(&site)
+            .arg("--ready-file")
+            .arg(d.join("pipeline.ready")),
+    );
+    wait_for(&d.join("pipeline.ready"), Duration::from_secs(20));
+    let publisher = Proc::spawn(
+        "publisher",
+        bin().args(["run", "--role", "publisher", "--quiet", "--wait-for-subscribers", "1", "--config"])
+            .arg(&site),
+    );
+    let (code, out, err) = publisher.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "publisher: {err}");
+    assert!(out.contains(&format!("raw samples published      {expected}")), "{out}");
+    let (code, out, err) = rust_sub.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "rust subscriber: {err}");
+    assert!(out.contains(&format!("received {expected} samples")), "{out}");
+    assert!(out.contains("missed 0 batches"), "{out}");
+    let (code, out, err) = py_sub.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "python subscriber: {err}");
+    assert!(out.contains(&format!("received {expected} samples; missed 0 batches")), "{out}");
+    // SIGTERM: the pipeline stops cleanly and reports what it did.
+    pipeline.signal(SIGTERM);
+    let (code, out, err) = pipeline.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "pipeline: {err}");
+    assert!(out.contains(&format!("results published          {expected}")), "{out}");
+    assert!(out.contains("dropped for slow subscribers 0 batches, 0 samples"), "{out}");
+
+    // The same input through `inclino process`.
+    let run = inclino(d, &["process", "--config", site.to_str().unwrap(), "--input", repo().join("config/example/raw.csv").to_str().unwrap(), "--output", "process.csv"]);
+    assert!(run.ok(), "{}", run.stderr);
+    let (ph, prows) = results(&d.join("process.csv"));
+    for sub in ["rust.csv", "python.csv"] {
+        let (sh, srows) = results(&d.join(sub));
+        assert_eq!(srows.len(), prows.len(), "{sub}: every sample");
+        let names = ["channel", "t_s", "zenith_deg", "azimuth_deg", "sighting_deg", "heading_deg", "tilt1_deg", "tilt2_deg", "gravity", "field_nt", "dip_deg"];
+        for (i, (s, p)) in srows.iter().zip(&prows).enumerate() {
+            for n in names {
+                let (a, b) = (&s[column(&sh, n)], &p[column(&ph, n)]);
+                assert!(same_number(a, b), "{sub} row {i} {n}: {a} vs process {b}");
+            }
+            assert_eq!(s[column(&sh, "flags")], p[column(&ph, "flags")], "{sub} row {i} flags");
+        }
+    }
+}
+
+/// The simulator as the source, a fast, a slow and a dying subscriber.
+fn simulator_site(dir: &Path, name: &str, speed: f64) -> PathBuf {
+    let text = inclino::commands::run::DEFAULT_SITE
+        .replace("name = \"default\"", &format!("name = \"{name}\""))
+        .replace("speed = 1.0", &format!("speed = {speed}"))
+        .replace("sensor = \"default/", &format!("sensor = \"{}/config/default/", repo().display()));
+    let path = dir.join("site.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn a_slow_or_dying_subscriber_disturbs_nobody_and_every_drop_is_counted() {
+    let dir = scratch();
+    let d = dir.path();
+    let site_name = unique_site("slow");
+    // 64 channels at 10 Hz, 20 times real time: 12 800 samples/s for 4 s.
+    let site = simulator_site(d, &site_name, 20.0);
+    let spawn_sub = |tag: &str, extra: &[&str]| {
+        let mut cmd = bin();
+        cmd.args(["subscribe", "--site", &site_name, "--duration", "30", "--output"])
+            .arg(d.join(format!("{tag}.csv")))
+            .arg("--ready-file")
+            .arg(d.join(format!("{tag}.ready")))
+            .args(extra);
+        cmd
+    };
+    let fast = Proc::spawn("fast subscriber", &mut spawn_sub("fast", &["--events", d.join("fast-events.csv").to_str().unwrap()]));
+    let slow = Proc::spawn("slow subscriber", &mut spawn_sub("slow", &["--slow-ms", "1500", "--buffer", "1"]));
+    let doomed = Proc::spawn("doomed subscriber", &mut spawn_sub("doomed", &[]));
+    for tag in ["fast", "slow", "doomed"] {
+        wait_for(&d.join(format!("{tag}.ready")), Duration::from_secs(20));
+    }
+    let pipeline = Proc::spawn(
+        "pipeline",
+        bin().args(["run", "--quiet", "--duration", "4", "--config"]).arg(&site),
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    doomed.signal(SIGKILL);
+    let _ = doomed.finish(Duration::from_secs(5));
+    let (code, out, err) = pipeline.finish(Duration::from_secs(30));
+    assert_eq!(code, Some(0), "pipeline: {err}");
+    let published: u64 = out
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("results published"))
+        .map(|v| v.trim().parse().unwrap())
+        .expect("summary");
+    assert!(published > 10_000, "{out}");
+    // The slow one could not keep up: the pipeline counted what it dropped for it.
+    let dropped: u64 = out
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("dropped for slow subscribers"))
+        .and_then(|v| v.split_whitespace().nth(2).map(|n| n.parse().unwrap()))
+        .expect("drop line");
+    assert!(dropped > 0, "{out}");
+    fast.signal(SIGTERM);
+    slow.signal(SIGTERM);
+    let (code, fast_out, err) = fast.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "{err}");
+    // The fast one got every sample, none missed, whatever the others did.
+    assert!(fast_out.contains(&format!("received {published} samples")), "{fast_out} vs {published}");
+    assert!(fast_out.contains("missed 0 batches"), "{fast_out}");
+    // ... and was told, on the events service, that someone else lost data.
+    let events = std::fs::read_to_string(d.join("fast-events.csv")).unwrap();
+    assert!(events.contains("subscriber_overflow"), "{events}");
+    let (rows_header, rows) = results(&d.join("fast.csv"));
+    assert_eq!(rows.len() as u64, published);
+    // In order: per channel the sequence numbers rise by one (t_s rises with them).
+    let t = column(&rows_header, "t_s");
+    let mut last: std::collections::HashMap<&str, f64> = Default::default();
+    for r in &rows {
+        let ts: f64 = r[t].parse().unwrap();
+        if let Some(prev) = last.insert(r[0].as_str(), ts) {
+            assert!(ts > prev, "channel {} out of order", r[0]);
+        }
+    }
+    let (code, slow_out, err) = slow.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "{err}");
+    let missed: u64 = slow_out
+        .split("missed ")
+        .nth(1)
+        .and_then(|v| v.split_whitespace().next())
+        .map(|n| n.parse().unwrap())
+        .unwrap();
+    assert!(missed > 0, "the slow subscriber must see its own losses: {slow_out}");
+}
+
+#[test]
+fn a_killed_pipeline_leaves_nothing_that_blocks_the_next_one() {
+    let dir = scratch();
+    let d = dir.path();
+    let site_name = unique_site("stale");
+    let site = simulator_site(d, &site_name, 1.0);
+    let first = Proc::spawn(
+        "first pipeline",
+        bin().args(["run", "--quiet", "--config"]).arg(&site).arg("--ready-file").arg(d.join("first.ready")),
+    );
+    wait_for(&d.join("first.ready"), Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(300));
+    let first_node = format!("inclino-pipeline-{}", first.pid());
+    first.signal(SIGKILL);
+    let _ = first.finish(Duration::from_secs(5));
+    // The next one starts, cleans up after the dead one (or finds that another process on
+    // this machine already did: every start cleans up), and works on the same services.
+    let second = Proc::spawn("second pipeline", bin().args(["run", "--quiet", "--duration", "2", "--config"]).arg(&site));
+    let (code, out, err) = second.finish(Duration::from_secs(30));
+    assert_eq!(code, Some(0), "{err}");
+    let config = inclino_ipc::iceoryx2::prelude::Config::default();
+    let dead = inclino_ipc::dead_node_names(&config);
+    assert!(!dead.contains(&first_node), "the killed pipeline's node is still there: {dead:?}");
+    let published: u64 = out
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("results published"))
+        .map(|v| v.trim().parse().unwrap())
+        .unwrap();
+    assert!(published >= 64 * 10, "{out}");
+}
+
+/// The example site with an out-of-process stage after `orientation`, and a raw file with
+/// one spike (channel 2, t = 100 s, a3 off by 0.01 g: half a degree of zenith).
+fn external_site(dir: &Path, name: &str) -> (PathBuf, PathBuf) {
+    let raw = std::fs::read_to_string(repo().join("config/example/raw.csv")).unwrap();
+    let mut lines: Vec<String> = raw.lines().map(String::from).collect();
+    let spike = lines.iter().position(|l| l.starts_with("2,100,")).unwrap();
+    let mut cells: Vec<String> = lines[spike].split(',').map(String::from).collect();
+    cells[4] = (cells[4].parse::<f64>().unwrap() + 0.01).to_string();
+    lines[spike] = cells.join(",");
+    let raw_path = dir.join("raw.csv");
+    std::fs::write(&raw_path, lines.join("\n") + "\n").unwrap();
+    let site = example_site(dir, name, "400.0");
+    let text = std::fs::read_to_string(&site).unwrap();
+    let text = text
+        .replace(&repo().join("config/example/raw.csv").display().to_string(), &raw_path.display().to_string())
+        .replace(
+            "[[stages]]\ntype = \"deviation\"",
+            "[[stages]]\ntype = \"external\"\nname = \"despike\"\ntimeout_ms = 2000\n\n[[stages]]\ntype = \"deviation\"",
+        );
+    std::fs::write(&site, text).unwrap();
+    (site, raw_path)
+}
+
+#[test]
+fn an_out_of_process_python_stage_changes_results_and_its_absence_is_flagged() {
+    let dir = scratch();
+    let d = dir.path();
+    let site_name = unique_site("external");
+    let (site, raw) = external_site(d, &site_name);
+    let expected = 2400u64;
+    let sub = Proc::spawn(
+        "subscriber",
+        bin().args(["subscribe", "--site", &site_name, "--output"])
+            .arg(d.join("live.csv"))
+            .args(["--count", &expected.to_string(), "--duration", "90", "--ready-file"])
+            .arg(d.join("sub.ready")),
+    );
+    wait_for(&d.join("sub.ready"), Duration::from_secs(20));
+    let pipeline = Proc::spawn(
+        "pipeline",
+        bin().args(["run", "--role", "pipeline", "--quiet", "--config"]).arg(&site).arg("--ready-file").arg(d.join("pipeline.ready")),
+    );
+    wait_for(&d.join("pipeline.ready"), Duration::from_secs(20));
+    let stage = Proc::spawn(
+        "python stage",
+        Command::new("python3")
+            .arg(repo().join("plugins/python/despike_stage.py"))
+            .args(["--site", &site_name, "--ready-file"])
+            .arg(d.join("stage.ready")),
+    );
+    wait_for(&d.join("stage.ready"), Duration::from_secs(20));
+    let publisher = Proc::spawn(
+        "publisher",
+        bin().args(["run", "--role", "publisher", "--quiet", "--wait-for-subscribers", "1", "--config"]).arg(&site),
+    );
+    let (code, _, err) = publisher.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "publisher: {err}");
+    let (code, out, err) = sub.finish(Duration::from_secs(90));
+    assert_eq!(code, Some(0), "subscriber: {err}");
+    assert!(out.contains(&format!("received {expected} samples")), "{out}");
+    pipeline.signal(SIGTERM);
+    let (code, _, err) = pipeline.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "pipeline: {err}");
+    drop(stage);
+
+    let run = inclino(d, &["process", "--config", site.to_str().unwrap(), "--input", raw.to_str().unwrap(), "--output", "process.csv"]);
+    assert!(run.ok(), "{}", run.stderr);
+    let (lh, lrows) = results(&d.join("live.csv"));
+    let (ph, prows) = results(&d.join("process.csv"));
+    assert_eq!(lrows.len(), prows.len());
+    let (lf, pf, lz) = (column(&lh, "flags"), column(&ph, "flags"), column(&lh, "zenith_deg"));
+    let mut spikes = 0;
+    for (l, p) in lrows.iter().zip(&prows) {
+        // Live, the stage answered every batch.
+        assert!(!l[lf].contains("external_missed"), "{l:?}");
+        // `process` here has no Python stage attached: every sample says so.
+        assert!(p[pf].contains("external_missed"), "{p:?}");
+        if l[lf].contains("invalid_input") && !p[pf].contains("invalid_input") {
+            spikes += 1;
+            assert_eq!((l[0].as_str(), l[1].as_str()), ("2", "100"), "only the injected spike");
+            assert_eq!(l[lz], "");
+        } else {
+            assert!(same_number(&l[lz], &p[column(&ph, "zenith_deg")]), "{l:?} vs {p:?}");
+        }
+    }
+    assert_eq!(spikes, 1);
+}
