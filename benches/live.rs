@@ -23,15 +23,26 @@ const RATE_HZ: f64 = 100.0;
 fn write_site(dir: &Path, name: &str) -> std::path::PathBuf {
     let mut rng = Rng::new(5);
     let sensor = sim::random_sensor(&mut rng, 50_000.0, &ErrorRanges::default());
-    let doc = inclino::sensor_file::SensorDocument { calibration: sensor, fit: Default::default() };
+    let doc = inclino::sensor_file::SensorDocument {
+        calibration: sensor,
+        fit: Default::default(),
+    };
     std::fs::write(dir.join("sensor.toml"), inclino::sensor_file::to_toml(&doc)).unwrap();
     let mut s = format!(
         "[site]\nname = \"{name}\"\n[site.reference]\nfield_nt = 50000.0\ndip_deg = 66.0\n\n[source]\ntype = \"ipc\"\n\n"
     );
     for id in 0..CHANNELS {
-        s.push_str(&format!("[[channels]]\nid = {id}\nsensor = \"sensor.toml\"\ninstallation_azimuth_deg = 30.0\n\n"));
+        s.push_str(&format!(
+            "[[channels]]\nid = {id}\nsensor = \"sensor.toml\"\ninstallation_azimuth_deg = 30.0\n\n"
+        ));
     }
-    for t in ["temperature", "misalignment", "orientation", "deviation", "anomaly"] {
+    for t in [
+        "temperature",
+        "misalignment",
+        "orientation",
+        "deviation",
+        "anomaly",
+    ] {
         s.push_str(&format!("[[stages]]\ntype = \"{t}\"\n\n"));
     }
     let path = dir.join("site.toml");
@@ -57,8 +68,15 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn main() {
-    let seconds: f64 = std::env::var("INCLINO_BENCH_SECONDS").ok().and_then(|v| v.parse().ok()).unwrap_or(60.0);
-    let split: usize = std::env::var("INCLINO_BENCH_SCAN_SPLIT").ok().and_then(|v| v.parse().ok()).unwrap_or(1).max(1);
+    let seconds: f64 = std::env::var("INCLINO_BENCH_SECONDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(60.0);
+    let split: usize = std::env::var("INCLINO_BENCH_SCAN_SPLIT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1)
+        .max(1);
     // `cargo bench` passes `--bench`; `cargo test --benches` would pass nothing: run short.
     let dir = tempfile::tempdir().unwrap();
     let name = format!("bench-live-{}", std::process::id());
@@ -81,8 +99,11 @@ fn main() {
     let (node, _) = inclino_ipc::node("inclino-bench-live").unwrap();
     let names = SiteServices::for_site(&name);
     let raw = RawTopic::open(&node, &names.raw, Limits::RAW).unwrap();
-    let orientation = OrientationTopic::open(&node, &names.orientation, Limits::ORIENTATION).unwrap();
-    let mut results = orientation.subscriber(Limits::ORIENTATION.subscriber_buffer).unwrap();
+    let orientation =
+        OrientationTopic::open(&node, &names.orientation, Limits::ORIENTATION).unwrap();
+    let mut results = orientation
+        .subscriber(Limits::ORIENTATION.subscriber_buffer)
+        .unwrap();
     let wakeups = orientation.wakeups().unwrap();
     let epoch = Instant::now();
     let stop = Arc::new(AtomicBool::new(false));
@@ -93,17 +114,33 @@ fn main() {
     let publisher = std::thread::spawn(move || {
         let (node, _) = inclino_ipc::node("inclino-bench-live-pub").unwrap();
         let raw = RawTopic::open(&node, &raw_name, Limits::RAW).unwrap();
-        let mut p = raw.publisher(1, CHANNELS as usize, Delivery::WaitForSlowSubscriber(Duration::from_millis(500))).unwrap();
+        let mut p = raw
+            .publisher(
+                1,
+                CHANNELS as usize,
+                Delivery::WaitForSlowSubscriber(Duration::from_millis(500)),
+            )
+            .unwrap();
         let mut rng = Rng::new(9);
         let sensor = sim::random_sensor(&mut Rng::new(5), 50_000.0, &ErrorRanges::default());
         let (a, m) = (sensor.accelerometer.unwrap(), sensor.magnetometer.unwrap());
         let scan: Vec<RawSample> = (0..CHANNELS)
             .map(|c| {
-                let o = Orientation::from_deg(30.0, rng.uniform(80.0, 100.0), rng.uniform(0.0, 360.0));
+                let o =
+                    Orientation::from_deg(30.0, rng.uniform(80.0, 100.0), rng.uniform(0.0, 360.0));
                 let gb = o.to_body(&model::gravity_fixed(1.0));
                 let tb = o.to_body(&model::field_fixed(50_000.0, 66f64.to_radians()));
                 let (u, w) = (a.forward_at(&gb, 20.0), m.forward_at(&tb, 20.0));
-                RawSample { t_s: 0.0, seq: 0, channel: c, flags: 0, accel_raw: [u[0], u[1], u[2]], mag_raw: [w[0], w[1], w[2]], gyro_raw: [f64::NAN; 3], temp_c: 20.0 }
+                RawSample {
+                    t_s: 0.0,
+                    seq: 0,
+                    channel: c,
+                    flags: 0,
+                    accel_raw: [u[0], u[1], u[2]],
+                    mag_raw: [w[0], w[1], w[2]],
+                    gyro_raw: [f64::NAN; 3],
+                    temp_c: 20.0,
+                }
             })
             .collect();
         let period = Duration::from_secs_f64(1.0 / RATE_HZ / split as f64);
@@ -121,7 +158,12 @@ fn main() {
             let seq = k / split as u64;
             let t_s = epoch.elapsed().as_secs_f64();
             let slice = &scan[part * per_batch..(part + 1) * per_batch];
-            p.publish_with(slice.len(), |i| RawSample { t_s, seq, ..slice[i] }).unwrap();
+            p.publish_with(slice.len(), |i| RawSample {
+                t_s,
+                seq,
+                ..slice[i]
+            })
+            .unwrap();
             sent += slice.len() as u64;
             k += 1;
         }
@@ -131,7 +173,8 @@ fn main() {
 
     // Subscriber: wait on wake-ups, take latency per batch (every sample of it shares it).
     let warmup = 2.0;
-    let mut latencies_us: Vec<f64> = Vec::with_capacity((seconds * RATE_HZ * split as f64) as usize + 16);
+    let mut latencies_us: Vec<f64> =
+        Vec::with_capacity((seconds * RATE_HZ * split as f64) as usize + 16);
     let mut samples = 0u64;
     let mut cpu_start = None;
     let mut window_start = None;
@@ -156,7 +199,9 @@ fn main() {
         }
     }
     let cpu_end = cpu_ticks(pid);
-    let window = window_start.map(|w| w.elapsed().as_secs_f64()).unwrap_or(f64::NAN);
+    let window = window_start
+        .map(|w| w.elapsed().as_secs_f64())
+        .unwrap_or(f64::NAN);
     stop.store(true, Ordering::Relaxed);
     let (sent, raw_drops) = publisher.join().unwrap();
     // SAFETY: kill(2) on our own child.
@@ -167,16 +212,33 @@ fn main() {
     let ticks_per_s = 100.0; // Linux USER_HZ
     let cpu_pct = (cpu_end - cpu_start.unwrap_or(cpu_end)) as f64 / ticks_per_s / window * 100.0;
     latencies_us.sort_by(|a, b| a.total_cmp(b));
-    let (p50, p99, max) = (percentile(&latencies_us, 0.5), percentile(&latencies_us, 0.99), latencies_us.last().copied().unwrap_or(f64::NAN));
-    println!("live pipeline: {CHANNELS} channels x {RATE_HZ} Hz, scans in {split} batch(es) of {}, {seconds} s measured after {warmup} s warm-up", CHANNELS as usize / split);
-    println!("  samples received {samples} ({:.0}/s); raw published {sent}; raw drops {:?}", samples as f64 / window, raw_drops);
-    println!("  latency raw publish -> result receive: p50 {p50:.1} us, p99 {p99:.1} us, max {max:.1} us ({} batches)", latencies_us.len());
+    let (p50, p99, max) = (
+        percentile(&latencies_us, 0.5),
+        percentile(&latencies_us, 0.99),
+        latencies_us.last().copied().unwrap_or(f64::NAN),
+    );
+    println!(
+        "live pipeline: {CHANNELS} channels x {RATE_HZ} Hz, scans in {split} batch(es) of {}, {seconds} s measured after {warmup} s warm-up",
+        CHANNELS as usize / split
+    );
+    println!(
+        "  samples received {samples} ({:.0}/s); raw published {sent}; raw drops {:?}",
+        samples as f64 / window,
+        raw_drops
+    );
+    println!(
+        "  latency raw publish -> result receive: p50 {p50:.1} us, p99 {p99:.1} us, max {max:.1} us ({} batches)",
+        latencies_us.len()
+    );
     println!("  pipeline CPU: {cpu_pct:.2} % of one core");
     println!(
         "{{\"channels\":{CHANNELS},\"rate_hz\":{RATE_HZ},\"batches_per_scan\":{split},\"seconds\":{seconds},\"samples_per_s\":{:.1},\"latency_p50_us\":{p50:.2},\"latency_p99_us\":{p99:.2},\"latency_max_us\":{max:.2},\"pipeline_cpu_percent\":{cpu_pct:.3}}}",
         samples as f64 / window
     );
-    for line in summary.lines().filter(|l| l.contains("dropped") || l.contains("missed") || l.contains("gaps")) {
+    for line in summary
+        .lines()
+        .filter(|l| l.contains("dropped") || l.contains("missed") || l.contains("gaps"))
+    {
         println!("  pipeline:{line}");
     }
 }

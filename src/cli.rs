@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use crate::commands::{calibrate, field, process};
+use crate::commands::{budget, calibrate, field, process};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -33,6 +33,56 @@ pub enum Command {
         #[arg(long)]
         output: PathBuf,
     },
+    /// The live pipeline on shared memory. Without --config: the embedded default site
+    /// (a simulated foundation).
+    Run {
+        /// The site configuration (TOML) with a [source] table.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Stop after this many seconds (default: until SIGINT or SIGTERM, or the end of a
+        /// csv source).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Which part runs in this process.
+        #[arg(long, value_enum, default_value_t = crate::live::Role::All)]
+        role: crate::live::Role,
+        /// No status line.
+        #[arg(long)]
+        quiet: bool,
+        /// Create this file once the shared-memory ports are up.
+        #[arg(long = "ready-file")]
+        ready_file: Option<PathBuf>,
+        /// Publisher role: wait until the raw service has this many subscribers.
+        #[arg(long = "wait-for-subscribers", default_value_t = 0)]
+        wait_for_subscribers: usize,
+    },
+    /// Subscribe to a site's results and events and write them as CSV.
+    Subscribe {
+        /// The site name (`[site] name`; the default site is `default`).
+        #[arg(long)]
+        site: String,
+        /// Results CSV to write (complete when the command ends).
+        #[arg(long)]
+        output: PathBuf,
+        /// Events CSV to write.
+        #[arg(long)]
+        events: Option<PathBuf>,
+        /// Stop after this many samples.
+        #[arg(long)]
+        count: Option<u64>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Create this file once subscribed.
+        #[arg(long = "ready-file")]
+        ready_file: Option<PathBuf>,
+        /// Act as a slow consumer: sleep this many ms after each batch.
+        #[arg(long = "slow-ms", default_value_t = 0, hide = true)]
+        slow_ms: u64,
+        /// Batches this subscriber holds unread (at most the service's 64).
+        #[arg(long, default_value_t = 64)]
+        buffer: usize,
+    },
     /// Fit calibration parameters from lab or site runs and write the sensor file.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
@@ -51,6 +101,8 @@ pub enum Command {
         #[arg(long)]
         date: String,
     },
+    /// Accuracy budget of a sensor grade at a site: the paper's bounds and a Monte Carlo.
+    Budget(budget::BudgetArgs),
 }
 
 /// Which triad a rotary or thermal run calibrates.
@@ -169,7 +221,47 @@ pub fn run(cli: Cli) -> Result<String, String> {
             height_m,
             date,
         } => field::field_report(lat, lon, height_m, &date).map_err(|e| e.to_string()),
+        Command::Run {
+            config,
+            duration,
+            role,
+            quiet,
+            ready_file,
+            wait_for_subscribers,
+        } => {
+            let opts = crate::live::LiveOptions {
+                role,
+                duration_s: duration,
+                quiet,
+                ready_file,
+                wait_for_subscribers,
+            };
+            crate::commands::run::run(config.as_ref(), &opts)
+                .map(|s| s.to_string())
+                .map_err(|e| e.to_string())
+        }
+        Command::Subscribe {
+            site,
+            output,
+            events,
+            count,
+            duration,
+            ready_file,
+            slow_ms,
+            buffer,
+        } => crate::commands::subscribe::subscribe(&crate::commands::subscribe::SubscribeOptions {
+            site,
+            output,
+            events,
+            count,
+            duration_s: duration,
+            ready_file,
+            slow_ms,
+            buffer,
+        })
+        .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),
+        Command::Budget(args) => budget::run(&args).map_err(|e| e.to_string()),
     }
 }
 

@@ -11,10 +11,15 @@
 
 use std::time::{Duration, Instant};
 
-use inclino_ipc::iceoryx2::prelude::ipc;
 use inclino_ipc::iceoryx2::node::Node;
-use inclino_ipc::{BatchPublisher, BatchSubscriber, Delivery, Limits, OrientationSample, OrientationTopic, Wakeups};
-use inclino_sdk::{Batch, BuildError, Event, EventKind, EventLevel, Flag, SiteContext, Stage, StageError, StagePlugin};
+use inclino_ipc::iceoryx2::prelude::ipc;
+use inclino_ipc::{
+    BatchPublisher, BatchSubscriber, Delivery, Limits, OrientationSample, OrientationTopic, Wakeups,
+};
+use inclino_sdk::{
+    Batch, BuildError, Event, EventKind, EventLevel, Flag, SiteContext, Stage, StageError,
+    StagePlugin,
+};
 use serde::Deserialize;
 
 use crate::live::convert::orientation_sample;
@@ -58,20 +63,41 @@ impl StagePlugin for ExternalStage {
     type Config = ExternalConfig;
 
     fn build(config: ExternalConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {
-        let bad = |key: &'static str, reason: String| BuildError::BadOption { stage: Self::TYPE, key, reason };
+        let bad = |key: &'static str, reason: String| BuildError::BadOption {
+            stage: Self::TYPE,
+            key,
+            reason,
+        };
         if config.name.is_empty() || config.name.contains(['/', ' ']) {
-            return Err(bad("name", format!("`{}`: give a name without spaces or slashes", config.name)));
+            return Err(bad(
+                "name",
+                format!("`{}`: give a name without spaces or slashes", config.name),
+            ));
         }
         if config.timeout_ms == 0 || config.timeout_ms > 10_000 {
-            return Err(bad("timeout_ms", format!("{} is not in 1..=10000", config.timeout_ms)));
+            return Err(bad(
+                "timeout_ms",
+                format!("{} is not in 1..=10000", config.timeout_ms),
+            ));
         }
         let (request_name, response_name) = external_services(&site.name, &config.name);
         let open = |e: inclino_ipc::OpenError| bad("name", e.to_string());
-        let (node, _) = inclino_ipc::node(&format!("inclino-external-{}-{}", config.name, std::process::id())).map_err(open)?;
-        let request = OrientationTopic::open(&node, &request_name, Limits::ORIENTATION).map_err(open)?;
-        let response = OrientationTopic::open(&node, &response_name, Limits::ORIENTATION).map_err(open)?;
-        let requests = request.publisher(1, 4096, Delivery::DropForSlowSubscriber).map_err(open)?;
-        let responses = response.subscriber(Limits::ORIENTATION.subscriber_buffer).map_err(open)?;
+        let (node, _) = inclino_ipc::node(&format!(
+            "inclino-external-{}-{}",
+            config.name,
+            std::process::id()
+        ))
+        .map_err(open)?;
+        let request =
+            OrientationTopic::open(&node, &request_name, Limits::ORIENTATION).map_err(open)?;
+        let response =
+            OrientationTopic::open(&node, &response_name, Limits::ORIENTATION).map_err(open)?;
+        let requests = request
+            .publisher(1, 4096, Delivery::DropForSlowSubscriber)
+            .map_err(open)?;
+        let responses = response
+            .subscriber(Limits::ORIENTATION.subscriber_buffer)
+            .map_err(open)?;
         let wakeups = response.wakeups().map_err(open)?;
         Ok(Box::new(ExternalStage {
             _node: node,
@@ -91,10 +117,18 @@ impl ExternalStage {
         for f in &mut batch.flags {
             *f |= Flag::EXTERNAL_MISSED.0;
         }
-        if let (Some(&channel), Some(&seq), Some(&t_s)) = (batch.channel.first(), batch.seq.first(), batch.t_s.first()) {
+        if let (Some(&channel), Some(&seq), Some(&t_s)) =
+            (batch.channel.first(), batch.seq.first(), batch.t_s.first())
+        {
             batch.push_event(
-                Event::new(EventKind::ExternalStageMissed, EventLevel::Warning, channel, seq, t_s)
-                    .with_values(&[self.missed as f64, why]),
+                Event::new(
+                    EventKind::ExternalStageMissed,
+                    EventLevel::Warning,
+                    channel,
+                    seq,
+                    t_s,
+                )
+                .with_values(&[self.missed as f64, why]),
             );
         }
     }
@@ -123,7 +157,8 @@ impl Stage for ExternalStage {
         let mut answered = false;
         let mut malformed = false;
         while !answered && Instant::now() < deadline {
-            self.wakeups.wait(deadline.saturating_duration_since(Instant::now()));
+            self.wakeups
+                .wait(deadline.saturating_duration_since(Instant::now()));
             self.wakeups.drain();
             let received = self.responses.receive_all(|h, reply| {
                 if h.batch_seq != seq {
@@ -131,7 +166,9 @@ impl Stage for ExternalStage {
                 }
                 let fits = reply.len() == n
                     && reply.iter().enumerate().all(|(i, r)| {
-                        r.channel == batch.channel[i] && r.seq == batch.seq[i] && r.t_s.to_bits() == batch.t_s[i].to_bits()
+                        r.channel == batch.channel[i]
+                            && r.seq == batch.seq[i]
+                            && r.t_s.to_bits() == batch.t_s[i].to_bits()
                     });
                 if !fits {
                     malformed = true;

@@ -7,6 +7,8 @@
 pub mod atomic;
 pub mod cli;
 pub mod commands;
+pub mod external;
+pub mod live;
 pub mod pipeline;
 pub mod raw_csv;
 pub mod registry;

@@ -105,9 +105,69 @@ impl GapDetector {
     }
 }
 
+/// Per-channel sequence numbers: a jump is a gap (counted), a repeat or a step back a
+/// duplicate (dropped, counted), so every sample reaches the results exactly once.
+#[derive(Debug, Clone)]
+pub struct SequenceTracker {
+    next: Vec<Option<u64>>,
+}
+
+/// What a sample's sequence number says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SequenceVerdict {
+    InOrder,
+    /// `missing` samples before this one, from `first_missing` on.
+    Gap {
+        first_missing: u64,
+        missing: u64,
+    },
+    /// Already seen (or older than what was seen): not to be processed again.
+    Duplicate,
+}
+
+impl SequenceTracker {
+    pub fn new(slots: usize) -> Self {
+        Self {
+            next: vec![None; slots],
+        }
+    }
+
+    pub fn observe(&mut self, slot: usize, seq: u64) -> SequenceVerdict {
+        let verdict = match self.next[slot] {
+            None => SequenceVerdict::InOrder,
+            Some(next) if seq == next => SequenceVerdict::InOrder,
+            Some(next) if seq > next => SequenceVerdict::Gap {
+                first_missing: next,
+                missing: seq - next,
+            },
+            Some(_) => return SequenceVerdict::Duplicate,
+        };
+        self.next[slot] = Some(seq + 1);
+        verdict
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sequence_gaps_and_duplicates() {
+        let mut s = SequenceTracker::new(2);
+        assert_eq!(s.observe(0, 5), SequenceVerdict::InOrder);
+        assert_eq!(s.observe(0, 6), SequenceVerdict::InOrder);
+        assert_eq!(s.observe(1, 0), SequenceVerdict::InOrder);
+        assert_eq!(
+            s.observe(0, 9),
+            SequenceVerdict::Gap {
+                first_missing: 7,
+                missing: 2
+            }
+        );
+        assert_eq!(s.observe(0, 9), SequenceVerdict::Duplicate);
+        assert_eq!(s.observe(0, 3), SequenceVerdict::Duplicate);
+        assert_eq!(s.observe(0, 10), SequenceVerdict::InOrder);
+    }
 
     #[test]
     fn gaps_and_time_order() {

@@ -49,6 +49,9 @@ impl Registry {
         r.register::<inclino_orientation::OrientationStage>();
         r.register::<inclino_deviation::DeviationStage>();
         r.register::<inclino_anomaly::AnomalyStage>();
+        r.register::<crate::external::ExternalStage>();
+        r.register::<inclino_uncertainty::UncertaintyStage>();
+        r.register::<inclino_tilt_rate::TiltRateStage>();
         r
     }
 

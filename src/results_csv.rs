@@ -16,6 +16,9 @@ pub struct ResultColumns {
     pub true_azimuth: bool,
     /// `gyro_azimuth_deg`: when the input has gyro columns.
     pub gyro_azimuth: bool,
+    /// `zenith_sd_deg,azimuth_sd_deg,sighting_sd_deg` after `tilt2_mm_per_m`: when the
+    /// pipeline has an uncertainty stage.
+    pub uncertainty: bool,
 }
 
 impl ResultColumns {
@@ -31,6 +34,9 @@ impl ResultColumns {
             h.push_str(",gyro_azimuth_deg");
         }
         h.push_str(",tilt1_mm_per_m,tilt2_mm_per_m");
+        if self.uncertainty {
+            h.push_str(",zenith_sd_deg,azimuth_sd_deg,sighting_sd_deg");
+        }
         h
     }
 }
@@ -72,6 +78,11 @@ pub fn format_batch(batch: &Batch, columns: ResultColumns, out: &mut String) {
         }
         number(out, tilt_mm_per_m(r.tilt1_deg[i].to_radians()));
         number(out, tilt_mm_per_m(r.tilt2_deg[i].to_radians()));
+        if columns.uncertainty {
+            number(out, r.zenith_sd_deg[i]);
+            number(out, r.azimuth_sd_deg[i]);
+            number(out, r.sighting_sd_deg[i]);
+        }
         out.push('\n');
     }
 }

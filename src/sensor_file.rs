@@ -57,9 +57,14 @@ pub fn load(path: &Path) -> Result<SensorDocument, SensorFileError> {
         path: path.to_owned(),
         source,
     })?;
-    let repr: SensorFileRepr = toml::from_str(&text).map_err(|e| SensorFileError::Parse {
+    parse(path, &text)
+}
+
+/// Parses and validates a sensor file's text; `path` names it in messages.
+pub fn parse(path: &Path, text: &str) -> Result<SensorDocument, SensorFileError> {
+    let repr: SensorFileRepr = toml::from_str(text).map_err(|e| SensorFileError::Parse {
         path: path.to_owned(),
-        message: crate::site::describe_toml_error(&text, &e),
+        message: crate::site::describe_toml_error(text, &e),
     })?;
     let doc = SensorDocument {
         calibration: SensorCalibration {
@@ -100,5 +105,67 @@ pub fn save(path: &Path, doc: &SensorDocument) -> Result<(), SensorFileError> {
             path: path.to_owned(),
             source,
         }
+    })
+}
+
+/// What the uncertainty stage needs from the `[fit.rotary.<kind>]` reports: per triad the
+/// fit's per-axis covariance and the noise of one reading, its residual standard deviation
+/// `residual_rms * sqrt(positions / dof)` (`residual_rms` divides by the positions, the
+/// unbiased estimate by the degrees of freedom). A triad whose report is absent or has no
+/// `covariance` (a file written before it was recorded, or a fit without redundancy) is
+/// `None`; a `covariance` that is there but malformed is an error naming the table.
+pub fn uncertainty(
+    path: &Path,
+    doc: &SensorDocument,
+) -> Result<inclino_sdk::CalibrationUncertainty, SensorFileError> {
+    use inclino_misalignment::RotaryFitSummary;
+    use inclino_sdk::TriadUncertainty;
+    let triad = |kind: &str| -> Result<Option<TriadUncertainty>, SensorFileError> {
+        let Some(table) = doc
+            .fit
+            .get("rotary")
+            .and_then(|r| r.get(kind))
+            .and_then(|t| t.as_table())
+        else {
+            return Ok(None);
+        };
+        if !table.contains_key("covariance") {
+            return Ok(None);
+        }
+        let bad = |message: String| SensorFileError::Parse {
+            path: path.to_owned(),
+            message: format!("[fit.rotary.{kind}]: {message}"),
+        };
+        let s: RotaryFitSummary = toml::Value::Table(table.clone())
+            .try_into()
+            .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?;
+        let Some(covariance) = s.covariance else {
+            return Ok(None);
+        };
+        if s.dof == 0 || s.positions <= s.dof {
+            return Err(bad(format!(
+                "positions = {} and dof = {} cannot come from a fit with redundancy",
+                s.positions, s.dof
+            )));
+        }
+        let finite = covariance.iter().flatten().flatten().all(|v| v.is_finite())
+            && s.residual_rms.iter().all(|v| v.is_finite() && *v >= 0.0);
+        if !finite {
+            return Err(bad(
+                "covariance or residual_rms holds a value that is not finite (or a negative \
+                 RMS)"
+                    .into(),
+            ));
+        }
+        let scale = (s.positions as f64 / s.dof as f64).sqrt();
+        Ok(Some(TriadUncertainty {
+            covariance,
+            noise: s.residual_rms.map(|r| r * scale),
+            dof: s.dof,
+        }))
+    };
+    Ok(inclino_sdk::CalibrationUncertainty {
+        accelerometer: triad("accelerometer")?,
+        magnetometer: triad("magnetometer")?,
     })
 }

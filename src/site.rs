@@ -19,6 +19,8 @@ struct SiteFile {
     channels: Vec<ChannelSection>,
     #[serde(default)]
     stages: Vec<toml::Spanned<toml::Table>>,
+    /// Where `inclino run` takes raw samples from (its keys are checked by the live runtime).
+    source: Option<toml::Table>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -61,6 +63,8 @@ struct ChannelSection {
     id: u32,
     sensor: String,
     installation_azimuth_deg: Option<f64>,
+    /// Where the sensor sits on the structure, metres (site frame: x north, y east, z down).
+    position_m: Option<[f64; 3]>,
 }
 
 /// One `[[stages]]` entry, not yet built.
@@ -82,6 +86,17 @@ pub struct Site {
     pub context: SiteContext,
     pub stages: Vec<StageSpec>,
     pub gap_factor: f64,
+    /// Per channel slot: its position on the structure, metres, when configured.
+    pub positions: Vec<Option<[f64; 3]>>,
+    /// The `[source]` table for `inclino run`, when given.
+    pub source: Option<toml::Table>,
+}
+
+/// How a site's sensor files are read: from disk, or from texts built into the binary.
+pub type SensorReader<'a> = &'a dyn Fn(&Path) -> Result<String, std::io::Error>;
+
+fn read_from_disk(path: &Path) -> Result<String, std::io::Error> {
+    std::fs::read_to_string(path)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -134,6 +149,15 @@ impl Site {
 
     /// Resolves a site from its text; `path` names it and anchors relative sensor paths.
     pub fn from_text(path: &Path, text: &str) -> Result<Site, SiteError> {
+        Self::from_text_with(path, text, &read_from_disk)
+    }
+
+    /// Like `from_text`, with sensor files read by `read_sensor`.
+    pub fn from_text_with(
+        path: &Path,
+        text: &str,
+        read_sensor: SensorReader<'_>,
+    ) -> Result<Site, SiteError> {
         let invalid = |message: String| SiteError::Invalid {
             path: path.to_owned(),
             message,
@@ -165,11 +189,26 @@ impl Site {
                 return Err(invalid(format!("channel id {} is configured twice", c.id)));
             }
             let sensor_path = base.join(&c.sensor);
-            let doc = sensor_file::load(&sensor_path).map_err(|source| SiteError::Sensor {
+            let sensor_error = |source| SiteError::Sensor {
                 path: path.to_owned(),
                 channel: c.id,
                 source,
+            };
+            let sensor_text = read_sensor(&sensor_path).map_err(|source| {
+                sensor_error(SensorFileError::Io {
+                    path: sensor_path.clone(),
+                    source,
+                })
             })?;
+            let doc = sensor_file::parse(&sensor_path, &sensor_text).map_err(sensor_error)?;
+            if let Some(p) = c.position_m
+                && !p.iter().all(|x| x.is_finite())
+            {
+                return Err(invalid(format!(
+                    "channel {}: position_m is not finite",
+                    c.id
+                )));
+            }
             if doc.calibration.accelerometer.is_none() {
                 return Err(invalid(format!(
                     "channel {}: sensor file {} has no [accelerometer] section; an inclinometer \
@@ -186,11 +225,13 @@ impl Site {
                     c.id
                 )));
             }
+            let uncertainty = sensor_file::uncertainty(&sensor_path, &doc).map_err(sensor_error)?;
             channels.push(ChannelContext {
                 id: c.id,
                 sensor_path: sensor_path.display().to_string(),
                 sensor: doc.calibration,
                 installation_azimuth_deg: c.installation_azimuth_deg,
+                uncertainty,
             });
         }
         if channels.is_empty() {
@@ -234,6 +275,8 @@ impl Site {
             },
             stages,
             gap_factor,
+            positions: file.channels.iter().map(|c| c.position_m).collect(),
+            source: file.source,
         })
     }
 }

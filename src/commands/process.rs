@@ -106,6 +106,9 @@ pub fn process_site(
     let columns = ResultColumns {
         true_azimuth: site.context.reference.declination_deg.is_some(),
         gyro_azimuth: inputs.gyro,
+        uncertainty: pipeline
+            .stage_names()
+            .contains(&<inclino_uncertainty::UncertaintyStage as inclino_sdk::StagePlugin>::TYPE),
     };
     let out_error = |source| ProcessError::Output {
         path: output.to_owned(),

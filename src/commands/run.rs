@@ -10,10 +10,22 @@ use crate::site::{Site, SiteError};
 /// The embedded default site and its sensor files (config/default*).
 pub const DEFAULT_SITE: &str = include_str!("../../config/default.toml");
 const DEFAULT_SENSORS: &[(&str, &str)] = &[
-    ("SIM-A.toml", include_str!("../../config/default/sensors/SIM-A.toml")),
-    ("SIM-B.toml", include_str!("../../config/default/sensors/SIM-B.toml")),
-    ("SIM-C.toml", include_str!("../../config/default/sensors/SIM-C.toml")),
-    ("SIM-D.toml", include_str!("../../config/default/sensors/SIM-D.toml")),
+    (
+        "SIM-A.toml",
+        include_str!("../../config/default/sensors/SIM-A.toml"),
+    ),
+    (
+        "SIM-B.toml",
+        include_str!("../../config/default/sensors/SIM-B.toml"),
+    ),
+    (
+        "SIM-C.toml",
+        include_str!("../../config/default/sensors/SIM-C.toml"),
+    ),
+    (
+        "SIM-D.toml",
+        include_str!("../../config/default/sensors/SIM-D.toml"),
+    ),
 ];
 
 /// The embedded default site, resolved.
@@ -24,9 +36,15 @@ pub fn default_site() -> Result<Site, SiteError> {
             .iter()
             .find(|(n, _)| *n == name)
             .map(|(_, text)| text.to_string())
-            .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::NotFound, "not an embedded sensor file"))
+            .ok_or_else(|| {
+                std::io::Error::new(std::io::ErrorKind::NotFound, "not an embedded sensor file")
+            })
     };
-    Site::from_text_with(Path::new("(embedded) config/default.toml"), DEFAULT_SITE, &read)
+    Site::from_text_with(
+        Path::new("(embedded) config/default.toml"),
+        DEFAULT_SITE,
+        &read,
+    )
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -48,7 +66,11 @@ pub fn run(config: Option<&PathBuf>, opts: &LiveOptions) -> Result<RunSummary, R
             "[inclino] site `{}`: {} channels, stages {}; services inclino/{}/raw, /orientation, /events",
             site.context.name,
             site.context.channels.len(),
-            site.stages.iter().map(|s| s.type_name.as_str()).collect::<Vec<_>>().join(" -> "),
+            site.stages
+                .iter()
+                .map(|s| s.type_name.as_str())
+                .collect::<Vec<_>>()
+                .join(" -> "),
             site.context.name
         );
     }

@@ -19,7 +19,10 @@ pub enum SubscribeError {
     #[error(transparent)]
     Receive(#[from] ReceiveError),
     #[error("{path}: cannot write: {source}")]
-    Output { path: PathBuf, source: std::io::Error },
+    Output {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// What to subscribe to and when to stop.
@@ -48,7 +51,10 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
     let mut event_sub = event_topic.subscriber(Limits::EVENTS.subscriber_buffer)?;
     let out_error = |path: &Path| {
         let path = path.to_owned();
-        move |source| SubscribeError::Output { path: path.clone(), source }
+        move |source| SubscribeError::Output {
+            path: path.clone(),
+            source,
+        }
     };
     let file = AtomicFile::create(&o.output).map_err(out_error(&o.output))?;
     let columns = ResultColumns {
@@ -88,12 +94,31 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
         event_sub.receive_all(|_, events| {
             for e in events {
                 let kind = EventKind::from_u32(e.kind).map_or("unknown", |k| k.name());
-                let v: Vec<String> = e.values.iter().map(|x| if x.is_finite() { x.to_string() } else { String::new() }).collect();
-                event_lines.push_str(&format!("{},{},{},{kind},{},{}\n", e.t_s, e.seq, e.channel, e.level, v.join(",")));
+                let v: Vec<String> = e
+                    .values
+                    .iter()
+                    .map(|x| {
+                        if x.is_finite() {
+                            x.to_string()
+                        } else {
+                            String::new()
+                        }
+                    })
+                    .collect();
+                event_lines.push_str(&format!(
+                    "{},{},{},{kind},{},{}\n",
+                    e.t_s,
+                    e.seq,
+                    e.channel,
+                    e.level,
+                    v.join(",")
+                ));
             }
         })?;
         let done_count = o.count.is_some_and(|c| received >= c);
-        let out_of_time = o.duration_s.is_some_and(|d| started.elapsed().as_secs_f64() >= d);
+        let out_of_time = o
+            .duration_s
+            .is_some_and(|d| started.elapsed().as_secs_f64() >= d);
         if done_count || out_of_time || node.wait(Duration::ZERO).is_err() {
             break;
         }

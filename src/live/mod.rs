@@ -19,7 +19,10 @@ use std::time::{Duration, Instant};
 
 use inclino_ipc::iceoryx2::prelude::{WaitSetBuilder, ipc};
 use inclino_ipc::iceoryx2::waitset::WaitSetRunResult;
-use inclino_ipc::{Delivery, EventTopic, Limits, OpenError, OrientationTopic, PublishError, RawTopic, ReceiveError, SiteServices};
+use inclino_ipc::{
+    Delivery, EventTopic, Limits, OpenError, OrientationTopic, PublishError, RawTopic,
+    ReceiveError, SiteServices,
+};
 use inclino_sdk::{Batch, Event, EventKind, EventLevel, Flag, InputColumns, RawInput, StageError};
 
 use crate::pipeline::{GapDetector, Pipeline, SequenceTracker, SequenceVerdict};
@@ -66,7 +69,10 @@ pub enum RunError {
     #[error(transparent)]
     Stage(#[from] StageError),
     #[error("site file {path}: {source}")]
-    Build { path: PathBuf, source: StageBuildError },
+    Build {
+        path: PathBuf,
+        source: StageBuildError,
+    },
     #[error(transparent)]
     Source(#[from] TableError),
     #[error("site file {path}: [source]: {message}")]
@@ -94,7 +100,11 @@ impl std::fmt::Display for RunSummary {
             writeln!(f, "  raw samples published      {}", self.published)?;
         }
         if self.dead_nodes_cleaned > 0 {
-            writeln!(f, "  stale resources of {} dead process(es) cleaned up", self.dead_nodes_cleaned)?;
+            writeln!(
+                f,
+                "  stale resources of {} dead process(es) cleaned up",
+                self.dead_nodes_cleaned
+            )?;
         }
         write!(f, "{}", self.counters)
     }
@@ -115,11 +125,14 @@ pub fn open_source(site: &Site, t0_s: f64) -> Result<Option<Box<dyn Source>>, Ru
     let Some(table) = site.source.clone() else {
         return Err(config_error("no [source] table: say where raw samples come from (type = \"simulator\", \"csv\" or \"ipc\")".into()));
     };
-    let config: SourceConfig = table.try_into().map_err(|e: toml::de::Error| config_error(e.message().trim().to_string()))?;
+    let config: SourceConfig = table
+        .try_into()
+        .map_err(|e: toml::de::Error| config_error(e.message().trim().to_string()))?;
     match config {
         SourceConfig::Ipc {} => Ok(None),
         SourceConfig::Simulator(c) => {
-            let sim = Simulator::new(c, &site.context, &site.positions, t0_s).map_err(config_error)?;
+            let sim =
+                Simulator::new(c, &site.context, &site.positions, t0_s).map_err(config_error)?;
             Ok(Some(Box::new(sim)))
         }
         SourceConfig::Csv(c) => {
@@ -147,7 +160,8 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
                 path: site.path.clone(),
                 message: "type = \"ipc\" has nothing to publish; run the publisher role with a simulator or csv source".into(),
             })?;
-            let (published, cleaned) = publisher_loop(source, &site.context.name, opts, &stop, &source_done)?;
+            let (published, cleaned) =
+                publisher_loop(source, &site.context.name, opts, &stop, &source_done)?;
             summary.published = published;
             summary.dead_nodes_cleaned = cleaned;
         }
@@ -160,11 +174,21 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
             let source = open_source(site, t0_s)?;
             let publisher = source.map(|source| {
                 let name = site.context.name.clone();
-                let opts = LiveOptions { ready_file: None, wait_for_subscribers: 1, ..opts.clone() };
+                let opts = LiveOptions {
+                    ready_file: None,
+                    wait_for_subscribers: 1,
+                    ..opts.clone()
+                };
                 let (stop, done) = (stop.clone(), source_done.clone());
                 std::thread::spawn(move || publisher_loop(source, &name, &opts, &stop, &done))
             });
-            let result = pipeline_loop(site, registry, opts, &stop, publisher.as_ref().map(|_| source_done.as_ref()));
+            let result = pipeline_loop(
+                site,
+                registry,
+                opts,
+                &stop,
+                publisher.as_ref().map(|_| source_done.as_ref()),
+            );
             stop.store(true, Ordering::SeqCst);
             if let Some(handle) = publisher {
                 let (published, _) = handle.join().map_err(|_| RunError::SourceThread)??;
@@ -198,12 +222,22 @@ fn publisher_loop(
     let names = SiteServices::for_site(site_name);
     let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
     // Acquisition waits a little for a slow consumer rather than lose a sample.
-    let mut publisher = raw.publisher(pid_source_id(1), 1024, Delivery::WaitForSlowSubscriber(RAW_GRACE))?;
+    let mut publisher = raw.publisher(
+        pid_source_id(1),
+        1024,
+        Delivery::WaitForSlowSubscriber(RAW_GRACE),
+    )?;
     touch(&opts.ready_file);
     let started = Instant::now();
-    let out_of_time = |started: Instant| opts.duration_s.is_some_and(|d| started.elapsed().as_secs_f64() >= d);
+    let out_of_time = |started: Instant| {
+        opts.duration_s
+            .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
+    };
     while raw.subscribers() < opts.wait_for_subscribers {
-        if stop.load(Ordering::SeqCst) || out_of_time(started) || node.wait(Duration::from_millis(10)).is_err() {
+        if stop.load(Ordering::SeqCst)
+            || out_of_time(started)
+            || node.wait(Duration::from_millis(10)).is_err()
+        {
             done.store(true, Ordering::SeqCst);
             return Ok((0, cleaned));
         }
@@ -259,7 +293,10 @@ impl Worker {
                 self.counters.duplicates += 1;
                 return;
             }
-            SequenceVerdict::Gap { first_missing, missing } => {
+            SequenceVerdict::Gap {
+                first_missing,
+                missing,
+            } => {
                 self.counters.gaps += 1;
                 self.counters.missing += missing;
                 input.flags |= Flag::GAP.0;
@@ -290,21 +327,35 @@ impl Worker {
         let b = &self.batch;
         out.publish_with(b.len(), |i| convert::orientation_sample(b, i))?;
         self.counters.processed += b.len() as u64;
-        self.counters.invalid += b.flags.iter().filter(|f| Flag::INVALID_INPUT.is_set(**f)).count() as u64;
+        self.counters.invalid += b
+            .flags
+            .iter()
+            .filter(|f| Flag::INVALID_INPUT.is_set(**f))
+            .count() as u64;
         let drops = out.drops();
         if drops.batches > self.counters.subscriber_batches_dropped {
             // A subscriber lost results: said on the events service, not only counted.
             let (t_s, seq, channel) = (b.t_s[0], b.seq[0], b.channel[0]);
             self.batch.push_event(
-                Event::new(EventKind::SubscriberOverflow, EventLevel::Warning, channel, seq, t_s)
-                    .with_values(&[drops.batches as f64, drops.samples as f64]),
+                Event::new(
+                    EventKind::SubscriberOverflow,
+                    EventLevel::Warning,
+                    channel,
+                    seq,
+                    t_s,
+                )
+                .with_values(&[drops.batches as f64, drops.samples as f64]),
             );
         }
         self.counters.subscriber_batches_dropped = drops.batches;
         self.counters.subscriber_samples_dropped = drops.samples;
         let b = &self.batch;
         if !b.events.is_empty() {
-            self.counters.anomalies += b.events.iter().filter(|e| e.kind == EventKind::AnomalyOnset).count() as u64;
+            self.counters.anomalies += b
+                .events
+                .iter()
+                .filter(|e| e.kind == EventKind::AnomalyOnset)
+                .count() as u64;
             events.publish_with(b.events.len(), |i| convert::event_sample(&b.events[i]))?;
             self.counters.events += b.events.len() as u64;
         }
@@ -356,7 +407,8 @@ fn pipeline_loop(
     let raw_wakeups = raw.wakeups()?;
     // A slow consumer of results or events never stalls the pipeline.
     let mut out = orientation.publisher(pid_source_id(2), 4096, Delivery::DropForSlowSubscriber)?;
-    let mut events = event_topic.publisher(pid_source_id(2), 64, Delivery::DropForSlowSubscriber)?;
+    let mut events =
+        event_topic.publisher(pid_source_id(2), 64, Delivery::DropForSlowSubscriber)?;
     // Live input may carry any triad; a sensor file decides which it has.
     let inputs = InputColumns {
         magnetometer: true,
@@ -371,7 +423,13 @@ fn pipeline_loop(
     let mut worker = Worker {
         pipeline,
         batch: Batch::with_capacity(crate::commands::process::BATCH_SAMPLES),
-        slots: site.context.channels.iter().enumerate().map(|(s, c)| (c.id, s as u32)).collect(),
+        slots: site
+            .context
+            .channels
+            .iter()
+            .enumerate()
+            .map(|(s, c)| (c.id, s as u32))
+            .collect(),
         sequence: SequenceTracker::new(n),
         gaps: GapDetector::new(n, site.gap_factor),
         counters: Counters::default(),
@@ -383,17 +441,25 @@ fn pipeline_loop(
         .attach_notification(&raw_wakeups.0)
         .map_err(|e| RunError::Wait(format!("{e:?}")))?;
     let tick = Duration::from_millis(100);
-    let _tick_guard = waitset.attach_interval(tick).map_err(|e| RunError::Wait(format!("{e:?}")))?;
+    let _tick_guard = waitset
+        .attach_interval(tick)
+        .map_err(|e| RunError::Wait(format!("{e:?}")))?;
     touch(&opts.ready_file);
 
     let started = Instant::now();
     let tty = std::io::stderr().is_terminal();
-    let status_every = if tty { Duration::from_secs(1) } else { Duration::from_secs(10) };
+    let status_every = if tty {
+        Duration::from_secs(1)
+    } else {
+        Duration::from_secs(10)
+    };
     let mut last_status = Instant::now();
     let mut last_processed = 0;
     loop {
         let result = waitset
-            .wait_and_process_once(|_| inclino_ipc::iceoryx2::prelude::CallbackProgression::Continue)
+            .wait_and_process_once(|_| {
+                inclino_ipc::iceoryx2::prelude::CallbackProgression::Continue
+            })
             .map_err(|e| RunError::Wait(format!("{e:?}")))?;
         raw_wakeups.drain();
         let before = worker.counters.received;
@@ -406,15 +472,22 @@ fn pipeline_loop(
             let rate = (worker.counters.processed - last_processed) as f64 / dt;
             last_processed = worker.counters.processed;
             last_status = Instant::now();
-            let line = worker.counters.status_line(started.elapsed().as_secs_f64(), rate);
+            let line = worker
+                .counters
+                .status_line(started.elapsed().as_secs_f64(), rate);
             if tty {
                 eprint!("\r{line}");
             } else {
                 eprintln!("{line}");
             }
         }
-        let signalled = matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt);
-        let out_of_time = opts.duration_s.is_some_and(|d| started.elapsed().as_secs_f64() >= d);
+        let signalled = matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        );
+        let out_of_time = opts
+            .duration_s
+            .is_some_and(|d| started.elapsed().as_secs_f64() >= d);
         let source_ended = source_done.is_some_and(|d| d.load(Ordering::SeqCst)) && idle;
         if signalled || out_of_time || source_ended || stop.load(Ordering::SeqCst) {
             break;

@@ -178,9 +178,17 @@ pub struct Simulator {
 
 impl Simulator {
     /// Builds a simulator for a site; `t0_s` is the time stamp of the first tick.
-    pub fn new(config: SimulatorConfig, site: &SiteContext, positions: &[Option<[f64; 3]>], t0_s: f64) -> Result<Self, String> {
+    pub fn new(
+        config: SimulatorConfig,
+        site: &SiteContext,
+        positions: &[Option<[f64; 3]>],
+        t0_s: f64,
+    ) -> Result<Self, String> {
         if !(config.rate_hz.is_finite() && config.rate_hz > 0.0 && config.rate_hz <= 10_000.0) {
-            return Err(format!("[source] rate_hz = {}: give a rate in (0, 10000] Hz", config.rate_hz));
+            return Err(format!(
+                "[source] rate_hz = {}: give a rate in (0, 10000] Hz",
+                config.rate_hz
+            ));
         }
         let mut rng = Rng::new(config.seed);
         let channels = site
@@ -193,8 +201,14 @@ impl Simulator {
                 let upright = slot % 8 == 7;
                 SimChannel {
                     id: c.id,
-                    azimuth_deg: c.installation_azimuth_deg.unwrap_or_else(|| rng.uniform(0.0, 360.0)),
-                    zenith_deg: if upright { rng.uniform(0.05, 0.3) } else { rng.uniform(85.0, 95.0) },
+                    azimuth_deg: c
+                        .installation_azimuth_deg
+                        .unwrap_or_else(|| rng.uniform(0.0, 360.0)),
+                    zenith_deg: if upright {
+                        rng.uniform(0.05, 0.3)
+                    } else {
+                        rng.uniform(85.0, 95.0)
+                    },
                     sighting_deg: rng.uniform(0.0, 360.0),
                     position_m: positions.get(slot).copied().flatten().unwrap_or([0.0; 3]),
                     temp_offset_c: rng.uniform(-1.0, 1.0),
@@ -231,7 +245,10 @@ impl Simulator {
             if strength == 0.0 {
                 continue;
             }
-            let d = ((p[0] - a.position_m[0]).powi(2) + (p[1] - a.position_m[1]).powi(2) + (p[2] - a.position_m[2]).powi(2)).sqrt();
+            let d = ((p[0] - a.position_m[0]).powi(2)
+                + (p[1] - a.position_m[1]).powi(2)
+                + (p[2] - a.position_m[2]).powi(2))
+            .sqrt();
             // A dipole's field falls with the cube of the distance.
             let decay = 1.0 / (1.0 + (d / a.half_distance_m).powi(3));
             total += Vec3::from(a.field_nt) * (strength * decay);
@@ -242,7 +259,8 @@ impl Simulator {
     /// The true attitude of a channel at a time (settlement tilts it slowly).
     pub fn attitude(&self, slot: usize, elapsed_s: f64) -> Orientation {
         let c = &self.channels[slot];
-        let settle = self.config.settlement_deg_per_h * elapsed_s / 3600.0 * if slot.is_multiple_of(2) { 1.0 } else { -0.5 };
+        let settle = self.config.settlement_deg_per_h * elapsed_s / 3600.0
+            * if slot.is_multiple_of(2) { 1.0 } else { -0.5 };
         Orientation::from_deg(c.azimuth_deg, c.zenith_deg + settle, c.sighting_deg)
     }
 }
@@ -259,7 +277,9 @@ impl Source for Simulator {
         for slot in 0..self.channels.len() {
             let o = self.attitude(slot, elapsed);
             let c = &self.channels[slot];
-            let temp_c = cfg.temperature_mean_c + cfg.temperature_amplitude_c * phase.sin() + c.temp_offset_c;
+            let temp_c = cfg.temperature_mean_c
+                + cfg.temperature_amplitude_c * phase.sin()
+                + c.temp_offset_c;
             let t_fixed = t_earth + self.anomaly_nt(elapsed, &c.position_m);
             let (noise_g, noise_nt) = (cfg.noise_g, cfg.noise_nt);
             let mut gb = o.to_body(&g_fixed);
@@ -269,8 +289,14 @@ impl Source for Simulator {
                 tb[k] += noise_nt * self.rng.normal();
             }
             let sensor = &self.site.channels[slot].sensor;
-            let accel = sensor.accelerometer.as_ref().map(|a| a.forward_at(&gb, temp_c));
-            let mag = sensor.magnetometer.as_ref().map(|m| m.forward_at(&tb, temp_c));
+            let accel = sensor
+                .accelerometer
+                .as_ref()
+                .map(|a| a.forward_at(&gb, temp_c));
+            let mag = sensor
+                .magnetometer
+                .as_ref()
+                .map(|m| m.forward_at(&tb, temp_c));
             let triad = |v: Option<Vec3>| v.map_or([f64::NAN; 3], |v| [v[0], v[1], v[2]]);
             out.push(RawInput {
                 slot: slot as u32,
@@ -289,7 +315,10 @@ impl Source for Simulator {
     }
 
     fn pacing(&self) -> (f64, f64) {
-        (1.0 / self.config.rate_hz, self.config.speed.wall_per_source_s())
+        (
+            1.0 / self.config.rate_hz,
+            self.config.speed.wall_per_source_s(),
+        )
     }
 }
 
@@ -305,7 +334,12 @@ pub struct CsvReplay {
 }
 
 impl CsvReplay {
-    pub fn open(path: &Path, channel_ids: &[u32], speed: Speed, tick_s: f64) -> Result<Self, TableError> {
+    pub fn open(
+        path: &Path,
+        channel_ids: &[u32],
+        speed: Speed,
+        tick_s: f64,
+    ) -> Result<Self, TableError> {
         Ok(Self {
             reader: RawCsvReader::open(path, channel_ids)?,
             tick_s,

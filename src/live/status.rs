@@ -52,10 +52,18 @@ impl fmt::Display for Counters {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "  raw samples received       {}", self.received)?;
         writeln!(f, "  results published          {}", self.processed)?;
-        writeln!(f, "  gaps (samples missing)     {} ({})", self.gaps, self.missing)?;
+        writeln!(
+            f,
+            "  gaps (samples missing)     {} ({})",
+            self.gaps, self.missing
+        )?;
         writeln!(f, "  duplicates dropped         {}", self.duplicates)?;
         writeln!(f, "  unknown-channel dropped    {}", self.unknown_channel)?;
-        writeln!(f, "  raw batches missed         {}", self.raw_batches_missed)?;
+        writeln!(
+            f,
+            "  raw batches missed         {}",
+            self.raw_batches_missed
+        )?;
         writeln!(
             f,
             "  dropped for slow subscribers {} batches, {} samples",
@@ -63,6 +71,10 @@ impl fmt::Display for Counters {
         )?;
         writeln!(f, "  invalid readings flagged   {}", self.invalid)?;
         writeln!(f, "  anomaly onsets             {}", self.anomalies)?;
-        writeln!(f, "  events published           {} (dropped {})", self.events, self.events_dropped)
+        writeln!(
+            f,
+            "  events published           {} (dropped {})",
+            self.events, self.events_dropped
+        )
     }
 }

@@ -22,7 +22,10 @@ impl Proc {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap_or_else(|e| panic!("{name}: {e}"));
-        Proc { name, child: Some(child) }
+        Proc {
+            name,
+            child: Some(child),
+        }
     }
 
     fn pid(&self) -> i32 {
@@ -81,7 +84,11 @@ const SIGKILL: i32 = 9;
 fn wait_for(path: &Path, limit: Duration) {
     let start = Instant::now();
     while !path.exists() {
-        assert!(start.elapsed() < limit, "{} did not appear within {limit:?}", path.display());
+        assert!(
+            start.elapsed() < limit,
+            "{} did not appear within {limit:?}",
+            path.display()
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -101,9 +108,15 @@ fn bin() -> Command {
 /// The example site (its sensors, stages and raw data), renamed, with a csv source.
 fn example_site(dir: &Path, name: &str, speed: &str) -> PathBuf {
     let text = std::fs::read_to_string(repo().join("config/example/site.toml")).unwrap();
-    let text = text.replace("name = \"example-foundation\"", &format!("name = \"{name}\""));
+    let text = text.replace(
+        "name = \"example-foundation\"",
+        &format!("name = \"{name}\""),
+    );
     let example = repo().join("config/example");
-    let text = text.replace("sensor = \"sensors/", &format!("sensor = \"{}/sensors/", example.display()));
+    let text = text.replace(
+        "sensor = \"sensors/",
+        &format!("sensor = \"{}/sensors/", example.display()),
+    );
     let text = format!(
         "{text}\n[source]\ntype = \"csv\"\npath = \"{}\"\nspeed = {speed}\n",
         example.join("raw.csv").display()
@@ -119,14 +132,19 @@ fn results(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 }
 
 fn column(header: &[String], name: &str) -> usize {
-    header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"))
+    header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"))
 }
 
 /// The same f64 (bit for bit), or both empty.
 fn same_number(a: &str, b: &str) -> bool {
     match (a.is_empty(), b.is_empty()) {
         (true, true) => true,
-        (false, false) => a.parse::<f64>().unwrap().to_bits() == b.parse::<f64>().unwrap().to_bits(),
+        (false, false) => {
+            a.parse::<f64>().unwrap().to_bits() == b.parse::<f64>().unwrap().to_bits()
+        }
         _ => false,
     }
 }
@@ -141,9 +159,16 @@ fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bi
 
     let rust_sub = Proc::spawn(
         "rust subscriber",
-        bin().args(["subscribe", "--site", &site_name, "--output"])
+        bin()
+            .args(["subscribe", "--site", &site_name, "--output"])
             .arg(d.join("rust.csv"))
-            .args(["--count", &expected.to_string(), "--duration", "60", "--ready-file"])
+            .args([
+                "--count",
+                &expected.to_string(),
+                "--duration",
+                "60",
+                "--ready-file",
+            ])
             .arg(d.join("rust.ready")),
     );
     let py_sub = Proc::spawn(
@@ -152,7 +177,13 @@ fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bi
             .arg(repo().join("plugins/python/subscribe.py"))
             .args(["--site", &site_name, "--output"])
             .arg(d.join("python.csv"))
-            .args(["--count", &expected.to_string(), "--duration", "60", "--ready-file"])
+            .args([
+                "--count",
+                &expected.to_string(),
+                "--duration",
+                "60",
+                "--ready-file",
+            ])
             .arg(d.join("python.ready")),
     );
     // Subscribers first: the results service has no history.
@@ -160,7 +191,8 @@ fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bi
     wait_for(&d.join("python.ready"), Duration::from_secs(20));
     let pipeline = Proc::spawn(
         "pipeline",
-        bin().args(["run", "--role", "pipeline", "--quiet", "--config"])
+        bin()
+            .args(["run", "--role", "pipeline", "--quiet", "--config"])
             .arg(&site)
             .arg("--ready-file")
             .arg(d.join("pipeline.ready")),
@@ -168,40 +200,91 @@ fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bi
     wait_for(&d.join("pipeline.ready"), Duration::from_secs(20));
     let publisher = Proc::spawn(
         "publisher",
-        bin().args(["run", "--role", "publisher", "--quiet", "--wait-for-subscribers", "1", "--config"])
+        bin()
+            .args([
+                "run",
+                "--role",
+                "publisher",
+                "--quiet",
+                "--wait-for-subscribers",
+                "1",
+                "--config",
+            ])
             .arg(&site),
     );
     let (code, out, err) = publisher.finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "publisher: {err}");
-    assert!(out.contains(&format!("raw samples published      {expected}")), "{out}");
+    assert!(
+        out.contains(&format!("raw samples published      {expected}")),
+        "{out}"
+    );
     let (code, out, err) = rust_sub.finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "rust subscriber: {err}");
-    assert!(out.contains(&format!("received {expected} samples")), "{out}");
+    assert!(
+        out.contains(&format!("received {expected} samples")),
+        "{out}"
+    );
     assert!(out.contains("missed 0 batches"), "{out}");
     let (code, out, err) = py_sub.finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "python subscriber: {err}");
-    assert!(out.contains(&format!("received {expected} samples; missed 0 batches")), "{out}");
+    assert!(
+        out.contains(&format!("received {expected} samples; missed 0 batches")),
+        "{out}"
+    );
     // SIGTERM: the pipeline stops cleanly and reports what it did.
     pipeline.signal(SIGTERM);
     let (code, out, err) = pipeline.finish(Duration::from_secs(20));
     assert_eq!(code, Some(0), "pipeline: {err}");
-    assert!(out.contains(&format!("results published          {expected}")), "{out}");
-    assert!(out.contains("dropped for slow subscribers 0 batches, 0 samples"), "{out}");
+    assert!(
+        out.contains(&format!("results published          {expected}")),
+        "{out}"
+    );
+    assert!(
+        out.contains("dropped for slow subscribers 0 batches, 0 samples"),
+        "{out}"
+    );
 
     // The same input through `inclino process`.
-    let run = inclino(d, &["process", "--config", site.to_str().unwrap(), "--input", repo().join("config/example/raw.csv").to_str().unwrap(), "--output", "process.csv"]);
+    let run = inclino(
+        d,
+        &[
+            "process",
+            "--config",
+            site.to_str().unwrap(),
+            "--input",
+            repo().join("config/example/raw.csv").to_str().unwrap(),
+            "--output",
+            "process.csv",
+        ],
+    );
     assert!(run.ok(), "{}", run.stderr);
     let (ph, prows) = results(&d.join("process.csv"));
     for sub in ["rust.csv", "python.csv"] {
         let (sh, srows) = results(&d.join(sub));
         assert_eq!(srows.len(), prows.len(), "{sub}: every sample");
-        let names = ["channel", "t_s", "zenith_deg", "azimuth_deg", "sighting_deg", "heading_deg", "tilt1_deg", "tilt2_deg", "gravity", "field_nt", "dip_deg"];
+        let names = [
+            "channel",
+            "t_s",
+            "zenith_deg",
+            "azimuth_deg",
+            "sighting_deg",
+            "heading_deg",
+            "tilt1_deg",
+            "tilt2_deg",
+            "gravity",
+            "field_nt",
+            "dip_deg",
+        ];
         for (i, (s, p)) in srows.iter().zip(&prows).enumerate() {
             for n in names {
                 let (a, b) = (&s[column(&sh, n)], &p[column(&ph, n)]);
                 assert!(same_number(a, b), "{sub} row {i} {n}: {a} vs process {b}");
             }
-            assert_eq!(s[column(&sh, "flags")], p[column(&ph, "flags")], "{sub} row {i} flags");
+            assert_eq!(
+                s[column(&sh, "flags")],
+                p[column(&ph, "flags")],
+                "{sub} row {i} flags"
+            );
         }
     }
 }
@@ -211,7 +294,10 @@ fn simulator_site(dir: &Path, name: &str, speed: f64) -> PathBuf {
     let text = inclino::commands::run::DEFAULT_SITE
         .replace("name = \"default\"", &format!("name = \"{name}\""))
         .replace("speed = 1.0", &format!("speed = {speed}"))
-        .replace("sensor = \"default/", &format!("sensor = \"{}/config/default/", repo().display()));
+        .replace(
+            "sensor = \"default/",
+            &format!("sensor = \"{}/config/default/", repo().display()),
+        );
     let path = dir.join("site.toml");
     std::fs::write(&path, text).unwrap();
     path
@@ -226,22 +312,40 @@ fn a_slow_or_dying_subscriber_disturbs_nobody_and_every_drop_is_counted() {
     let site = simulator_site(d, &site_name, 20.0);
     let spawn_sub = |tag: &str, extra: &[&str]| {
         let mut cmd = bin();
-        cmd.args(["subscribe", "--site", &site_name, "--duration", "30", "--output"])
-            .arg(d.join(format!("{tag}.csv")))
-            .arg("--ready-file")
-            .arg(d.join(format!("{tag}.ready")))
-            .args(extra);
+        cmd.args([
+            "subscribe",
+            "--site",
+            &site_name,
+            "--duration",
+            "30",
+            "--output",
+        ])
+        .arg(d.join(format!("{tag}.csv")))
+        .arg("--ready-file")
+        .arg(d.join(format!("{tag}.ready")))
+        .args(extra);
         cmd
     };
-    let fast = Proc::spawn("fast subscriber", &mut spawn_sub("fast", &["--events", d.join("fast-events.csv").to_str().unwrap()]));
-    let slow = Proc::spawn("slow subscriber", &mut spawn_sub("slow", &["--slow-ms", "1500", "--buffer", "1"]));
+    let fast = Proc::spawn(
+        "fast subscriber",
+        &mut spawn_sub(
+            "fast",
+            &["--events", d.join("fast-events.csv").to_str().unwrap()],
+        ),
+    );
+    let slow = Proc::spawn(
+        "slow subscriber",
+        &mut spawn_sub("slow", &["--slow-ms", "1500", "--buffer", "1"]),
+    );
     let doomed = Proc::spawn("doomed subscriber", &mut spawn_sub("doomed", &[]));
     for tag in ["fast", "slow", "doomed"] {
         wait_for(&d.join(format!("{tag}.ready")), Duration::from_secs(20));
     }
     let pipeline = Proc::spawn(
         "pipeline",
-        bin().args(["run", "--quiet", "--duration", "4", "--config"]).arg(&site),
+        bin()
+            .args(["run", "--quiet", "--duration", "4", "--config"])
+            .arg(&site),
     );
     std::thread::sleep(Duration::from_millis(1500));
     doomed.signal(SIGKILL);
@@ -266,7 +370,10 @@ fn a_slow_or_dying_subscriber_disturbs_nobody_and_every_drop_is_counted() {
     let (code, fast_out, err) = fast.finish(Duration::from_secs(20));
     assert_eq!(code, Some(0), "{err}");
     // The fast one got every sample, none missed, whatever the others did.
-    assert!(fast_out.contains(&format!("received {published} samples")), "{fast_out} vs {published}");
+    assert!(
+        fast_out.contains(&format!("received {published} samples")),
+        "{fast_out} vs {published}"
+    );
     assert!(fast_out.contains("missed 0 batches"), "{fast_out}");
     // ... and was told, on the events service, that someone else lost data.
     let events = std::fs::read_to_string(d.join("fast-events.csv")).unwrap();
@@ -290,7 +397,10 @@ fn a_slow_or_dying_subscriber_disturbs_nobody_and_every_drop_is_counted() {
         .and_then(|v| v.split_whitespace().next())
         .map(|n| n.parse().unwrap())
         .unwrap();
-    assert!(missed > 0, "the slow subscriber must see its own losses: {slow_out}");
+    assert!(
+        missed > 0,
+        "the slow subscriber must see its own losses: {slow_out}"
+    );
 }
 
 #[test]
@@ -301,7 +411,11 @@ fn a_killed_pipeline_leaves_nothing_that_blocks_the_next_one() {
     let site = simulator_site(d, &site_name, 1.0);
     let first = Proc::spawn(
         "first pipeline",
-        bin().args(["run", "--quiet", "--config"]).arg(&site).arg("--ready-file").arg(d.join("first.ready")),
+        bin()
+            .args(["run", "--quiet", "--config"])
+            .arg(&site)
+            .arg("--ready-file")
+            .arg(d.join("first.ready")),
     );
     wait_for(&d.join("first.ready"), Duration::from_secs(20));
     std::thread::sleep(Duration::from_millis(300));
@@ -310,12 +424,20 @@ fn a_killed_pipeline_leaves_nothing_that_blocks_the_next_one() {
     let _ = first.finish(Duration::from_secs(5));
     // The next one starts, cleans up after the dead one (or finds that another process on
     // this machine already did: every start cleans up), and works on the same services.
-    let second = Proc::spawn("second pipeline", bin().args(["run", "--quiet", "--duration", "2", "--config"]).arg(&site));
+    let second = Proc::spawn(
+        "second pipeline",
+        bin()
+            .args(["run", "--quiet", "--duration", "2", "--config"])
+            .arg(&site),
+    );
     let (code, out, err) = second.finish(Duration::from_secs(30));
     assert_eq!(code, Some(0), "{err}");
     let config = inclino_ipc::iceoryx2::prelude::Config::default();
     let dead = inclino_ipc::dead_node_names(&config);
-    assert!(!dead.contains(&first_node), "the killed pipeline's node is still there: {dead:?}");
+    assert!(
+        !dead.contains(&first_node),
+        "the killed pipeline's node is still there: {dead:?}"
+    );
     let published: u64 = out
         .lines()
         .find_map(|l| l.trim().strip_prefix("results published"))
@@ -356,15 +478,26 @@ fn an_out_of_process_python_stage_changes_results_and_its_absence_is_flagged() {
     let expected = 2400u64;
     let sub = Proc::spawn(
         "subscriber",
-        bin().args(["subscribe", "--site", &site_name, "--output"])
+        bin()
+            .args(["subscribe", "--site", &site_name, "--output"])
             .arg(d.join("live.csv"))
-            .args(["--count", &expected.to_string(), "--duration", "90", "--ready-file"])
+            .args([
+                "--count",
+                &expected.to_string(),
+                "--duration",
+                "90",
+                "--ready-file",
+            ])
             .arg(d.join("sub.ready")),
     );
     wait_for(&d.join("sub.ready"), Duration::from_secs(20));
     let pipeline = Proc::spawn(
         "pipeline",
-        bin().args(["run", "--role", "pipeline", "--quiet", "--config"]).arg(&site).arg("--ready-file").arg(d.join("pipeline.ready")),
+        bin()
+            .args(["run", "--role", "pipeline", "--quiet", "--config"])
+            .arg(&site)
+            .arg("--ready-file")
+            .arg(d.join("pipeline.ready")),
     );
     wait_for(&d.join("pipeline.ready"), Duration::from_secs(20));
     let stage = Proc::spawn(
@@ -377,24 +510,52 @@ fn an_out_of_process_python_stage_changes_results_and_its_absence_is_flagged() {
     wait_for(&d.join("stage.ready"), Duration::from_secs(20));
     let publisher = Proc::spawn(
         "publisher",
-        bin().args(["run", "--role", "publisher", "--quiet", "--wait-for-subscribers", "1", "--config"]).arg(&site),
+        bin()
+            .args([
+                "run",
+                "--role",
+                "publisher",
+                "--quiet",
+                "--wait-for-subscribers",
+                "1",
+                "--config",
+            ])
+            .arg(&site),
     );
     let (code, _, err) = publisher.finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "publisher: {err}");
     let (code, out, err) = sub.finish(Duration::from_secs(90));
     assert_eq!(code, Some(0), "subscriber: {err}");
-    assert!(out.contains(&format!("received {expected} samples")), "{out}");
+    assert!(
+        out.contains(&format!("received {expected} samples")),
+        "{out}"
+    );
     pipeline.signal(SIGTERM);
     let (code, _, err) = pipeline.finish(Duration::from_secs(20));
     assert_eq!(code, Some(0), "pipeline: {err}");
     drop(stage);
 
-    let run = inclino(d, &["process", "--config", site.to_str().unwrap(), "--input", raw.to_str().unwrap(), "--output", "process.csv"]);
+    let run = inclino(
+        d,
+        &[
+            "process",
+            "--config",
+            site.to_str().unwrap(),
+            "--input",
+            raw.to_str().unwrap(),
+            "--output",
+            "process.csv",
+        ],
+    );
     assert!(run.ok(), "{}", run.stderr);
     let (lh, lrows) = results(&d.join("live.csv"));
     let (ph, prows) = results(&d.join("process.csv"));
     assert_eq!(lrows.len(), prows.len());
-    let (lf, pf, lz) = (column(&lh, "flags"), column(&ph, "flags"), column(&lh, "zenith_deg"));
+    let (lf, pf, lz) = (
+        column(&lh, "flags"),
+        column(&ph, "flags"),
+        column(&lh, "zenith_deg"),
+    );
     let mut spikes = 0;
     for (l, p) in lrows.iter().zip(&prows) {
         // Live, the stage answered every batch.
@@ -403,10 +564,17 @@ fn an_out_of_process_python_stage_changes_results_and_its_absence_is_flagged() {
         assert!(p[pf].contains("external_missed"), "{p:?}");
         if l[lf].contains("invalid_input") && !p[pf].contains("invalid_input") {
             spikes += 1;
-            assert_eq!((l[0].as_str(), l[1].as_str()), ("2", "100"), "only the injected spike");
+            assert_eq!(
+                (l[0].as_str(), l[1].as_str()),
+                ("2", "100"),
+                "only the injected spike"
+            );
             assert_eq!(l[lz], "");
         } else {
-            assert!(same_number(&l[lz], &p[column(&ph, "zenith_deg")]), "{l:?} vs {p:?}");
+            assert!(
+                same_number(&l[lz], &p[column(&ph, "zenith_deg")]),
+                "{l:?} vs {p:?}"
+            );
         }
     }
     assert_eq!(spikes, 1);

@@ -38,6 +38,7 @@ fn site_with(sensor: SensorCalibration, dip_deg: f64, stages: &[&str]) -> Site {
                 sensor_path: "synthetic".into(),
                 sensor,
                 installation_azimuth_deg: None,
+                uncertainty: Default::default(),
             }],
             inputs: InputColumns::default(),
         },
@@ -52,6 +53,8 @@ fn site_with(sensor: SensorCalibration, dip_deg: f64, stages: &[&str]) -> Site {
             })
             .collect(),
         gap_factor: 0.0,
+        positions: vec![None],
+        source: None,
     }
 }
 

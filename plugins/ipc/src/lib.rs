@@ -5,10 +5,10 @@
 pub mod payload;
 pub mod services;
 
+pub use iceoryx2;
 pub use payload::{BatchHeader, EventSample, OrientationSample, RawSample};
 pub use services::{
     BatchPublisher, BatchSubscriber, Delivery, DropCounter, EventTopic, Limits, OpenError,
-    OrientationTopic, PublishError, RawTopic, ReceiveError, SiteServices, Topic, Wakeups, cleanup_dead_nodes, dead_node_names,
-    node,
+    OrientationTopic, PublishError, RawTopic, ReceiveError, SiteServices, Topic, Wakeups,
+    cleanup_dead_nodes, dead_node_names, node,
 };
-pub use iceoryx2;

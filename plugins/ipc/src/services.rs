@@ -14,13 +14,13 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{PortFactory, event, publish_subscribe};
 
 use crate::payload::{BatchHeader, EventSample, OrientationSample, RawSample};
@@ -227,7 +227,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
     }
 
     /// A publisher that sends batches of up to `max_batch` samples (it grows if needed).
-    pub fn publisher(&self, source_id: u64, max_batch: usize, delivery: Delivery) -> Result<BatchPublisher<T>, OpenError> {
+    pub fn publisher(
+        &self,
+        source_id: u64,
+        max_batch: usize,
+        delivery: Delivery,
+    ) -> Result<BatchPublisher<T>, OpenError> {
         let err = |port: &'static str, reason: String| OpenError::Port {
             service: self.name.clone(),
             port,
@@ -239,7 +244,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
             .initial_max_slice_len(max_batch.max(1))
             .allocation_strategy(AllocationStrategy::PowerOfTwo);
         let builder = match delivery {
-            Delivery::DropForSlowSubscriber => builder.backpressure_strategy(BackpressureStrategy::DiscardData),
+            Delivery::DropForSlowSubscriber => {
+                builder.backpressure_strategy(BackpressureStrategy::DiscardData)
+            }
             Delivery::WaitForSlowSubscriber(grace) => builder
                 .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
                 .set_backpressure_handler(move |info: &BackpressureInfo| {
@@ -272,11 +279,15 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
     /// Wake-ups: a listener that fires when a publisher sent a batch (attach it to a
     /// `WaitSet`, then call `drain` and receive).
     pub fn wakeups(&self) -> Result<Wakeups, OpenError> {
-        let listener = self.event.listener_builder().create().map_err(|e| OpenError::Port {
-            service: self.name.clone(),
-            port: "listener",
-            reason: format!("{e:?}"),
-        })?;
+        let listener = self
+            .event
+            .listener_builder()
+            .create()
+            .map_err(|e| OpenError::Port {
+                service: self.name.clone(),
+                port: "listener",
+                reason: format!("{e:?}"),
+            })?;
         Ok(Wakeups(listener))
     }
 
@@ -335,12 +346,19 @@ pub struct BatchPublisher<T: Debug + ZeroCopySend + 'static> {
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> BatchPublisher<T> {
     /// Sends one batch of `n` samples made by `fill(i)`; returns the batch sequence number.
-    pub fn publish_with(&mut self, n: usize, fill: impl FnMut(usize) -> T) -> Result<u64, PublishError> {
-        let mut sample = self.publisher.loan_slice_uninit(n).map_err(|e| PublishError::Loan {
-            service: self.service.clone(),
-            samples: n,
-            reason: format!("{e:?}"),
-        })?;
+    pub fn publish_with(
+        &mut self,
+        n: usize,
+        fill: impl FnMut(usize) -> T,
+    ) -> Result<u64, PublishError> {
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(n)
+            .map_err(|e| PublishError::Loan {
+                service: self.service.clone(),
+                samples: n,
+                reason: format!("{e:?}"),
+            })?;
         let seq = self.batch_seq;
         *sample.user_header_mut() = BatchHeader {
             batch_seq: seq,
@@ -408,16 +426,25 @@ pub struct BatchSubscriber<T: Debug + ZeroCopySend + 'static> {
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> BatchSubscriber<T> {
     /// Hands every pending batch to `f(header, samples)`; returns how many batches.
-    pub fn receive_all(&mut self, mut f: impl FnMut(&BatchHeader, &[T])) -> Result<usize, ReceiveError> {
+    pub fn receive_all(
+        &mut self,
+        mut f: impl FnMut(&BatchHeader, &[T]),
+    ) -> Result<usize, ReceiveError> {
         let mut n = 0;
         loop {
-            let sample = self.subscriber.receive().map_err(|e| ReceiveError::Receive {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            let sample = self
+                .subscriber
+                .receive()
+                .map_err(|e| ReceiveError::Receive {
+                    service: self.service.clone(),
+                    reason: format!("{e:?}"),
+                })?;
             let Some(sample) = sample else { break };
             let header = *sample.user_header();
-            let expected = self.next_batch.entry(header.source_id).or_insert(header.batch_seq);
+            let expected = self
+                .next_batch
+                .entry(header.source_id)
+                .or_insert(header.batch_seq);
             if header.batch_seq > *expected {
                 self.batches_missed += header.batch_seq - *expected;
             }
@@ -443,12 +470,19 @@ mod tests {
     use super::*;
 
     fn unique(tag: &str) -> String {
-        format!("inclino-test/{tag}/{}/{}", std::process::id(), fastrand_suffix())
+        format!(
+            "inclino-test/{tag}/{}/{}",
+            std::process::id(),
+            fastrand_suffix()
+        )
     }
 
     fn fastrand_suffix() -> u64 {
         use std::time::{SystemTime, UNIX_EPOCH};
-        SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+        SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0)
     }
 
     fn raw(seq: u64) -> RawSample {
@@ -469,7 +503,9 @@ mod tests {
         let (node, _) = node("inclino-test-node").unwrap();
         let topic = RawTopic::open(&node, &unique("order"), Limits::RAW).unwrap();
         let mut sub = topic.subscriber(16).unwrap();
-        let mut publisher = topic.publisher(7, 8, Delivery::DropForSlowSubscriber).unwrap();
+        let mut publisher = topic
+            .publisher(7, 8, Delivery::DropForSlowSubscriber)
+            .unwrap();
         for b in 0..5u64 {
             let samples: Vec<RawSample> = (0..(b + 1) * 3).map(|i| raw(b * 100 + i)).collect();
             assert_eq!(publisher.publish(&samples).unwrap(), b);
@@ -493,28 +529,43 @@ mod tests {
     #[test]
     fn a_slow_subscriber_loses_only_its_own_batches_and_it_is_counted() {
         let (node, _) = node("inclino-test-node").unwrap();
-        let limits = Limits { subscriber_buffer: 16, ..Limits::RAW };
+        let limits = Limits {
+            subscriber_buffer: 16,
+            ..Limits::RAW
+        };
         let topic = RawTopic::open(&node, &unique("slow"), limits).unwrap();
         let mut fast = topic.subscriber(16).unwrap();
         let mut slow = topic.subscriber(2).unwrap();
-        let mut publisher = topic.publisher(1, 4, Delivery::DropForSlowSubscriber).unwrap();
+        let mut publisher = topic
+            .publisher(1, 4, Delivery::DropForSlowSubscriber)
+            .unwrap();
         let mut fast_seen = Vec::new();
         for b in 0..10u64 {
             publisher.publish(&[raw(b)]).unwrap();
             // The fast one keeps up.
-            fast.receive_all(|h, _| fast_seen.push(h.batch_seq)).unwrap();
+            fast.receive_all(|h, _| fast_seen.push(h.batch_seq))
+                .unwrap();
         }
         assert_eq!(fast_seen, (0..10).collect::<Vec<_>>());
         // The slow one kept its first two; the publisher dropped the other eight for it.
         let mut slow_seen = Vec::new();
-        slow.receive_all(|h, _| slow_seen.push(h.batch_seq)).unwrap();
+        slow.receive_all(|h, _| slow_seen.push(h.batch_seq))
+            .unwrap();
         assert_eq!(slow_seen, vec![0, 1]);
-        assert_eq!(publisher.drops(), DropCounter { batches: 8, samples: 8 });
+        assert_eq!(
+            publisher.drops(),
+            DropCounter {
+                batches: 8,
+                samples: 8
+            }
+        );
         // When it catches up it sees the jump and counts what it missed.
         publisher.publish(&[raw(10)]).unwrap();
-        fast.receive_all(|h, _| fast_seen.push(h.batch_seq)).unwrap();
+        fast.receive_all(|h, _| fast_seen.push(h.batch_seq))
+            .unwrap();
         assert_eq!(fast.batches_missed, 0);
-        slow.receive_all(|h, _| slow_seen.push(h.batch_seq)).unwrap();
+        slow.receive_all(|h, _| slow_seen.push(h.batch_seq))
+            .unwrap();
         assert_eq!(*slow_seen.last().unwrap(), 10);
         assert_eq!(slow.batches_missed, 8);
     }

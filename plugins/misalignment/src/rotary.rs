@@ -125,6 +125,10 @@ pub struct RotaryFitSummary {
     /// 1-sigma of the matrix elements; absent without redundancy.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub matrix_se: Option<[[f64; 3]; 3]>,
+    /// Per sensing axis i, the covariance of `[o_i, S_i1, S_i2, S_i3]` (raw units, raw per
+    /// field unit): what the uncertainty stage propagates. Absent without redundancy.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<[[[f64; 4]; 4]; 3]>,
     /// The paper's misalignments, arcmin, in the order mu12, mu13, mu21, mu23, mu31, mu32.
     pub mu12_arcmin: f64,
     pub mu13_arcmin: f64,
@@ -716,6 +720,14 @@ impl RotaryFit {
             transfer_coefficients: self.transfer_coefficients(),
             offset_se,
             matrix_se,
+            covariance: match [
+                self.axes[0].covariance,
+                self.axes[1].covariance,
+                self.axes[2].covariance,
+            ] {
+                [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+                _ => None,
+            },
             mu12_arcmin: mu.mu12 * ARCMIN_PER_RAD,
             mu13_arcmin: mu.mu13 * ARCMIN_PER_RAD,
             mu21_arcmin: mu.mu21 * ARCMIN_PER_RAD,
@@ -1240,6 +1252,17 @@ mod tests {
         assert_eq!(s.positions, 9);
         assert_eq!(s.dof, 5);
         assert!(s.offset_se.is_some() && s.matrix_se.is_some() && s.mu_se_arcmin.is_some());
+        // The full covariance per axis: its diagonal is the square of the standard errors.
+        let cov = s.covariance.expect("covariance with redundancy");
+        for (i, c) in cov.iter().enumerate() {
+            let se = fit.axes[i].std_errors.unwrap();
+            for (k, row) in c.iter().enumerate() {
+                assert!((row[k].sqrt() - se[k]).abs() <= 1e-12 * se[k].max(1e-300));
+                for (l, v) in row.iter().enumerate() {
+                    assert_eq!(*v, c[l][k]);
+                }
+            }
+        }
         let mu = fit.misalignment_mu_rad();
         assert!((s.mu13_arcmin - mu.mu13 * ARCMIN_PER_RAD).abs() < 1e-12);
         // mu13 = C12 = S12 / S11 of the generating matrix.
@@ -1255,6 +1278,7 @@ mod tests {
         assert_eq!(fit.dof(), 0);
         let s = fit.summary();
         assert!(s.offset_se.is_none() && s.matrix_se.is_none() && s.mu_se_arcmin.is_none());
+        assert!(s.covariance.is_none());
         assert!(fit.report().contains("no redundancy"));
     }
 

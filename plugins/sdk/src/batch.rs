@@ -28,10 +28,14 @@ pub struct Results {
     pub gyro_azimuth_deg: Vec<f64>,
     /// Magnetic azimuth plus the site declination.
     pub true_azimuth_deg: Vec<f64>,
+    /// 1-sigma of zenith, azimuth and sighting angle (the uncertainty stage), degrees.
+    pub zenith_sd_deg: Vec<f64>,
+    pub azimuth_sd_deg: Vec<f64>,
+    pub sighting_sd_deg: Vec<f64>,
 }
 
 impl Results {
-    fn columns_mut(&mut self) -> [&mut Vec<f64>; 11] {
+    fn columns_mut(&mut self) -> [&mut Vec<f64>; 14] {
         [
             &mut self.zenith_deg,
             &mut self.azimuth_deg,
@@ -44,6 +48,9 @@ impl Results {
             &mut self.dip_deg,
             &mut self.gyro_azimuth_deg,
             &mut self.true_azimuth_deg,
+            &mut self.zenith_sd_deg,
+            &mut self.azimuth_sd_deg,
+            &mut self.sighting_sd_deg,
         ]
     }
 }
@@ -119,6 +126,9 @@ impl Batch {
                 dip_deg: col(),
                 gyro_azimuth_deg: col(),
                 true_azimuth_deg: col(),
+                zenith_sd_deg: col(),
+                azimuth_sd_deg: col(),
+                sighting_sd_deg: col(),
             },
             flags: Vec::with_capacity(capacity),
             events: Vec::with_capacity(EVENTS_PER_BATCH),

@@ -21,6 +21,16 @@ pub enum EventKind {
     SubscriberOverflow = 11,
     /// Events could not all be recorded in one batch. `values`: events dropped.
     EventsDropped = 12,
+    /// An out-of-process stage's reply did not come or did not fit; the batch passed on
+    /// unchanged. `values`: batches missed so far, why (0 no process attached, 1 request
+    /// not sent, 2 timeout, 3 malformed reply).
+    ExternalStageMissed = 13,
+    /// The tilt-rate alarm was raised on the channel (`plugins/tilt_rate`). `values`: rate of
+    /// tilt1 deg/h, rate of tilt2 deg/h (at the sample that raised it), threshold deg/h.
+    TiltRateAlarm = 20,
+    /// The tilt-rate alarm ended. `values`: duration s, peak |rate of tilt1| deg/h, peak
+    /// |rate of tilt2| deg/h.
+    TiltRateCleared = 21,
 }
 
 impl EventKind {
@@ -33,6 +43,9 @@ impl EventKind {
             EventKind::Gap => "gap",
             EventKind::SubscriberOverflow => "subscriber_overflow",
             EventKind::EventsDropped => "events_dropped",
+            EventKind::ExternalStageMissed => "external_stage_missed",
+            EventKind::TiltRateAlarm => "tilt_rate_alarm",
+            EventKind::TiltRateCleared => "tilt_rate_cleared",
         }
     }
 
@@ -45,6 +58,9 @@ impl EventKind {
             10 => EventKind::Gap,
             11 => EventKind::SubscriberOverflow,
             12 => EventKind::EventsDropped,
+            13 => EventKind::ExternalStageMissed,
+            20 => EventKind::TiltRateAlarm,
+            21 => EventKind::TiltRateCleared,
             _ => return None,
         })
     }

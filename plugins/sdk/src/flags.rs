@@ -4,7 +4,8 @@
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Flag(pub u32);
 
-/// The flags with their words, in print order. The words are an interface (results CSV).
+/// The flags with their words, in print order (the order of their bits). The words are an
+/// interface (results CSV).
 pub const FLAG_WORDS: &[(Flag, &str, &str)] = &[
     (
         Flag::NEAR_VERTICAL,
@@ -14,7 +15,7 @@ pub const FLAG_WORDS: &[(Flag, &str, &str)] = &[
     (
         Flag::ANOMALY,
         "anomaly",
-        "|T| or the dip differs from the site reference by more than the tolerance: magnetic anomaly",
+        "magnetic anomaly: |T| or the dip differs from the site reference by more than the tolerance, or the detector found one against the channel's own reference",
     ),
     (
         Flag::ANOMALY_CORRECTED,
@@ -36,6 +37,16 @@ pub const FLAG_WORDS: &[(Flag, &str, &str)] = &[
         "invalid_input",
         "a reading needed for this sample is empty, NaN or infinite; the quantities it feeds are left empty",
     ),
+    (
+        Flag::TILT_RATE,
+        "tilt_rate",
+        "the tilt-rate alarm is active on the channel: |d tilt1/dt| or |d tilt2/dt| has exceeded the configured rate for the hold time",
+    ),
+    (
+        Flag::EXTERNAL_MISSED,
+        "external_missed",
+        "an out-of-process stage did not answer in time (or answered wrongly): this sample passed it unchanged",
+    ),
 ];
 
 impl Flag {
@@ -45,6 +56,8 @@ impl Flag {
     pub const GRAVITY: Flag = Flag(1 << 3);
     pub const GAP: Flag = Flag(1 << 4);
     pub const INVALID_INPUT: Flag = Flag(1 << 5);
+    pub const TILT_RATE: Flag = Flag(1 << 6);
+    pub const EXTERNAL_MISSED: Flag = Flag(1 << 7);
 
     /// Whether `bits` holds this flag.
     pub fn is_set(self, bits: u32) -> bool {
@@ -92,10 +105,14 @@ mod tests {
     }
 
     #[test]
-    fn bits_are_distinct() {
+    fn bits_are_distinct_and_in_order() {
         let mut all = 0;
+        let mut last = 0;
         for (f, _, _) in FLAG_WORDS {
             assert_eq!(all & f.0, 0);
+            // Print order is bit order, as every other reader (Python, C) will write it.
+            assert!(f.0 > last);
+            last = f.0;
             all |= f.0;
         }
     }

@@ -6,6 +6,7 @@
 //! - `stage`: the `Stage` lifecycle and the context a stage is built against.
 //! - `flags`: per-sample flag bits and their words.
 //! - `lsq`: least squares with the statistics calibration reports need.
+//! - `uncertainty`: a channel's calibration covariance and noise, for the uncertainty stage.
 
 pub mod batch;
 pub mod calibration;
@@ -14,15 +15,17 @@ pub mod flags;
 pub mod lsq;
 pub mod model;
 pub mod stage;
+pub mod uncertainty;
 
 pub use batch::{Batch, EVENTS_PER_BATCH, RawInput, Results, TriadColumns};
-pub use event::{Event, EventKind, EventLevel};
 pub use calibration::{
     CalibrationError, SensorCalibration, TemperatureCoefficients, TriadCalibration, TriadKind,
 };
+pub use event::{Event, EventKind, EventLevel};
 pub use flags::{FLAG_WORDS, Flag};
 pub use model::{Angles, Mat3, Orientation, Vec3};
 pub use stage::{
     BuildError, ChannelContext, InputColumns, ReferenceSource, SiteContext, SiteReference, Stage,
     StageError, StagePlugin,
 };
+pub use uncertainty::{CalibrationUncertainty, TriadUncertainty};

@@ -5,10 +5,13 @@ use serde::de::DeserializeOwned;
 
 use crate::batch::Batch;
 use crate::calibration::SensorCalibration;
+use crate::uncertainty::CalibrationUncertainty;
 
-/// One processing step. The hot path (`process`) allocates nothing, does no I/O, never
+/// One processing step, owned by the thread that runs the pipeline (a stage may hold
+/// shared-memory ports, which stay on their thread). The hot path (`process`) allocates
+/// nothing, does no I/O (an out-of-process stage excepted: that is its job), never
 /// panics on data and never reads the clock: time comes from the samples.
-pub trait Stage: Send {
+pub trait Stage {
     /// The `type` name it was built from.
     fn type_name(&self) -> &'static str;
     /// Works on every sample of the batch in place.
@@ -92,6 +95,9 @@ pub struct ChannelContext {
     pub sensor_path: String,
     pub sensor: SensorCalibration,
     pub installation_azimuth_deg: Option<f64>,
+    /// The calibration fits' covariance and noise (from the sensor file's `[fit]` tables),
+    /// for the uncertainty stage; empty when the file records none.
+    pub uncertainty: CalibrationUncertainty,
 }
 
 /// Which optional input columns the data source carries.
