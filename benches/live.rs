@@ -36,13 +36,10 @@ fn write_site(dir: &Path, name: &str) -> std::path::PathBuf {
             "[[channels]]\nid = {id}\nsensor = \"sensor.toml\"\ninstallation_azimuth_deg = 30.0\n\n"
         ));
     }
-    for t in [
-        "temperature",
-        "misalignment",
-        "orientation",
-        "deviation",
-        "anomaly",
-    ] {
+    // INCLINO_BENCH_STAGES=none measures the shared-memory path alone (no stage).
+    let stages = std::env::var("INCLINO_BENCH_STAGES")
+        .unwrap_or_else(|_| "temperature,misalignment,orientation,deviation,anomaly".into());
+    for t in stages.split(',').filter(|t| !t.is_empty() && *t != "none") {
         s.push_str(&format!("[[stages]]\ntype = \"{t}\"\n\n"));
     }
     let path = dir.join("site.toml");
