@@ -12,12 +12,11 @@ use std::path::Path;
 use clap::Parser;
 use inclino::cli::Cli;
 use inclino::sim::{self, ErrorRanges, Rng, TablePosition};
-use inclino::site::{Site, StageSpec};
+use inclino::site::Site;
 use inclino::{Pipeline, Registry};
 use inclino_sdk::model::{self, Orientation, Vec3};
 use inclino_sdk::{
-    Batch, ChannelContext, InputColumns, RawInput, SensorCalibration, SiteContext, SiteReference,
-    TriadCalibration,
+    Batch, InputColumns, RawInput, SensorCalibration, SiteReference, TriadCalibration,
 };
 
 /// The site: Dnipro (the paper's city), WMM2025 for the date below.
@@ -107,34 +106,7 @@ fn calibrate_steps_1_to_4(root: &Path) -> SensorCalibration {
 
 /// The azimuths the given stages report for one channel's samples.
 fn run_stages(sensor: SensorCalibration, stages: &[&str], samples: &[RawInput]) -> Vec<f64> {
-    let site = Site {
-        path: "swing".into(),
-        context: SiteContext {
-            name: "swing".into(),
-            reference: SiteReference::default(),
-            channels: vec![ChannelContext {
-                id: 1,
-                sensor_path: "swing".into(),
-                sensor,
-                installation_azimuth_deg: None,
-                uncertainty: Default::default(),
-            }],
-            inputs: InputColumns::default(),
-        },
-        stages: stages
-            .iter()
-            .enumerate()
-            .map(|(i, t)| StageSpec {
-                index: i + 1,
-                line: 0,
-                type_name: t.to_string(),
-                options: Default::default(),
-            })
-            .collect(),
-        gap_factor: 0.0,
-        positions: vec![None],
-        source: None,
-    };
+    let site = Site::in_memory("swing", SiteReference::default(), vec![sensor], stages);
     let inputs = InputColumns {
         magnetometer: true,
         gyro: false,

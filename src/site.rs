@@ -5,7 +5,7 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use inclino_sdk::{ChannelContext, ReferenceSource, SiteContext, SiteReference};
+use inclino_sdk::{ChannelContext, ReferenceSource, SensorCalibration, SiteContext, SiteReference};
 use serde::Deserialize;
 
 use crate::sensor_file::{self, SensorFileError};
@@ -138,6 +138,49 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
 }
 
 impl Site {
+    /// A site built in code rather than read from a file (simulations, tests, benchmarks):
+    /// one channel per sensor, ids from 1, stages by type name with their default options.
+    pub fn in_memory(
+        name: &str,
+        reference: SiteReference,
+        sensors: Vec<SensorCalibration>,
+        stages: &[&str],
+    ) -> Site {
+        let channels: Vec<ChannelContext> = sensors
+            .into_iter()
+            .enumerate()
+            .map(|(i, sensor)| ChannelContext {
+                id: i as u32 + 1,
+                sensor_path: format!("(in memory) {name}"),
+                sensor,
+                installation_azimuth_deg: None,
+                uncertainty: Default::default(),
+            })
+            .collect();
+        Site {
+            path: PathBuf::from(format!("(in memory) {name}")),
+            positions: vec![None; channels.len()],
+            context: SiteContext {
+                name: name.to_string(),
+                reference,
+                channels,
+                inputs: Default::default(),
+            },
+            stages: stages
+                .iter()
+                .enumerate()
+                .map(|(i, t)| StageSpec {
+                    index: i + 1,
+                    line: 0,
+                    type_name: t.to_string(),
+                    options: Default::default(),
+                })
+                .collect(),
+            gap_factor: 0.0,
+            source: None,
+        }
+    }
+
     /// Reads the site file at `path` and everything it refers to.
     pub fn load(path: &Path) -> Result<Site, SiteError> {
         let text = std::fs::read_to_string(path).map_err(|source| SiteError::Io {

@@ -4,18 +4,15 @@
 //! thermal, turn and swing runs from the forward model, every fit, then the pipeline over
 //! random orientations; the angles must come back.
 
-use std::path::PathBuf;
-
 use inclino::Pipeline;
 use inclino::registry::Registry;
 use inclino::sim::{self, ErrorRanges, Rng, TablePosition};
-use inclino::site::{Site, StageSpec};
+use inclino::site::Site;
 use inclino_deviation::{DeviationPair, ReferenceField, TurnRow, fit_deviation, fit_hard_iron};
 use inclino_misalignment::{RotaryFit, RotaryPosition, fit_rotary};
 use inclino_sdk::model::{self, Orientation, Vec3, wrap_180};
 use inclino_sdk::{
-    Batch, ChannelContext, InputColumns, RawInput, SensorCalibration, SiteContext, SiteReference,
-    TriadCalibration, TriadKind,
+    Batch, InputColumns, RawInput, SensorCalibration, SiteReference, TriadCalibration, TriadKind,
 };
 use inclino_temperature::{ThermalRow, fit_thermal};
 use proptest::prelude::*;
@@ -24,38 +21,12 @@ const F_NT: f64 = 50_000.0;
 const REFERENCE_C: f64 = 20.0;
 
 fn site_with(sensor: SensorCalibration, dip_deg: f64, stages: &[&str]) -> Site {
-    Site {
-        path: PathBuf::from("round-trip.toml"),
-        context: SiteContext {
-            name: "round-trip".into(),
-            reference: SiteReference {
-                field_nt: Some(F_NT),
-                dip_deg: Some(dip_deg),
-                ..Default::default()
-            },
-            channels: vec![ChannelContext {
-                id: 1,
-                sensor_path: "synthetic".into(),
-                sensor,
-                installation_azimuth_deg: None,
-                uncertainty: Default::default(),
-            }],
-            inputs: InputColumns::default(),
-        },
-        stages: stages
-            .iter()
-            .enumerate()
-            .map(|(i, t)| StageSpec {
-                index: i + 1,
-                line: 0,
-                type_name: t.to_string(),
-                options: Default::default(),
-            })
-            .collect(),
-        gap_factor: 0.0,
-        positions: vec![None],
-        source: None,
-    }
+    let reference = SiteReference {
+        field_nt: Some(F_NT),
+        dip_deg: Some(dip_deg),
+        ..Default::default()
+    };
+    Site::in_memory("round-trip", reference, vec![sensor], stages)
 }
 
 fn run_pipeline(site: &Site, samples: &[RawInput]) -> Batch {

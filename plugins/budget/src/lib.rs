@@ -7,7 +7,6 @@
 
 pub mod analytic;
 pub mod monte_carlo;
-pub mod rng;
 pub mod spec;
 
 pub use analytic::{PaperBounds, Terms, paper_bounds};

@@ -16,8 +16,8 @@
 use inclino_sdk::model::{self, Orientation};
 use inclino_sdk::{TemperatureCoefficients, TriadCalibration, Vec3};
 
-use crate::rng::Rng;
 use crate::spec::{Angle, Draw, Grade, WorkingRange};
+use inclino_sdk::rng::Rng;
 
 /// One simulated sample: the true angles and the absolute errors, radians.
 #[derive(Debug, Clone, Copy, PartialEq)]

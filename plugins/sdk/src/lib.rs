@@ -6,6 +6,7 @@
 //! - `stage`: the `Stage` lifecycle and the context a stage is built against.
 //! - `flags`: per-sample flag bits and their words.
 //! - `lsq`: least squares with the statistics calibration reports need.
+//! - `rng`: a small reproducible random generator for simulations.
 //! - `uncertainty`: a channel's calibration covariance and noise, for the uncertainty stage.
 
 pub mod batch;
@@ -14,6 +15,7 @@ pub mod event;
 pub mod flags;
 pub mod lsq;
 pub mod model;
+pub mod rng;
 pub mod stage;
 pub mod uncertainty;
 

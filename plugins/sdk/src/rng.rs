@@ -1,6 +1,6 @@
-//! SplitMix64 and the draws the Monte Carlo needs: small, fast and the same on every
-//! platform for a seed (no global generator). The same generator as the runtime's `sim`,
-//! kept here because this crate cannot depend on the runtime.
+//! SplitMix64 and the draws simulations need: small, fast and the same on every platform
+//! for a seed (no global generator). Shared by the runtime's simulator, the Monte Carlo of
+//! the error budget and the tests.
 
 /// SplitMix64.
 #[derive(Debug, Clone)]
