@@ -267,7 +267,30 @@ pub fn run(cli: Cli) -> Result<String, String> {
 
 /// The binary's entry point.
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
+                let _ = e.print();
+                return ExitCode::SUCCESS;
+            }
+            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                // `inclino` alone: the overview, but it did not do anything.
+                let _ = e.print();
+                return ExitCode::from(2);
+            }
+            // One line, like every other error: what clap found wrong, and where to look.
+            let text = e.to_string();
+            let first = text
+                .lines()
+                .next()
+                .unwrap_or("bad arguments")
+                .trim_start_matches("error: ");
+            eprintln!("inclino: error: {first} (see `inclino --help`)");
+            return ExitCode::from(2);
+        }
+    };
     match run(cli) {
         Ok(out) => {
             print!("{out}");

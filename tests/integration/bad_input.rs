@@ -279,3 +279,39 @@ fn failed_readings_are_flagged_not_fatal() {
     }
     assert!(run.stdout.contains("invalid_input"), "{}", run.stdout);
 }
+
+#[test]
+fn bad_arguments_get_one_line_too() {
+    let dir = scratch();
+    let run = inclino(
+        dir.path(),
+        &[
+            "process", "--config", "a.toml", "--inptu", "raw.csv", "--output", "o.csv",
+        ],
+    );
+    assert_eq!(run.code, Some(2), "{}", run.stderr);
+    assert_eq!(run.stderr.trim_end().lines().count(), 1, "{}", run.stderr);
+    assert!(run.stderr.starts_with("inclino: error: "), "{}", run.stderr);
+    assert!(run.stderr.contains("--inptu"), "{}", run.stderr);
+    let run = inclino(
+        dir.path(),
+        &[
+            "field",
+            "--lat",
+            "north",
+            "--lon",
+            "35",
+            "--date",
+            "2026-01-01",
+        ],
+    );
+    assert_eq!(run.code, Some(2));
+    assert!(
+        run.stderr.contains("north") && run.stderr.contains("--lat"),
+        "{}",
+        run.stderr
+    );
+    // Help is not an error.
+    let run = inclino(dir.path(), &["--help"]);
+    assert!(run.ok() && run.stdout.contains("process"), "{}", run.stdout);
+}
