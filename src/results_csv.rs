@@ -44,8 +44,33 @@ impl ResultColumns {
 fn number(out: &mut String, v: f64) {
     out.push(',');
     if v.is_finite() {
-        // `{}` on f64 is the shortest representation that round-trips.
-        let _ = write!(out, "{v}");
+        write_full_precision(out, v);
+    }
+}
+
+/// Significant digits every number carries at least (INTERFACES.md).
+pub const MIN_SIGNIFICANT_DIGITS: usize = 9;
+
+/// Appends `v` so that it reads back as the same f64 and shows at least
+/// `MIN_SIGNIFICANT_DIGITS` significant digits: Rust's shortest round-trip form, with
+/// trailing zeros added where that form is shorter (`92.5` is written `92.5000000`).
+pub fn write_full_precision(out: &mut String, v: f64) {
+    let start = out.len();
+    let _ = write!(out, "{v}");
+    let text = &out[start..];
+    let digits: Vec<u8> = text.bytes().filter(u8::is_ascii_digit).collect();
+    let significant = match digits.iter().position(|d| *d != b'0') {
+        Some(first) => digits.len() - first,
+        // Zero: one significant digit, the zero itself.
+        None => 1,
+    };
+    if significant < MIN_SIGNIFICANT_DIGITS {
+        if !text.contains('.') {
+            out.push('.');
+        }
+        for _ in significant..MIN_SIGNIFICANT_DIGITS {
+            out.push('0');
+        }
     }
 }
 
@@ -112,5 +137,40 @@ impl<W: Write> ResultsWriter<W> {
 
     pub fn into_inner(self) -> W {
         self.out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn full(v: f64) -> String {
+        let mut s = String::new();
+        write_full_precision(&mut s, v);
+        s
+    }
+
+    #[test]
+    fn at_least_nine_significant_digits_and_exact() {
+        assert_eq!(full(92.5), "92.5000000");
+        assert_eq!(full(0.1), "0.100000000");
+        assert_eq!(full(1e-7), "0.000000100000000");
+        assert_eq!(full(0.0), "0.00000000");
+        assert_eq!(full(-0.0), "-0.00000000");
+        assert_eq!(full(360.0), "360.000000");
+        assert_eq!(full(51059.95703125), "51059.95703125");
+        assert_eq!(full(1797193349.7383163), "1797193349.7383163");
+        let mut x = 0.123_456_789_012_345_f64;
+        for _ in 0..2000 {
+            x = (x * 7919.0 + 0.5).fract() * 10f64.powi((x * 12.0) as i32 - 6);
+            let s = full(x);
+            assert_eq!(s.parse::<f64>().unwrap().to_bits(), x.to_bits(), "{s}");
+            let sig = s
+                .trim_start_matches(['-', '0', '.'])
+                .bytes()
+                .filter(u8::is_ascii_digit)
+                .count();
+            assert!(sig >= MIN_SIGNIFICANT_DIGITS || s.contains('e'), "{s}");
+        }
     }
 }

@@ -162,7 +162,7 @@ fn process_runs_on_the_example_site() {
     // The failed reading of channel 2 at t = 300 s is flagged and kept.
     let bad: Vec<_> = rows
         .iter()
-        .filter(|r| r[0] == "2" && r[1] == "300")
+        .filter(|r| r[0] == "2" && r[1].parse::<f64>() == Ok(300.0))
         .collect();
     assert_eq!(bad.len(), 1);
     assert_eq!(bad[0][col("flags")], "invalid_input");

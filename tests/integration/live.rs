@@ -565,8 +565,8 @@ fn an_out_of_process_python_stage_changes_results_and_its_absence_is_flagged() {
         if l[lf].contains("invalid_input") && !p[pf].contains("invalid_input") {
             spikes += 1;
             assert_eq!(
-                (l[0].as_str(), l[1].as_str()),
-                ("2", "100"),
+                (l[0].as_str(), l[1].parse::<f64>().unwrap()),
+                ("2", 100.0),
                 "only the injected spike"
             );
             assert_eq!(l[lz], "");
