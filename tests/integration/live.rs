@@ -81,6 +81,15 @@ unsafe extern "C" {
 const SIGTERM: i32 = 15;
 const SIGKILL: i32 = 9;
 
+/// The live tests start several processes each; run one at a time so they do not starve
+/// each other on a 2-core machine (their timing assertions are about the pipeline, not the
+/// test runner's parallelism).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn wait_for(path: &Path, limit: Duration) {
     let start = Instant::now();
     while !path.exists() {
@@ -151,6 +160,7 @@ fn same_number(a: &str, b: &str) -> bool {
 
 #[test]
 fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bit_for_bit() {
+    let _serial = serial();
     let dir = scratch();
     let d = dir.path();
     let site_name = unique_site("chain");
@@ -305,6 +315,7 @@ fn simulator_site(dir: &Path, name: &str, speed: f64) -> PathBuf {
 
 #[test]
 fn a_slow_or_dying_subscriber_disturbs_nobody_and_every_drop_is_counted() {
+    let _serial = serial();
     let dir = scratch();
     let d = dir.path();
     let site_name = unique_site("slow");
@@ -405,6 +416,7 @@ fn a_slow_or_dying_subscriber_disturbs_nobody_and_every_drop_is_counted() {
 
 #[test]
 fn a_killed_pipeline_leaves_nothing_that_blocks_the_next_one() {
+    let _serial = serial();
     let dir = scratch();
     let d = dir.path();
     let site_name = unique_site("stale");
@@ -471,6 +483,7 @@ fn external_site(dir: &Path, name: &str) -> (PathBuf, PathBuf) {
 
 #[test]
 fn an_out_of_process_python_stage_changes_results_and_its_absence_is_flagged() {
+    let _serial = serial();
     let dir = scratch();
     let d = dir.path();
     let site_name = unique_site("external");
