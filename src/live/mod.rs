@@ -270,11 +270,44 @@ fn publisher_loop(
     Ok((published, cleaned))
 }
 
+/// Channel id to slot: a direct table when the ids are small (the usual case: 1..N), a
+/// hash map otherwise. Looked up once per sample on the hot path.
+enum SlotTable {
+    Dense(Vec<u32>),
+    Sparse(HashMap<u32, u32>),
+}
+
+impl SlotTable {
+    const DENSE_LIMIT: u32 = 1 << 20;
+    const NONE: u32 = u32::MAX;
+
+    fn new(ids: impl Iterator<Item = u32> + Clone) -> Self {
+        let max = ids.clone().max().unwrap_or(0);
+        if max < Self::DENSE_LIMIT {
+            let mut table = vec![Self::NONE; max as usize + 1];
+            for (slot, id) in ids.enumerate() {
+                table[id as usize] = slot as u32;
+            }
+            SlotTable::Dense(table)
+        } else {
+            SlotTable::Sparse(ids.enumerate().map(|(s, id)| (id, s as u32)).collect())
+        }
+    }
+
+    #[inline]
+    fn get(&self, id: u32) -> Option<u32> {
+        match self {
+            SlotTable::Dense(t) => t.get(id as usize).copied().filter(|s| *s != Self::NONE),
+            SlotTable::Sparse(m) => m.get(&id).copied(),
+        }
+    }
+}
+
 /// The pipeline's state between wake-ups.
 struct Worker {
     pipeline: Pipeline,
     batch: Batch,
-    slots: HashMap<u32, u32>,
+    slots: SlotTable,
     sequence: SequenceTracker,
     gaps: GapDetector,
     counters: Counters,
@@ -283,7 +316,7 @@ struct Worker {
 impl Worker {
     fn take(&mut self, s: &inclino_ipc::RawSample) {
         self.counters.received += 1;
-        let Some(&slot) = self.slots.get(&s.channel) else {
+        let Some(slot) = self.slots.get(s.channel) else {
             self.counters.unknown_channel += 1;
             return;
         };
@@ -423,13 +456,7 @@ fn pipeline_loop(
     let mut worker = Worker {
         pipeline,
         batch: Batch::with_capacity(crate::commands::process::BATCH_SAMPLES),
-        slots: site
-            .context
-            .channels
-            .iter()
-            .enumerate()
-            .map(|(s, c)| (c.id, s as u32))
-            .collect(),
+        slots: SlotTable::new(site.context.channels.iter().map(|c| c.id)),
         sequence: SequenceTracker::new(n),
         gaps: GapDetector::new(n, site.gap_factor),
         counters: Counters::default(),
@@ -500,4 +527,22 @@ fn pipeline_loop(
         eprintln!();
     }
     Ok((worker.counters, cleaned))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SlotTable;
+
+    #[test]
+    fn slot_tables_agree() {
+        for ids in [vec![1u32, 2, 3, 7], vec![5, 4_000_000_000, 17]] {
+            let t = SlotTable::new(ids.iter().copied());
+            for (slot, id) in ids.iter().enumerate() {
+                assert_eq!(t.get(*id), Some(slot as u32));
+            }
+            assert_eq!(t.get(6), None);
+            assert_eq!(t.get(0), None);
+            assert_eq!(t.get(u32::MAX - 1), None);
+        }
+    }
 }
