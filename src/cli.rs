@@ -83,6 +83,79 @@ pub enum Command {
         #[arg(long, default_value_t = 64)]
         buffer: usize,
     },
+    /// Record a site's raw service into rotating Arrow IPC files (a lossless archive).
+    Record {
+        /// The site name (`[site] name`): records `inclino/<site>/raw`.
+        #[arg(long)]
+        site: String,
+        /// Folder for the archive files (created if needed).
+        #[arg(long)]
+        output: PathBuf,
+        /// Close a file once it reaches this many MB.
+        #[arg(long = "rotate-mb", default_value_t = 256.0)]
+        rotate_mb: f64,
+        /// Close a file before a sample this many seconds (sample time) after its first.
+        #[arg(long = "rotate-s")]
+        rotate_s: Option<f64>,
+        /// Stop after this many wall seconds (default: until SIGINT or SIGTERM).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Stop after this many samples.
+        #[arg(long)]
+        count: Option<u64>,
+        /// Create this file once subscribed.
+        #[arg(long = "ready-file")]
+        ready_file: Option<PathBuf>,
+    },
+    /// Import a raw samples CSV or a Campbell Scientific TOA5 file into the archive format.
+    Import {
+        /// The file to import.
+        #[arg(long)]
+        input: PathBuf,
+        /// Folder for the archive files (created if needed).
+        #[arg(long)]
+        output: PathBuf,
+        /// The input's format.
+        #[arg(long, value_enum, default_value_t = crate::commands::import::ImportFormat::Csv)]
+        format: crate::commands::import::ImportFormat,
+        /// TOA5: our column names from the logger's field names, `a1=AccX,a2=AccY,...`
+        /// (default: the fields carry our names).
+        #[arg(long)]
+        map: Option<String>,
+        /// TOA5 without a `channel` field: the channel id of every row.
+        #[arg(long, default_value_t = 1)]
+        channel: u32,
+        /// Close a file once it reaches this many MB.
+        #[arg(long = "rotate-mb", default_value_t = 256.0)]
+        rotate_mb: f64,
+        /// Close a file before a sample this many seconds after its first.
+        #[arg(long = "rotate-s")]
+        rotate_s: Option<f64>,
+    },
+    /// Publish archived raw samples on a site's raw service.
+    Replay {
+        /// Archive files, replayed in the order given.
+        #[arg(long, num_args = 1.., required = true)]
+        recording: Vec<PathBuf>,
+        /// The site name: publishes on `inclino/<site>/raw`.
+        #[arg(long)]
+        site: String,
+        /// A factor on the recording's own timing (1, 10, ...) or `max`.
+        #[arg(long, default_value = "1", value_parser = crate::commands::replay::parse_speed)]
+        speed: crate::live::Speed,
+        /// Fan the recording out to this many channels, ids 1..=N.
+        #[arg(long)]
+        channels: Option<u32>,
+        /// Play the recording this many times, time and sequence numbers going on.
+        #[arg(long = "loop", default_value_t = 1)]
+        loops: u64,
+        /// Wait until the raw service has this many subscribers.
+        #[arg(long = "wait-for-subscribers", default_value_t = 1)]
+        wait_for_subscribers: usize,
+        /// No progress lines.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Fit calibration parameters from lab or site runs and write the sensor file.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
@@ -258,6 +331,62 @@ pub fn run(cli: Cli) -> Result<String, String> {
             ready_file,
             slow_ms,
             buffer,
+        })
+        .map_err(|e| e.to_string()),
+        Command::Record {
+            site,
+            output,
+            rotate_mb,
+            rotate_s,
+            duration,
+            count,
+            ready_file,
+        } => crate::commands::record::record(&crate::commands::record::RecordOptions {
+            site,
+            output,
+            rotate_mb,
+            rotate_s,
+            duration_s: duration,
+            count,
+            ready_file,
+        })
+        .map_err(|e| e.to_string()),
+        Command::Import {
+            input,
+            output,
+            format,
+            map,
+            channel,
+            rotate_mb,
+            rotate_s,
+        } => {
+            let rotation = crate::commands::record::rotation(rotate_mb, rotate_s)?;
+            crate::commands::import::import(&crate::commands::import::ImportOptions {
+                input,
+                output,
+                format,
+                map,
+                channel,
+                rotation,
+            })
+            .map_err(|e| e.to_string())
+        }
+        Command::Replay {
+            recording,
+            site,
+            speed,
+            channels,
+            loops,
+            wait_for_subscribers,
+            quiet,
+        } => crate::commands::replay::replay(&crate::commands::replay::ReplayOptions {
+            recording,
+            site,
+            speed,
+            channels,
+            loops,
+            wait_for_subscribers,
+            quiet,
         })
         .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),

@@ -4,6 +4,7 @@
 //! formats (`table`, `raw_csv`, `results_csv`), the stage `registry` and the `pipeline`,
 //! the Earth field (`wmm`), and the commands (`commands`, `cli`).
 
+pub mod archive;
 pub mod atomic;
 pub mod cli;
 pub mod commands;
@@ -17,6 +18,7 @@ pub mod sensor_file;
 pub mod sim;
 pub mod site;
 pub mod table;
+pub mod toa5;
 pub mod wmm;
 
 pub use inclino_sdk as sdk;

@@ -45,6 +45,8 @@ pub struct RawCsvReader {
     slots: HashMap<u32, u32>,
     /// Rows seen per slot: the sequence number of a file's samples.
     rows_per_slot: Vec<u64>,
+    /// Channels not in the table are given the next slot (`open_any`), not refused.
+    any_channel: bool,
 }
 
 impl RawCsvReader {
@@ -70,8 +72,17 @@ impl RawCsvReader {
                 .map(|(slot, id)| (*id, slot as u32))
                 .collect(),
             rows_per_slot: vec![0; channel_ids.len()],
+            any_channel: false,
             table,
         };
+        Ok(reader)
+    }
+
+    /// Opens `path` without a site: every channel id is taken, each given the next slot in
+    /// order of first appearance (for `inclino import`).
+    pub fn open_any(path: &Path) -> Result<Self, TableError> {
+        let mut reader = Self::open(path, &[])?;
+        reader.any_channel = true;
         Ok(reader)
     }
 
@@ -107,9 +118,21 @@ impl RawCsvReader {
                 "is not a channel id (an integer from 0 to 4294967295)",
             )
         })?;
-        let slot = *self.slots.get(&channel).ok_or_else(|| {
-            t.cell_error(self.channel, "is not a channel configured in the site file")
-        })?;
+        let slot = match self.slots.get(&channel) {
+            Some(slot) => *slot,
+            None if self.any_channel => {
+                let slot = self.rows_per_slot.len() as u32;
+                self.slots.insert(channel, slot);
+                self.rows_per_slot.push(0);
+                slot
+            }
+            None => {
+                return Err(
+                    t.cell_error(self.channel, "is not a channel configured in the site file")
+                );
+            }
+        };
+        let t = &self.table;
         let t_s = t.number(self.t_s)?;
         let mut flags = 0;
         let mut reading = |col: usize| -> Result<f64, TableError> {

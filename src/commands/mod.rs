@@ -3,6 +3,9 @@
 pub mod budget;
 pub mod calibrate;
 pub mod field;
+pub mod import;
 pub mod process;
+pub mod record;
+pub mod replay;
 pub mod run;
 pub mod subscribe;

@@ -1,0 +1,352 @@
+//! Campbell Scientific TOA5 files (the ASCII table export of CR1000/CR6/CR3000 loggers and
+//! LoggerNet): four header lines (environment, field names, units, processing), then one
+//! comma-separated row per record, text in double quotes.
+//!
+//! ```text
+//! "TOA5","Station","CR1000X","1234","CR1000X.Std.04","CPU:incl.CR1X","5678","Incl"
+//! "TIMESTAMP","RECORD","a1","a2","a3","temp_c"
+//! "TS","RN","V","V","V","Deg C"
+//! "","","Smp","Smp","Smp","Smp"
+//! "2026-12-13 00:00:00",0,0.0123,-0.0040,0.9998,14.2
+//! ```
+//!
+//! How columns are taken (documented in the README):
+//! - `TIMESTAMP` (`YYYY-MM-DD HH:MM:SS` with optional fraction) is `t_s`, Unix seconds,
+//!   taking the logger's clock as UTC (TOA5 carries no zone);
+//! - `RECORD` must be an integer and is not otherwise used: the archive's `seq` counts rows
+//!   per channel from 0, as for a raw CSV (a logger's record number restarts with its
+//!   program, which would read as duplicates);
+//! - our columns (`a1..a3`, optional `m1..m3`, `w1..w3` all three or none, `temp_c`,
+//!   `channel`) are found by our names, or by the logger's names given in a mapping
+//!   `ours=theirs,...` (`--map a1=AccX,a2=AccY,...`); other logger columns are ignored;
+//! - without a `channel` column, every row is channel `default_channel`;
+//! - `NAN`, `INF`, an empty cell: a failed reading, kept as NaN and flagged `invalid_input`.
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+
+use inclino_ipc::RawSample;
+use inclino_sdk::Flag;
+
+use crate::table::{TableError, split_fields};
+
+const OURS: &[&str] = &[
+    "channel", "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
+];
+
+/// Parses a mapping `ours=theirs,ours=theirs`.
+pub fn parse_mapping(text: &str) -> Result<HashMap<String, String>, String> {
+    let mut map = HashMap::new();
+    for pair in text.split(',').filter(|p| !p.trim().is_empty()) {
+        let (ours, theirs) = pair
+            .split_once('=')
+            .ok_or_else(|| format!("--map: `{pair}` is not `ours=theirs`"))?;
+        let (ours, theirs) = (ours.trim(), theirs.trim());
+        if !OURS.contains(&ours) {
+            return Err(format!(
+                "--map: `{ours}` is not one of our columns ({})",
+                OURS.join(", ")
+            ));
+        }
+        if map.insert(ours.to_string(), theirs.to_string()).is_some() {
+            return Err(format!("--map: `{ours}` is mapped twice"));
+        }
+    }
+    Ok(map)
+}
+
+/// Reads a TOA5 file row by row.
+pub struct Toa5Reader {
+    path: PathBuf,
+    lines: std::io::Lines<BufReader<File>>,
+    line: usize,
+    names: Vec<String>,
+    fields: Vec<String>,
+    timestamp: usize,
+    record: usize,
+    channel: Option<usize>,
+    default_channel: u32,
+    accel: [usize; 3],
+    mag: Option<[usize; 3]>,
+    gyro: Option<[usize; 3]>,
+    temp_c: Option<usize>,
+    rows: HashMap<u32, u64>,
+}
+
+impl Toa5Reader {
+    pub fn open(
+        path: &Path,
+        mapping: &HashMap<String, String>,
+        default_channel: u32,
+    ) -> Result<Self, TableError> {
+        let file = File::open(path).map_err(|source| TableError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut r = Toa5Reader {
+            path: path.to_owned(),
+            lines: BufReader::new(file).lines(),
+            line: 0,
+            names: Vec::new(),
+            fields: Vec::new(),
+            timestamp: 0,
+            record: 0,
+            channel: None,
+            default_channel,
+            accel: [0; 3],
+            mag: None,
+            gyro: None,
+            temp_c: None,
+            rows: HashMap::new(),
+        };
+        let mut header = Vec::new();
+        for what in ["environment", "field names", "units", "processing"] {
+            if !r.read_line()? {
+                return Err(r.error(format!(
+                    "ends before the {what} line: a TOA5 file has four header lines"
+                )));
+            }
+            header.push(std::mem::take(&mut r.fields));
+        }
+        match header[0].first() {
+            Some(tag) if tag.trim_start_matches('\u{feff}') == "TOA5" => {}
+            _ => {
+                r.line = 1;
+                return Err(r.error(format!(
+                    "the environment line starts with `{}`, not `TOA5` (TOB1 and other formats are not read)",
+                    header[0].first().map(String::as_str).unwrap_or("")
+                )));
+            }
+        }
+        r.names = std::mem::take(&mut header[1]);
+        let header_error = |message: String| TableError::Line {
+            path: path.to_owned(),
+            line: 2,
+            message,
+        };
+        for (k, other) in [(2, "units"), (3, "processing")] {
+            if header[k].len() != r.names.len() {
+                return Err(TableError::Line {
+                    path: path.to_owned(),
+                    line: k + 1,
+                    message: format!(
+                        "the {other} line has {} fields, the field names {}",
+                        header[k].len(),
+                        r.names.len()
+                    ),
+                });
+            }
+        }
+        let find = |name: &str| -> Result<Option<usize>, TableError> {
+            let mut hits = r.names.iter().enumerate().filter(|(_, n)| *n == name);
+            let first = hits.next().map(|(i, _)| i);
+            if hits.next().is_some() {
+                return Err(header_error(format!(
+                    "field `{name}` appears more than once"
+                )));
+            }
+            Ok(first)
+        };
+        let required = |name: &str| -> Result<usize, TableError> {
+            find(name)?.ok_or_else(|| {
+                header_error(format!(
+                    "required field `{name}` is missing (fields: {})",
+                    r.names.join(", ")
+                ))
+            })
+        };
+        // Ours -> the logger's field, through the mapping; a mapped field must exist.
+        let ours = |name: &str| -> Result<Option<usize>, TableError> {
+            match mapping.get(name) {
+                Some(theirs) => find(theirs)?.map(Some).ok_or_else(|| {
+                    header_error(format!(
+                        "--map {name}={theirs}: the file has no field `{theirs}` (fields: {})",
+                        r.names.join(", ")
+                    ))
+                }),
+                None => find(name),
+            }
+        };
+        let timestamp = required("TIMESTAMP")?;
+        let record = required("RECORD")?;
+        let triad = |names: [&str; 3], what: &str| -> Result<Option<[usize; 3]>, TableError> {
+            match [ours(names[0])?, ours(names[1])?, ours(names[2])?] {
+                [Some(a), Some(b), Some(c)] => Ok(Some([a, b, c])),
+                [None, None, None] => Ok(None),
+                _ => Err(header_error(format!(
+                    "{what} fields {}: give all three or none (map them with --map)",
+                    names.join(", ")
+                ))),
+            }
+        };
+        let accel = triad(["a1", "a2", "a3"], "accelerometer")?.ok_or_else(|| {
+            header_error(format!(
+                "no accelerometer fields a1, a2, a3 (fields: {}); map the logger's names with --map a1=NAME,a2=NAME,a3=NAME",
+                r.names.join(", ")
+            ))
+        })?;
+        let mag = triad(["m1", "m2", "m3"], "magnetometer")?;
+        let gyro = triad(["w1", "w2", "w3"], "gyro")?;
+        let temp_c = ours("temp_c")?;
+        let channel = ours("channel")?;
+        r.timestamp = timestamp;
+        r.record = record;
+        r.accel = accel;
+        r.mag = mag;
+        r.gyro = gyro;
+        r.temp_c = temp_c;
+        r.channel = channel;
+        Ok(r)
+    }
+
+    fn error(&self, message: String) -> TableError {
+        TableError::Line {
+            path: self.path.clone(),
+            line: self.line,
+            message,
+        }
+    }
+
+    fn cell_error(&self, col: usize, what: &str) -> TableError {
+        self.error(format!(
+            "field `{}`: `{}` {what}",
+            self.names[col], self.fields[col]
+        ))
+    }
+
+    /// The next non-blank line, split; `false` at the end.
+    fn read_line(&mut self) -> Result<bool, TableError> {
+        loop {
+            let Some(text) = self.lines.next() else {
+                return Ok(false);
+            };
+            self.line += 1;
+            let text = text.map_err(|e| self.error(format!("cannot read: {e}")))?;
+            if text.trim().is_empty() {
+                continue;
+            }
+            if split_fields(&text, &mut self.fields).is_none() {
+                return Err(self.error("a quoted field is not closed".into()));
+            }
+            return Ok(true);
+        }
+    }
+
+    fn reading(&self, col: usize, flags: &mut u32) -> Result<f64, TableError> {
+        let text = &self.fields[col];
+        if text.is_empty() {
+            *flags |= Flag::INVALID_INPUT.0;
+            return Ok(f64::NAN);
+        }
+        match text.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            Ok(_) => {
+                *flags |= Flag::INVALID_INPUT.0;
+                Ok(f64::NAN)
+            }
+            Err(_) => Err(self.cell_error(
+                col,
+                "is not a number (a failed reading is NAN or an empty cell)",
+            )),
+        }
+    }
+
+    /// The next sample, or `None` at the end.
+    pub fn next_sample(&mut self) -> Result<Option<RawSample>, TableError> {
+        if !self.read_line()? {
+            return Ok(None);
+        }
+        if self.fields.len() != self.names.len() {
+            return Err(self.error(format!(
+                "{} fields, but the field names line has {}",
+                self.fields.len(),
+                self.names.len()
+            )));
+        }
+        let t_s = parse_timestamp(&self.fields[self.timestamp]).ok_or_else(|| {
+            self.cell_error(
+                self.timestamp,
+                "is not a timestamp YYYY-MM-DD HH:MM:SS[.fff]",
+            )
+        })?;
+        if self.fields[self.record].parse::<u64>().is_err() {
+            return Err(self.cell_error(self.record, "is not a record number"));
+        }
+        let channel = match self.channel {
+            Some(c) => self.fields[c].parse::<u32>().map_err(|_| {
+                self.cell_error(c, "is not a channel id (an integer from 0 to 4294967295)")
+            })?,
+            None => self.default_channel,
+        };
+        let mut flags = 0;
+        let mut triad = |cols: Option<[usize; 3]>| -> Result<[f64; 3], TableError> {
+            match cols {
+                Some([a, b, c]) => Ok([
+                    self.reading(a, &mut flags)?,
+                    self.reading(b, &mut flags)?,
+                    self.reading(c, &mut flags)?,
+                ]),
+                None => Ok([f64::NAN; 3]),
+            }
+        };
+        let accel_raw = triad(Some(self.accel))?;
+        let mag_raw = triad(self.mag)?;
+        let gyro_raw = triad(self.gyro)?;
+        let temp_c = match self.temp_c {
+            Some(c) => self.reading(c, &mut flags)?,
+            None => f64::NAN,
+        };
+        let rows = self.rows.entry(channel).or_insert(0);
+        let seq = *rows;
+        *rows += 1;
+        Ok(Some(RawSample {
+            t_s,
+            seq,
+            channel,
+            flags,
+            accel_raw,
+            mag_raw,
+            gyro_raw,
+            temp_c,
+        }))
+    }
+}
+
+/// `YYYY-MM-DD HH:MM:SS[.fff]` as Unix seconds, the clock taken as UTC.
+pub fn parse_timestamp(text: &str) -> Option<f64> {
+    let format = time::macros::format_description!(
+        "[year]-[month]-[day] [hour]:[minute]:[second][optional [.[subsecond]]]"
+    );
+    let t = time::PrimitiveDateTime::parse(text, format).ok()?;
+    let t = t.assume_utc();
+    Some(t.unix_timestamp() as f64 + f64::from(t.nanosecond()) * 1e-9)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timestamps_are_unix_seconds_utc() {
+        assert_eq!(parse_timestamp("1970-01-01 00:00:00"), Some(0.0));
+        assert_eq!(
+            parse_timestamp("2026-12-13 00:00:01"),
+            Some(1_797_120_001.0)
+        );
+        let t = parse_timestamp("1970-01-01 00:00:10.25").unwrap();
+        assert_eq!(t, 10.25);
+        assert_eq!(parse_timestamp("2026-12-13T00:00:00"), None);
+        assert_eq!(parse_timestamp("2026-13-13 00:00:00"), None);
+    }
+
+    #[test]
+    fn mapping_is_checked() {
+        let m = parse_mapping("a1=AccX, a2=AccY").unwrap();
+        assert_eq!(m["a2"], "AccY");
+        assert!(parse_mapping("zz=AccX").unwrap_err().contains("`zz`"));
+        assert!(parse_mapping("a1").is_err());
+        assert!(parse_mapping("a1=X,a1=Y").unwrap_err().contains("twice"));
+    }
+}
