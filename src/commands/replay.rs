@@ -8,6 +8,9 @@
 //! l (from 0) adds `l * period` to `t_s`, where the period is the recording's span plus
 //! its shortest per-channel mean step, and `l * (last seq + 1)` to each channel's `seq`, so
 //! time and sequence numbers go on without a gap or a repeat.
+//!
+//! After the last batch it stays up for `LINGER`: iceoryx2 discards the samples of a
+//! publisher that left before its subscribers took them.
 
 use std::collections::HashMap;
 use std::io::IsTerminal;
@@ -41,6 +44,9 @@ pub struct ReplayOptions {
     pub wait_for_subscribers: usize,
     pub quiet: bool,
 }
+
+/// How long replay stays up after its last batch, for subscribers to take it.
+pub const LINGER: Duration = Duration::from_secs(1);
 
 /// `--speed`: a factor above 0, or `max`.
 pub fn parse_speed(text: &str) -> Result<Speed, String> {
@@ -236,6 +242,9 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
     }
     if !stopped {
         flush(&mut buffer, &mut published)?;
+        // iceoryx2 discards what a departed publisher's subscribers have not yet taken:
+        // stay up a moment so that the last batches reach them.
+        let _ = node.wait(LINGER);
     }
     if !o.quiet && tty {
         eprintln!();

@@ -10,13 +10,13 @@ use std::time::{Duration, Instant};
 use crate::common::{inclino, read_results, repo, scratch};
 
 /// A child process killed on drop, so a failing test leaves nothing running.
-struct Proc {
+pub(crate) struct Proc {
     name: &'static str,
     child: Option<Child>,
 }
 
 impl Proc {
-    fn spawn(name: &'static str, cmd: &mut Command) -> Proc {
+    pub(crate) fn spawn(name: &'static str, cmd: &mut Command) -> Proc {
         let child = cmd
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -32,13 +32,13 @@ impl Proc {
         self.child.as_ref().unwrap().id() as i32
     }
 
-    fn signal(&self, sig: i32) {
+    pub(crate) fn signal(&self, sig: i32) {
         // SAFETY: kill(2) on our own child's pid.
         unsafe { libc_kill(self.pid(), sig) };
     }
 
     /// Waits for the exit (bounded); returns (status code, stdout, stderr).
-    fn finish(mut self, limit: Duration) -> (Option<i32>, String, String) {
+    pub(crate) fn finish(mut self, limit: Duration) -> (Option<i32>, String, String) {
         let mut child = self.child.take().unwrap();
         let start = Instant::now();
         loop {
@@ -78,7 +78,7 @@ unsafe extern "C" {
     #[link_name = "kill"]
     fn libc_kill(pid: i32, sig: i32) -> i32;
 }
-const SIGTERM: i32 = 15;
+pub(crate) const SIGTERM: i32 = 15;
 const SIGKILL: i32 = 9;
 
 /// The live tests start several processes each; run one at a time so they do not starve
@@ -86,11 +86,11 @@ const SIGKILL: i32 = 9;
 /// test runner's parallelism).
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn serial() -> std::sync::MutexGuard<'static, ()> {
+pub(crate) fn serial() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn wait_for(path: &Path, limit: Duration) {
+pub(crate) fn wait_for(path: &Path, limit: Duration) {
     let start = Instant::now();
     while !path.exists() {
         assert!(
@@ -102,7 +102,7 @@ fn wait_for(path: &Path, limit: Duration) {
     }
 }
 
-fn unique_site(tag: &str) -> String {
+pub(crate) fn unique_site(tag: &str) -> String {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
@@ -110,12 +110,12 @@ fn unique_site(tag: &str) -> String {
     format!("test-{tag}-{}-{nanos}", std::process::id())
 }
 
-fn bin() -> Command {
+pub(crate) fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_inclino"))
 }
 
 /// The example site (its sensors, stages and raw data), renamed, with a csv source.
-fn example_site(dir: &Path, name: &str, speed: &str) -> PathBuf {
+pub(crate) fn example_site(dir: &Path, name: &str, speed: &str) -> PathBuf {
     let text = std::fs::read_to_string(repo().join("config/example/site.toml")).unwrap();
     let text = text.replace(
         "name = \"example-foundation\"",
@@ -136,11 +136,11 @@ fn example_site(dir: &Path, name: &str, speed: &str) -> PathBuf {
 }
 
 /// Parses a results CSV into (header, rows).
-fn results(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+pub(crate) fn results(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     read_results(path)
 }
 
-fn column(header: &[String], name: &str) -> usize {
+pub(crate) fn column(header: &[String], name: &str) -> usize {
     header
         .iter()
         .position(|h| h == name)
@@ -148,7 +148,7 @@ fn column(header: &[String], name: &str) -> usize {
 }
 
 /// The same f64 (bit for bit), or both empty.
-fn same_number(a: &str, b: &str) -> bool {
+pub(crate) fn same_number(a: &str, b: &str) -> bool {
     match (a.is_empty(), b.is_empty()) {
         (true, true) => true,
         (false, false) => {

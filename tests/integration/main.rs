@@ -9,4 +9,5 @@ mod field;
 mod golden;
 mod live;
 mod plugins;
+mod record;
 mod round_trip;
