@@ -511,7 +511,7 @@ mod tests {
             t_s: 100.0 + i as f64 * 0.1,
             seq: i / 3,
             channel: (i % 3) as u32 + 1,
-            flags: if i % 7 == 0 { 32 } else { 0 },
+            flags: if i.is_multiple_of(7) { 32 } else { 0 },
             accel_raw: [i as f64 * 1e-3, f64::NAN, -0.5],
             mag_raw: [0.1, 0.2, f64::from_bits(0x7ff8_0000_0000_1234)],
             gyro_raw: [f64::NAN; 3],
