@@ -242,6 +242,9 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
     }
     if !stopped {
         flush(&mut buffer, &mut published)?;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    if !stopped {
         // iceoryx2 discards what a departed publisher's subscribers have not yet taken:
         // stay up a moment so that the last batches reach them.
         let _ = node.wait(LINGER);
@@ -249,7 +252,6 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
     if !o.quiet && tty {
         eprintln!();
     }
-    let wall = start.elapsed().as_secs_f64();
     let drops = publisher.drops();
     if drops.batches > 0 {
         eprintln!(
