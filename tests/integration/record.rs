@@ -516,3 +516,74 @@ fn a_truncated_archive_file_is_reported_by_name_not_a_panic() {
     );
     assert_refused(&run, &["missing.arrow", "cannot read"], None);
 }
+
+#[test]
+fn a_recorder_stopped_by_sigterm_closes_its_files_rotated_by_sample_time() {
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let archive = d.join("archive");
+    let run = inclino(
+        d,
+        &[
+            "import",
+            "--input",
+            raw_csv().to_str().unwrap(),
+            "--output",
+            archive.to_str().unwrap(),
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let site_name = unique_site("sigterm");
+    let recorded = d.join("recorded");
+    let recorder = Proc::spawn(
+        "recorder",
+        bin()
+            .args(["record", "--site", &site_name, "--output"])
+            .arg(&recorded)
+            .args(["--rotate-s", "100", "--ready-file"])
+            .arg(d.join("record.ready")),
+    );
+    wait_for(&d.join("record.ready"), Duration::from_secs(20));
+    let replay = Proc::spawn(
+        "replay",
+        bin()
+            .args([
+                "replay",
+                "--site",
+                &site_name,
+                "--speed",
+                "max",
+                "--recording",
+            ])
+            .args(archive_files(&archive)),
+    );
+    let (code, out, err) = replay.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "replay: {err}");
+    assert!(out.contains("replayed 2400 samples"), "{out}");
+    recorder.signal(crate::live::SIGTERM);
+    let (code, out, err) = recorder.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "recorder: {err}");
+    assert!(out.contains("recorded 2400 samples"), "{out}");
+    assert!(out.contains("missed 0 batches"), "{out}");
+    // t_s 0 .. 599 s in files of 100 s of sample time, each named by its first t_s.
+    let files = archive_files(&recorded);
+    let names: Vec<String> = files
+        .iter()
+        .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    let want: Vec<String> = (0..6)
+        .map(|i| format!("raw-{i:06}-{}.000.arrow", i * 100))
+        .collect();
+    assert_eq!(names, want);
+    let said = python(
+        &files,
+        r#"
+n = [ipc.open_file(f).read_all().num_rows for f in files]
+t = [ipc.open_file(f).read_all().column("t_s").to_pylist() for f in files]
+assert all(min(x) >= 100 * i and max(x) < 100 * (i + 1) for i, x in enumerate(t)), [(min(x), max(x)) for x in t]
+print(sum(n), n)
+"#,
+    );
+    assert_eq!(said.trim(), "2400 [400, 400, 400, 400, 400, 400]");
+}
