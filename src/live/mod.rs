@@ -247,8 +247,10 @@ fn publisher_loop(
     let mut ticks: u64 = 0;
     let mut published: u64 = 0;
     let mut buffer: Vec<RawInput> = Vec::with_capacity(4096);
+    let mut ended = false;
     while !stop.load(Ordering::SeqCst) && !out_of_time(started) {
         if !source.next_tick(&mut buffer)? {
+            ended = true;
             break;
         }
         for chunk in buffer.chunks(4096) {
@@ -265,6 +267,11 @@ fn publisher_loop(
         } else if node.wait(Duration::ZERO).is_err() {
             break;
         }
+    }
+    if ended {
+        // iceoryx2 discards what a departed publisher's subscribers have not yet taken:
+        // stay up a moment so that the last batches reach them.
+        let _ = node.wait(crate::commands::replay::LINGER);
     }
     done.store(true, Ordering::SeqCst);
     Ok((published, cleaned))
