@@ -22,7 +22,7 @@ use inclino_sdk::{
 };
 use serde::Deserialize;
 
-use crate::live::convert::orientation_sample;
+use crate::live::convert::{orientation_sample, set_results};
 
 /// `[[stages]] type = "external"`.
 #[derive(Debug, Clone, Deserialize)]
@@ -175,22 +175,8 @@ impl Stage for ExternalStage {
                     answered = true;
                     return;
                 }
-                let res = &mut batch.results;
                 for (i, r) in reply.iter().enumerate() {
-                    res.zenith_deg[i] = r.zenith_deg;
-                    res.azimuth_deg[i] = r.azimuth_deg;
-                    res.sighting_deg[i] = r.sighting_deg;
-                    res.heading_deg[i] = r.heading_deg;
-                    res.tilt1_deg[i] = r.tilt1_deg;
-                    res.tilt2_deg[i] = r.tilt2_deg;
-                    res.gravity[i] = r.gravity_g;
-                    res.field_nt[i] = r.field_nt;
-                    res.dip_deg[i] = r.dip_deg;
-                    res.true_azimuth_deg[i] = r.true_azimuth_deg;
-                    res.gyro_azimuth_deg[i] = r.gyro_azimuth_deg;
-                    res.zenith_sd_deg[i] = r.zenith_sd_deg;
-                    res.azimuth_sd_deg[i] = r.azimuth_sd_deg;
-                    res.sighting_sd_deg[i] = r.sighting_sd_deg;
+                    set_results(&mut batch.results, i, r);
                     batch.flags[i] = r.flags;
                 }
                 answered = true;

@@ -1,7 +1,7 @@
 //! Between the shared-memory payloads and the batch the stages work on.
 
 use inclino_ipc::{EventSample, OrientationSample, RawSample};
-use inclino_sdk::{Batch, Event, RawInput};
+use inclino_sdk::{Batch, Event, RawInput, Results};
 
 /// A raw payload as a batch input for `slot`.
 #[inline]
@@ -89,7 +89,12 @@ pub fn push_orientation(b: &mut Batch, o: &OrientationSample) {
         flags: o.flags,
     });
     let i = b.len() - 1;
-    let r = &mut b.results;
+    set_results(&mut b.results, i, o);
+}
+
+/// Row `i` of the result columns from a result payload (the inverse of
+/// `orientation_sample` for the results; flags and identity are the caller's).
+pub fn set_results(r: &mut Results, i: usize, o: &OrientationSample) {
     r.zenith_deg[i] = o.zenith_deg;
     r.azimuth_deg[i] = o.azimuth_deg;
     r.sighting_deg[i] = o.sighting_deg;
