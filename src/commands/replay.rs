@@ -9,8 +9,8 @@
 //! its shortest per-channel mean step, and `l * (last seq + 1)` to each channel's `seq`, so
 //! time and sequence numbers go on without a gap or a repeat.
 //!
-//! After the last batch it stays up for `LINGER`: iceoryx2 discards the samples of a
-//! publisher that left before its subscribers took them.
+//! After the last batch it stays up for `inclino_ipc::PUBLISHER_LINGER`: iceoryx2 discards
+//! the samples of a publisher that left before its subscribers took them.
 
 use std::collections::HashMap;
 use std::io::IsTerminal;
@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use inclino_ipc::{Delivery, Limits, OpenError, PublishError, RawSample, RawTopic, SiteServices};
 
 use crate::archive::{ArchiveError, read_all};
-use crate::live::{RAW_GRACE, Speed};
+use crate::live::{Pacer, RAW_GRACE, Speed};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -44,9 +44,6 @@ pub struct ReplayOptions {
     pub wait_for_subscribers: usize,
     pub quiet: bool,
 }
-
-/// How long replay stays up after its last batch, for subscribers to take it.
-pub const LINGER: Duration = Duration::from_secs(1);
 
 /// `--speed`: a factor above 0, or `max`.
 pub fn parse_speed(text: &str) -> Result<Speed, String> {
@@ -158,10 +155,8 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
     };
     let source_id = (u64::from(std::process::id()) << 8) | 3;
     let mut publisher = raw.publisher(source_id, 4096, Delivery::WaitForSlowSubscriber(grace))?;
-    while raw.subscribers() < o.wait_for_subscribers {
-        if node.wait(Duration::from_millis(10)).is_err() {
-            return Ok("replay: stopped before any subscriber came\n".into());
-        }
+    if !raw.wait_for_subscribers(&node, o.wait_for_subscribers, || true) {
+        return Ok("replay: stopped before any subscriber came\n".into());
     }
 
     let tick_s = 0.01;
@@ -172,6 +167,7 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
         .map(|s| plan.copies.get(&s.channel).map_or(0, Vec::len) as u64)
         .sum();
     let total = per_pass * o.loops;
+    let pacer = Pacer::new(tick_s, wall_per_s);
     let start = Instant::now();
     let mut last_status = Instant::now();
     let mut buffer: Vec<RawSample> = Vec::with_capacity(4096);
@@ -190,14 +186,12 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
         let t_offset = pass as f64 * plan.period_s;
         for s in &samples {
             let t_s = s.t_s + t_offset;
-            if wall_per_s > 0.0 {
+            if pacer.paced() {
                 let tick = ((t_s - plan.t_min) / tick_s).floor().max(0.0) as u64;
                 if tick > current_tick {
                     flush(&mut buffer, &mut published)?;
                     current_tick = tick;
-                    let due = Duration::from_secs_f64(tick as f64 * tick_s * wall_per_s);
-                    let now = start.elapsed();
-                    if due > now && node.wait(due - now).is_err() {
+                    if !pacer.wait_for(&node, tick) {
                         stopped = true;
                         break 'passes;
                     }
@@ -245,9 +239,7 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
     }
     let wall = start.elapsed().as_secs_f64();
     if !stopped {
-        // iceoryx2 discards what a departed publisher's subscribers have not yet taken:
-        // stay up a moment so that the last batches reach them.
-        let _ = node.wait(LINGER);
+        inclino_ipc::linger(&node);
     }
     if !o.quiet && tty {
         eprintln!();

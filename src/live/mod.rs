@@ -30,7 +30,7 @@ use crate::registry::{Registry, StageBuildError};
 use crate::site::Site;
 use crate::table::TableError;
 
-pub use source::{CsvReplay, Simulator, Source, SourceConfig, Speed};
+pub use source::{CsvReplay, Pacer, Simulator, Source, SourceConfig, Speed};
 pub use status::Counters;
 
 /// Which parts run in this process.
@@ -233,17 +233,15 @@ fn publisher_loop(
         opts.duration_s
             .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
     };
-    while raw.subscribers() < opts.wait_for_subscribers {
-        if stop.load(Ordering::SeqCst)
-            || out_of_time(started)
-            || node.wait(Duration::from_millis(10)).is_err()
-        {
-            done.store(true, Ordering::SeqCst);
-            return Ok((0, cleaned));
-        }
+    let waiting = raw.wait_for_subscribers(&node, opts.wait_for_subscribers, || {
+        !stop.load(Ordering::SeqCst) && !out_of_time(started)
+    });
+    if !waiting {
+        done.store(true, Ordering::SeqCst);
+        return Ok((0, cleaned));
     }
     let (tick_s, wall_per_s) = source.pacing();
-    let start = Instant::now();
+    let pacer = Pacer::new(tick_s, wall_per_s);
     let mut ticks: u64 = 0;
     let mut published: u64 = 0;
     let mut buffer: Vec<RawInput> = Vec::with_capacity(4096);
@@ -258,20 +256,12 @@ fn publisher_loop(
             published += chunk.len() as u64;
         }
         ticks += 1;
-        if wall_per_s > 0.0 {
-            let due = Duration::from_secs_f64(ticks as f64 * tick_s * wall_per_s);
-            let now = start.elapsed();
-            if due > now && node.wait(due - now).is_err() {
-                break;
-            }
-        } else if node.wait(Duration::ZERO).is_err() {
+        if !pacer.wait_for(&node, ticks) {
             break;
         }
     }
     if ended {
-        // iceoryx2 discards what a departed publisher's subscribers have not yet taken:
-        // stay up a moment so that the last batches reach them.
-        let _ = node.wait(crate::commands::replay::LINGER);
+        inclino_ipc::linger(&node);
     }
     done.store(true, Ordering::SeqCst);
     Ok((published, cleaned))

@@ -43,6 +43,44 @@ impl Default for Speed {
     }
 }
 
+/// Paces a source: tick `k` is due `k * tick_s` source seconds after the start, scaled to
+/// wall time by the speed (no waiting at `max`).
+pub struct Pacer {
+    start: std::time::Instant,
+    tick_s: f64,
+    wall_per_s: f64,
+}
+
+impl Pacer {
+    pub fn new(tick_s: f64, wall_per_s: f64) -> Self {
+        Self {
+            start: std::time::Instant::now(),
+            tick_s,
+            wall_per_s,
+        }
+    }
+
+    /// Whether the source waits at all (not at `max` speed).
+    pub fn paced(&self) -> bool {
+        self.wall_per_s > 0.0
+    }
+
+    /// Sleeps until tick `tick` is due (at `max`, only checks for a signal); `false` when a
+    /// termination signal arrived.
+    pub fn wait_for(
+        &self,
+        node: &inclino_ipc::iceoryx2::node::Node<inclino_ipc::iceoryx2::prelude::ipc::Service>,
+        tick: u64,
+    ) -> bool {
+        if !self.paced() {
+            return node.wait(std::time::Duration::ZERO).is_ok();
+        }
+        let due = std::time::Duration::from_secs_f64(tick as f64 * self.tick_s * self.wall_per_s);
+        let now = self.start.elapsed();
+        due <= now || node.wait(due - now).is_ok()
+    }
+}
+
 /// A temporary external magnetic anomaly (a crane that drives up, parks, and leaves).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]

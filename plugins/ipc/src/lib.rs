@@ -9,6 +9,6 @@ pub use iceoryx2;
 pub use payload::{BatchHeader, EventSample, OrientationSample, RawSample};
 pub use services::{
     BatchPublisher, BatchSubscriber, Delivery, DropCounter, EventTopic, Limits, OpenError,
-    OrientationTopic, PublishError, RawTopic, ReceiveError, SiteServices, Topic, Wakeups,
-    cleanup_dead_nodes, dead_node_names, node,
+    OrientationTopic, PUBLISHER_LINGER, PublishError, RawTopic, ReceiveError, SiteServices, Topic,
+    Wakeups, cleanup_dead_nodes, dead_node_names, linger, node,
 };

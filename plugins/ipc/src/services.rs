@@ -141,6 +141,16 @@ pub fn cleanup_dead_nodes(config: &Config) -> usize {
     cleaned
 }
 
+/// How long a publisher process stays up after its last batch: iceoryx2 discards the
+/// samples of a publisher that left before its subscribers took them. A workaround with a
+/// margin, not a guarantee (a subscriber stalled longer still loses the end).
+pub const PUBLISHER_LINGER: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Stays up `PUBLISHER_LINGER` (or until a termination signal) so the last batches arrive.
+pub fn linger(node: &Node<ipc::Service>) {
+    let _ = node.wait(PUBLISHER_LINGER);
+}
+
 /// The names of nodes whose process died and whose resources are still there.
 pub fn dead_node_names(config: &Config) -> Vec<String> {
     use iceoryx2::node::NodeView;
@@ -224,6 +234,22 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
     /// Subscribers connected now.
     pub fn subscribers(&self) -> usize {
         self.pubsub.dynamic_config().number_of_subscribers()
+    }
+
+    /// Waits until at least `n` subscribers are connected; `false` when `keep_waiting`
+    /// says stop or a termination signal arrives first.
+    pub fn wait_for_subscribers(
+        &self,
+        node: &Node<ipc::Service>,
+        n: usize,
+        mut keep_waiting: impl FnMut() -> bool,
+    ) -> bool {
+        while self.subscribers() < n {
+            if !keep_waiting() || node.wait(std::time::Duration::from_millis(10)).is_err() {
+                return false;
+            }
+        }
+        true
     }
 
     /// A publisher that sends batches of up to `max_batch` samples (it grows if needed).
