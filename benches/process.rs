@@ -32,11 +32,7 @@ use inclino::commands::process::{BATCH_SAMPLES, process_file};
 use inclino::raw_csv::RawCsvReader;
 use inclino::results_csv::{ResultColumns, format_batch};
 use inclino::sdk::model::wrap_180;
-use inclino::sdk::{
-    Batch, FLAG_WORDS, InputColumns, Orientation, RawInput, SensorCalibration,
-    TemperatureCoefficients, TriadCalibration, Vec3,
-};
-use inclino::sensor_file::{self, SensorDocument};
+use inclino::sdk::{Batch, FLAG_WORDS, InputColumns, RawInput};
 use inclino::{Pipeline, Registry, Site};
 
 // ---------------------------------------------------------------------------------------
@@ -77,13 +73,10 @@ const BENCH_SAMPLES: usize = 1_000_000;
 const TEST_SAMPLES: usize = 10_000;
 const BATCH: usize = BATCH_SAMPLES;
 
-const FIELD_NT: f64 = 50_945.0;
-const DIP_DEG: f64 = 66.31;
-const GRAVITY: f64 = 1.0;
-const GRAVITY_TOLERANCE: f64 = 0.003;
-const FIELD_TOLERANCE_NT: f64 = 300.0;
-const DIP_TOLERANCE_DEG: f64 = 0.45;
-const NEAR_VERTICAL_DEG: f64 = 0.5;
+use inclino::bench::workload::{
+    DIP_DEG, DIP_TOLERANCE_DEG, FIELD_NT, FIELD_TOLERANCE_NT, GRAVITY, GRAVITY_TOLERANCE,
+    NEAR_VERTICAL_DEG, Raw, StageSet, Workload,
+};
 
 /// Agreement demanded of numpy: angles in degrees (modulo 360).
 const ANGLE_TOL_DEG: f64 = 1e-9;
@@ -93,225 +86,6 @@ const ANGLE_TOL_DEG: f64 = 1e-9;
 const NEAR_VERTICAL_HEADING_TOL_DEG: f64 = 1e-6;
 const GRAVITY_TOL: f64 = 1e-12;
 const FIELD_TOL_NT: f64 = 1e-8;
-
-/// SplitMix64: small, seeded, good enough for test data.
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-
-    /// Symmetric: uniform in [-a, a).
-    fn sym(&mut self, a: f64) -> f64 {
-        self.range(-a, a)
-    }
-
-    /// Standard normal (Box-Muller).
-    fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.uniform();
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-
-    fn normal3(&mut self, sigma: f64) -> Vec3 {
-        Vec3::new(self.normal(), self.normal(), self.normal()) * sigma
-    }
-}
-
-/// Drift coefficient amplitudes of one triad.
-struct DriftSpec {
-    o1: f64,
-    o2: f64,
-    s1: f64,
-    s2: f64,
-}
-
-/// A triad with gain `gain` (raw per unit field, +-1 %), zero signals within `offset`,
-/// misalignments within `misalign` rad and the given temperature drift.
-fn triad(rng: &mut Rng, gain: f64, offset: f64, misalign: f64, d: &DriftSpec) -> TriadCalibration {
-    let mut matrix = [[0.0; 3]; 3];
-    for (i, row) in matrix.iter_mut().enumerate() {
-        let k = gain * (1.0 + rng.sym(0.01));
-        for (j, s) in row.iter_mut().enumerate() {
-            *s = if i == j { k } else { k * rng.sym(misalign) };
-        }
-    }
-    let pair = |rng: &mut Rng, a1: f64, a2: f64| [rng.sym(a1), rng.sym(a2)];
-    TriadCalibration {
-        offset: [rng.sym(offset), rng.sym(offset), rng.sym(offset)],
-        matrix,
-        hard_iron: None,
-        deviation: None,
-        temperature: Some(TemperatureCoefficients {
-            reference_c: 20.0 + rng.sym(3.0),
-            offset: [
-                pair(rng, d.o1, d.o2),
-                pair(rng, d.o1, d.o2),
-                pair(rng, d.o1, d.o2),
-            ],
-            scale: [
-                pair(rng, d.s1, d.s2),
-                pair(rng, d.s1, d.s2),
-                pair(rng, d.s1, d.s2),
-            ],
-        }),
-    }
-}
-
-/// One sensor: a volts accelerometer (2.5 V/g) and a counts magnetometer with hard iron and
-/// a deviation curve, both with second-order temperature drift.
-fn sensor(rng: &mut Rng, index: usize) -> SensorCalibration {
-    let accel = triad(
-        rng,
-        2.5,
-        0.05,
-        3e-3,
-        &DriftSpec {
-            o1: 2e-4,
-            o2: 2e-6,
-            s1: 1e-4,
-            s2: 1e-6,
-        },
-    );
-    let mut mag = triad(
-        rng,
-        1.0,
-        200.0,
-        5e-3,
-        &DriftSpec {
-            o1: 2.0,
-            o2: 0.02,
-            s1: 2e-4,
-            s2: 2e-6,
-        },
-    );
-    mag.hard_iron = Some([rng.sym(400.0), rng.sym(400.0), rng.sym(400.0)]);
-    mag.deviation = Some([
-        rng.sym(0.3),
-        rng.sym(1.0),
-        rng.sym(1.0),
-        rng.sym(0.2),
-        rng.sym(0.2),
-    ]);
-    SensorCalibration {
-        serial: Some(format!("BENCH-{index:03}")),
-        accelerometer: Some(accel),
-        magnetometer: Some(mag),
-        gyro: None,
-    }
-}
-
-fn site_toml() -> String {
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "[site]\nname = \"bench\"\n\n[site.reference]\ngravity = {GRAVITY:?}\n\
-         field_nt = {FIELD_NT:?}\ndip_deg = {DIP_DEG:?}\n"
-    );
-    for c in 0..CHANNELS {
-        let _ = writeln!(
-            s,
-            "[[channels]]\nid = {}\nsensor = \"sensors/BENCH-{c:03}.toml\"\n",
-            c + 1
-        );
-    }
-    let _ = writeln!(
-        s,
-        "[[stages]]\ntype = \"temperature\"\n\n[[stages]]\ntype = \"misalignment\"\n\n\
-         [[stages]]\ntype = \"orientation\"\nnear_vertical_deg = {NEAR_VERTICAL_DEG:?}\n\n\
-         [[stages]]\ntype = \"deviation\"\n\n[[stages]]\ntype = \"anomaly\"\n\
-         gravity_tolerance = {GRAVITY_TOLERANCE:?}\nfield_tolerance_nt = {FIELD_TOLERANCE_NT:?}\n\
-         dip_tolerance_deg = {DIP_TOLERANCE_DEG:?}\n\
-         # The baseline field checks only: the stateful CUSUM detector has no numpy twin.\n\
-         detector = \"none\""
-    );
-    s
-}
-
-/// Raw samples in structure-of-arrays form, the prepared copy batches are refilled from.
-#[derive(Default)]
-struct Raw {
-    slot: Vec<u32>,
-    channel: Vec<u32>,
-    /// Per-channel sequence number, as a file's row count per channel gives it.
-    seq: Vec<u64>,
-    t_s: Vec<f64>,
-    temp_c: Vec<f64>,
-    accel: [Vec<f64>; 3],
-    mag: [Vec<f64>; 3],
-    /// The zenith the samples were made with, degrees (sanity check only).
-    true_zenith_deg: Vec<f64>,
-}
-
-impl Raw {
-    fn len(&self) -> usize {
-        self.slot.len()
-    }
-}
-
-/// `n` samples, channel slots in turn, 10 Hz per channel, random orientations (zenith
-/// uniform in [0, 180] deg so that some are near the vertical), temperatures in
-/// [-10, 50] C, noise, 2 % with vibration and 2 % with a magnetic disturbance.
-fn samples(rng: &mut Rng, sensors: &[SensorCalibration], n: usize) -> Raw {
-    let mut raw = Raw::default();
-    let gravity = Vec3::new(0.0, 0.0, GRAVITY);
-    let (sd, cd) = DIP_DEG.to_radians().sin_cos();
-    let field = Vec3::new(FIELD_NT * cd, 0.0, FIELD_NT * sd);
-    for k in 0..n {
-        let slot = k % CHANNELS;
-        let o = Orientation::from_deg(
-            rng.range(0.0, 360.0),
-            rng.range(0.0, 180.0),
-            rng.range(0.0, 360.0),
-        );
-        let r = o.fixed_to_body();
-        let mut g = r * gravity + rng.normal3(2e-4);
-        let mut t = r * field + rng.normal3(30.0);
-        if rng.uniform() < 0.02 {
-            g += rng.normal3(0.01);
-        }
-        if rng.uniform() < 0.02 {
-            t += rng.normal3(800.0);
-        }
-        let temp_c = rng.range(-10.0, 50.0);
-        let s = &sensors[slot];
-        let ua = s
-            .accelerometer
-            .as_ref()
-            .expect("generated")
-            .forward_at(&g, temp_c);
-        let um = s
-            .magnetometer
-            .as_ref()
-            .expect("generated")
-            .forward_at(&t, temp_c);
-        raw.slot.push(slot as u32);
-        raw.channel.push(slot as u32 + 1);
-        raw.seq.push((k / CHANNELS) as u64);
-        raw.t_s.push((k / CHANNELS) as f64 * 0.1);
-        raw.temp_c.push(temp_c);
-        for i in 0..3 {
-            raw.accel[i].push(ua[i]);
-            raw.mag[i].push(um[i]);
-        }
-        raw.true_zenith_deg.push(o.zenith_rad.to_degrees());
-    }
-    raw
-}
 
 /// Empties `batch` and fills it with `raw[range]` as `Batch::push` would (no gyro, empty
 /// results, no flags), by copying columns: no allocation once the batch has the capacity.
@@ -452,45 +226,12 @@ struct Fixture {
     raw: Raw,
 }
 
-fn write_f64s(path: &Path, cols: &[&[f64]]) {
-    let mut bytes = Vec::with_capacity(cols.iter().map(|c| c.len() * 8).sum());
-    for c in cols {
-        for v in *c {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    std::fs::write(path, bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-}
-
 fn read_f64s(path: &Path) -> Vec<f64> {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     bytes
         .chunks_exact(8)
         .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
         .collect()
-}
-
-/// Per channel, 61 numbers (the calibration as the site loaded it, after the TOML round
-/// trip): for the accelerometer, then the magnetometer, 28 each: reference_c, offset[3],
-/// temperature offset [o1, o2] per axis (6), temperature scale [s1, s2] per axis (6),
-/// matrix row-major (9), hard_iron[3] (0 for the accelerometer); then deviation A..E.
-fn channel_params(site: &Site) -> Vec<f64> {
-    let mut p = Vec::new();
-    for c in &site.context.channels {
-        for t in [&c.sensor.accelerometer, &c.sensor.magnetometer] {
-            let t = t.as_ref().expect("generated");
-            let temp = t.temperature.as_ref().expect("generated");
-            p.push(temp.reference_c);
-            p.extend_from_slice(&t.offset);
-            p.extend(temp.offset.iter().flatten());
-            p.extend(temp.scale.iter().flatten());
-            p.extend(t.matrix.iter().flatten());
-            p.extend_from_slice(&t.hard_iron.unwrap_or([0.0; 3]));
-        }
-        let m = c.sensor.magnetometer.as_ref().expect("generated");
-        p.extend_from_slice(&m.deviation.expect("generated"));
-    }
-    p
 }
 
 impl Fixture {
@@ -506,29 +247,25 @@ impl Fixture {
             }
             None => tmp.path().to_owned(),
         };
-        let mut rng = Rng(SEED);
-        let sensors: Vec<SensorCalibration> = (0..CHANNELS).map(|c| sensor(&mut rng, c)).collect();
-        std::fs::create_dir_all(dir.join("sensors")).expect("sensors dir");
-        for (c, s) in sensors.iter().enumerate() {
-            let doc = SensorDocument {
-                calibration: s.clone(),
-                fit: Default::default(),
-            };
-            let path = dir.join(format!("sensors/BENCH-{c:03}.toml"));
-            std::fs::write(&path, sensor_file::to_toml(&doc)).expect("sensor file");
-        }
-        let site_path = dir.join("site.toml");
-        std::fs::write(&site_path, site_toml()).expect("site file");
-        let site = Site::load(&site_path).unwrap_or_else(|e| panic!("the bench's site: {e}"));
-        // Samples from the calibration as loaded, so the TOML round trip cannot differ.
-        let loaded: Vec<SensorCalibration> = site
-            .context
-            .channels
-            .iter()
-            .map(|c| c.sensor.clone())
-            .collect();
-        assert_eq!(loaded, sensors, "sensor files do not read back as written");
-        let raw = samples(&mut rng, &loaded, n);
+        let workload = Workload::create(
+            &dir,
+            "bench",
+            CHANNELS,
+            CHANNELS,
+            StageSet::Checked,
+            n,
+            0.1,
+            SEED,
+        )
+        .unwrap_or_else(|e| panic!("the bench's site: {e}"));
+        let Workload {
+            site_path,
+            site,
+            raw,
+        } = workload;
+        // The exchange with bench_numpy.py.
+        Workload::write_numpy_exchange_of(&site, &raw, &dir)
+            .unwrap_or_else(|e| panic!("the numpy exchange: {e}"));
 
         let csv_path = dir.join("raw.csv");
         let mut w = BufWriter::new(std::fs::File::create(&csv_path).expect("raw.csv"));
@@ -551,32 +288,6 @@ impl Fixture {
             .expect("write raw.csv");
         }
         w.flush().expect("write raw.csv");
-
-        // The exchange with bench_numpy.py: plain little-endian arrays and a JSON header.
-        let slots: Vec<u8> = raw.slot.iter().flat_map(|s| s.to_le_bytes()).collect();
-        std::fs::write(dir.join("slot.u32"), slots).expect("slot.u32");
-        write_f64s(
-            &dir.join("raw.f64"),
-            &[
-                &raw.temp_c,
-                &raw.accel[0],
-                &raw.accel[1],
-                &raw.accel[2],
-                &raw.mag[0],
-                &raw.mag[1],
-                &raw.mag[2],
-            ],
-        );
-        write_f64s(&dir.join("params.f64"), &[&channel_params(&site)]);
-        let meta = format!(
-            "{{\"samples\": {n}, \"channels\": {CHANNELS}, \"param_columns\": 61, \
-             \"gravity\": {GRAVITY:?}, \"field_nt\": {FIELD_NT:?}, \"dip_deg\": {DIP_DEG:?}, \
-             \"gravity_tolerance\": {GRAVITY_TOLERANCE:?}, \
-             \"field_tolerance_nt\": {FIELD_TOLERANCE_NT:?}, \
-             \"dip_tolerance_deg\": {DIP_TOLERANCE_DEG:?}, \
-             \"near_vertical_deg\": {NEAR_VERTICAL_DEG:?}}}\n"
-        );
-        std::fs::write(dir.join("meta.json"), meta).expect("meta.json");
 
         Fixture {
             out_path: dir.join("results.csv"),

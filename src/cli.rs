@@ -55,6 +55,9 @@ pub enum Command {
         /// Publisher role: wait until the raw service has this many subscribers.
         #[arg(long = "wait-for-subscribers", default_value_t = 0)]
         wait_for_subscribers: usize,
+        /// Pipeline threads, each on its share of the channels (one core each; at most 16).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=16))]
+        workers: u16,
     },
     /// Subscribe to a site's results and events and write them as CSV.
     Subscribe {
@@ -155,6 +158,26 @@ pub enum Command {
         /// No progress lines.
         #[arg(long)]
         quiet: bool,
+    },
+    /// Samples per second end to end on this machine, beside numpy, JSON over sockets,
+    /// the shared-memory ceiling and memcpy, all measured in the same run.
+    Bench {
+        /// About a minute in all.
+        #[arg(long)]
+        quick: bool,
+        /// Also write the figures to this JSON file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Channels of the benchmark site.
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+        channels: u32,
+        /// Pipeline worker threads (default: one per core, at most 16).
+        #[arg(long, value_parser = clap::value_parser!(u16).range(1..=16))]
+        workers: Option<u16>,
+        /// Instead: a year of a 500-channel site at 1 Hz, projected from a replay this many
+        /// minutes long, with the pipeline's resident memory over it.
+        #[arg(long = "year", value_name = "MINUTES")]
+        year_minutes: Option<f64>,
     },
     /// Fit calibration parameters from lab or site runs and write the sensor file.
     #[command(subcommand)]
@@ -301,6 +324,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             quiet,
             ready_file,
             wait_for_subscribers,
+            workers,
         } => {
             let opts = crate::live::LiveOptions {
                 role,
@@ -308,11 +332,19 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 quiet,
                 ready_file,
                 wait_for_subscribers,
+                workers: usize::from(workers),
             };
             crate::commands::run::run(config.as_ref(), &opts)
                 .map(|s| s.to_string())
                 .map_err(|e| e.to_string())
         }
+        Command::Bench {
+            quick,
+            json,
+            channels,
+            workers,
+            year_minutes,
+        } => crate::commands::bench::bench(quick, json, channels, workers, year_minutes),
         Command::Subscribe {
             site,
             output,

@@ -6,6 +6,7 @@
 
 pub mod archive;
 pub mod atomic;
+pub mod bench;
 pub mod cli;
 pub mod commands;
 pub mod external;

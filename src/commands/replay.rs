@@ -58,65 +58,185 @@ pub fn parse_speed(text: &str) -> Result<Speed, String> {
     }
 }
 
-/// How a recording is laid out on the output channels and over the loops.
-struct Plan {
-    /// Recording channel id -> output channel ids.
-    copies: HashMap<u32, Vec<u32>>,
-    /// Recording channel id -> last seq + 1.
-    seq_period: HashMap<u32, u64>,
+/// How a recording is laid out on the output channels and over the loops, in dense
+/// tables so that the publishing loop does no lookup by channel id.
+pub struct Plan {
+    /// Per recording sample: the index of its channel among the recording's channels.
+    channel_index: Vec<u32>,
+    /// Per recording channel: its output ids, as a range of `output_ids`.
+    copies: Vec<std::ops::Range<usize>>,
+    output_ids: Vec<u32>,
+    /// Per recording channel: last seq + 1, added to `seq` on every pass.
+    seq_period: Vec<u64>,
     /// Source seconds per loop.
-    period_s: f64,
-    t_min: f64,
-    channels_out: usize,
+    pub period_s: f64,
+    pub t_min: f64,
+    pub channels_out: usize,
+    /// Samples published per pass.
+    pub per_pass: u64,
 }
 
-fn plan(samples: &[RawSample], channels: Option<u32>) -> Plan {
-    let mut order = Vec::new();
-    let mut stats: HashMap<u32, (f64, f64, u64, u64)> = HashMap::new();
-    let (mut t_min, mut t_max) = (f64::INFINITY, f64::NEG_INFINITY);
-    for s in samples {
-        t_min = t_min.min(s.t_s);
-        t_max = t_max.max(s.t_s);
-        let e = stats.entry(s.channel).or_insert_with(|| {
-            order.push(s.channel);
-            (s.t_s, s.t_s, 0, 0)
-        });
-        e.0 = e.0.min(s.t_s);
-        e.1 = e.1.max(s.t_s);
-        e.2 += 1;
-        e.3 = e.3.max(s.seq + 1);
+impl Plan {
+    /// Lays `samples` (not empty) out on `channels` output channels (`None`: their own ids).
+    pub fn new(samples: &[RawSample], channels: Option<u32>) -> Plan {
+        let mut index_of: HashMap<u32, u32> = HashMap::new();
+        let mut order = Vec::new();
+        let mut stats: Vec<(f64, f64, u64, u64)> = Vec::new();
+        let mut channel_index = Vec::with_capacity(samples.len());
+        let (mut t_min, mut t_max) = (f64::INFINITY, f64::NEG_INFINITY);
+        for s in samples {
+            t_min = t_min.min(s.t_s);
+            t_max = t_max.max(s.t_s);
+            let k = *index_of.entry(s.channel).or_insert_with(|| {
+                order.push(s.channel);
+                stats.push((s.t_s, s.t_s, 0, 0));
+                (order.len() - 1) as u32
+            });
+            channel_index.push(k);
+            let e = &mut stats[k as usize];
+            e.0 = e.0.min(s.t_s);
+            e.1 = e.1.max(s.t_s);
+            e.2 += 1;
+            e.3 = e.3.max(s.seq + 1);
+        }
+        let step = stats
+            .iter()
+            .filter(|(_, _, n, _)| *n > 1)
+            .map(|(lo, hi, n, _)| (hi - lo) / (*n - 1) as f64)
+            .filter(|s| *s > 0.0)
+            .fold(f64::INFINITY, f64::min);
+        let step = if step.is_finite() { step } else { 1.0 };
+        let mut ids_per_channel: Vec<Vec<u32>> = vec![Vec::new(); order.len()];
+        let channels_out = match channels {
+            None => {
+                for (k, id) in order.iter().enumerate() {
+                    ids_per_channel[k].push(*id);
+                }
+                order.len()
+            }
+            Some(n) => {
+                for i in 0..n {
+                    ids_per_channel[i as usize % order.len()].push(i + 1);
+                }
+                n as usize
+            }
+        };
+        let mut output_ids = Vec::new();
+        let copies = ids_per_channel
+            .iter()
+            .map(|ids| {
+                let start = output_ids.len();
+                output_ids.extend_from_slice(ids);
+                start..output_ids.len()
+            })
+            .collect::<Vec<_>>();
+        let per_pass = channel_index
+            .iter()
+            .map(|k| copies[*k as usize].len() as u64)
+            .sum();
+        Plan {
+            channel_index,
+            copies,
+            output_ids,
+            seq_period: stats.iter().map(|e| e.3).collect(),
+            period_s: (t_max - t_min) + step,
+            t_min,
+            channels_out,
+            per_pass,
+        }
     }
-    let step = stats
-        .values()
-        .filter(|(_, _, n, _)| *n > 1)
-        .map(|(lo, hi, n, _)| (hi - lo) / (*n - 1) as f64)
-        .filter(|s| *s > 0.0)
-        .fold(f64::INFINITY, f64::min);
-    let step = if step.is_finite() { step } else { 1.0 };
-    let mut copies: HashMap<u32, Vec<u32>> = HashMap::new();
-    let channels_out = match channels {
-        None => {
-            for id in &order {
-                copies.insert(*id, vec![*id]);
-            }
-            order.len()
+
+    /// Calls `emit` with every output sample of recording sample `i` in pass `pass`.
+    #[inline]
+    pub fn expand(
+        &self,
+        samples: &[RawSample],
+        i: usize,
+        pass: u64,
+        mut emit: impl FnMut(RawSample),
+    ) {
+        let s = &samples[i];
+        let k = self.channel_index[i] as usize;
+        let t_s = s.t_s + pass as f64 * self.period_s;
+        let seq = s.seq + pass * self.seq_period[k];
+        for id in &self.output_ids[self.copies[k].clone()] {
+            emit(RawSample {
+                t_s,
+                seq,
+                channel: *id,
+                ..*s
+            });
         }
-        Some(n) => {
-            for i in 0..n {
-                let id = order[i as usize % order.len()];
-                copies.entry(id).or_default().push(i + 1);
-            }
-            n as usize
-        }
-    };
-    Plan {
-        copies,
-        seq_period: stats.iter().map(|(id, e)| (*id, e.3)).collect(),
-        period_s: (t_max - t_min) + step,
-        t_min,
-        channels_out,
     }
 }
+
+/// What a replay loop did.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Published {
+    pub samples: u64,
+    /// Stopped by a signal before the end.
+    pub stopped: bool,
+}
+
+/// Publishes `loops` passes of `samples` laid out by `plan`, paced by `pacer`, in batches
+/// of about `BATCH` samples; `progress(published, pass)` is called between batches.
+pub fn publish_passes(
+    samples: &[RawSample],
+    plan: &Plan,
+    loops: u64,
+    pacer: &Pacer,
+    node: &inclino_ipc::iceoryx2::node::Node<inclino_ipc::iceoryx2::prelude::ipc::Service>,
+    publisher: &mut inclino_ipc::BatchPublisher<RawSample>,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<Published, ReplayError> {
+    let tick_s = 0.01;
+    let batch = BATCH;
+    let mut buffer: Vec<RawSample> =
+        Vec::with_capacity(batch + plan.copies.iter().map(|r| r.len()).max().unwrap_or(1));
+    let mut published = Published::default();
+    let mut current_tick: u64 = 0;
+    let mut flush =
+        |buffer: &mut Vec<RawSample>, published: &mut Published| -> Result<(), ReplayError> {
+            if !buffer.is_empty() {
+                publisher.publish(buffer)?;
+                published.samples += buffer.len() as u64;
+                buffer.clear();
+            }
+            Ok(())
+        };
+    for pass in 0..loops {
+        let t_offset = pass as f64 * plan.period_s;
+        for i in 0..samples.len() {
+            if pacer.paced() {
+                let tick = ((samples[i].t_s + t_offset - plan.t_min) / tick_s)
+                    .floor()
+                    .max(0.0) as u64;
+                if tick > current_tick {
+                    flush(&mut buffer, &mut published)?;
+                    current_tick = tick;
+                    if !pacer.wait_for(node, tick) {
+                        published.stopped = true;
+                        return Ok(published);
+                    }
+                }
+            }
+            plan.expand(samples, i, pass, |s| buffer.push(s));
+            if buffer.len() >= batch {
+                flush(&mut buffer, &mut published)?;
+                progress(published.samples, pass);
+                if node.wait(Duration::ZERO).is_err() {
+                    published.stopped = true;
+                    return Ok(published);
+                }
+            }
+        }
+    }
+    flush(&mut buffer, &mut published)?;
+    Ok(published)
+}
+
+/// Samples a published batch holds at most.
+pub const BATCH: usize = 4096;
 
 pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
     if o.loops == 0 {
@@ -141,7 +261,7 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
                 .join(", ")
         )));
     }
-    let plan = plan(&samples, o.channels);
+    let plan = Plan::new(&samples, o.channels);
 
     let (node, _) = inclino_ipc::node(&format!("inclino-replay-{}", std::process::id()))?;
     let names = SiteServices::for_site(&o.site);
@@ -154,89 +274,46 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
         RAW_GRACE
     };
     let source_id = (u64::from(std::process::id()) << 8) | 3;
-    let mut publisher = raw.publisher(source_id, 4096, Delivery::WaitForSlowSubscriber(grace))?;
+    let mut publisher = raw.publisher(source_id, BATCH, Delivery::WaitForSlowSubscriber(grace))?;
     if !raw.wait_for_subscribers(&node, o.wait_for_subscribers, || true) {
         return Ok("replay: stopped before any subscriber came\n".into());
     }
 
-    let tick_s = 0.01;
     let tty = std::io::stderr().is_terminal();
     let status_every = Duration::from_secs(if tty { 1 } else { 10 });
-    let per_pass: u64 = samples
-        .iter()
-        .map(|s| plan.copies.get(&s.channel).map_or(0, Vec::len) as u64)
-        .sum();
-    let total = per_pass * o.loops;
-    let pacer = Pacer::new(tick_s, wall_per_s);
+    let total = plan.per_pass * o.loops;
+    let pacer = Pacer::new(0.01, wall_per_s);
     let start = Instant::now();
     let mut last_status = Instant::now();
-    let mut buffer: Vec<RawSample> = Vec::with_capacity(4096);
-    let mut published: u64 = 0;
-    let mut current_tick: u64 = 0;
-    let mut stopped = false;
-    let mut flush = |buffer: &mut Vec<RawSample>, published: &mut u64| -> Result<(), ReplayError> {
-        if !buffer.is_empty() {
-            publisher.publish(buffer)?;
-            *published += buffer.len() as u64;
-            buffer.clear();
+    let progress = move |published: u64, pass: u64| {
+        if o.quiet || last_status.elapsed() < status_every {
+            return;
         }
-        Ok(())
+        last_status = Instant::now();
+        let el = start.elapsed().as_secs_f64();
+        let line = format!(
+            "replay: {published} of {total} samples ({:.0} %), pass {} of {}, {:.0} samples/s",
+            100.0 * published as f64 / total.max(1) as f64,
+            pass + 1,
+            o.loops,
+            published as f64 / el.max(1e-9)
+        );
+        if tty {
+            eprint!("\r{line}");
+        } else {
+            eprintln!("{line}");
+        }
     };
-    'passes: for pass in 0..o.loops {
-        let t_offset = pass as f64 * plan.period_s;
-        for s in &samples {
-            let t_s = s.t_s + t_offset;
-            if pacer.paced() {
-                let tick = ((t_s - plan.t_min) / tick_s).floor().max(0.0) as u64;
-                if tick > current_tick {
-                    flush(&mut buffer, &mut published)?;
-                    current_tick = tick;
-                    if !pacer.wait_for(&node, tick) {
-                        stopped = true;
-                        break 'passes;
-                    }
-                }
-            }
-            let Some(ids) = plan.copies.get(&s.channel) else {
-                continue;
-            };
-            let seq = s.seq + pass * plan.seq_period[&s.channel];
-            for id in ids {
-                buffer.push(RawSample {
-                    t_s,
-                    seq,
-                    channel: *id,
-                    ..*s
-                });
-                if buffer.len() >= 4096 {
-                    flush(&mut buffer, &mut published)?;
-                    if node.wait(Duration::ZERO).is_err() {
-                        stopped = true;
-                        break 'passes;
-                    }
-                }
-            }
-            if !o.quiet && last_status.elapsed() >= status_every {
-                last_status = Instant::now();
-                let el = start.elapsed().as_secs_f64();
-                let line = format!(
-                    "replay: {published} of {total} samples ({:.0} %), pass {} of {}, {:.0} samples/s",
-                    100.0 * published as f64 / total.max(1) as f64,
-                    pass + 1,
-                    o.loops,
-                    published as f64 / el.max(1e-9)
-                );
-                if tty {
-                    eprint!("\r{line}");
-                } else {
-                    eprintln!("{line}");
-                }
-            }
-        }
-    }
-    if !stopped {
-        flush(&mut buffer, &mut published)?;
-    }
+    let result = publish_passes(
+        &samples,
+        &plan,
+        o.loops,
+        &pacer,
+        &node,
+        &mut publisher,
+        progress,
+    )?;
+    let (published, stopped) = (result.samples, result.stopped);
     let wall = start.elapsed().as_secs_f64();
     if !stopped {
         inclino_ipc::linger(&node);

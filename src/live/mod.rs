@@ -56,6 +56,8 @@ pub struct LiveOptions {
     pub ready_file: Option<PathBuf>,
     /// The publisher waits until the raw service has this many subscribers.
     pub wait_for_subscribers: usize,
+    /// Pipeline threads; each takes the channels whose slot modulo `workers` is its index.
+    pub workers: usize,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -81,6 +83,8 @@ pub enum RunError {
     Wait(String),
     #[error("the source thread stopped unexpectedly")]
     SourceThread,
+    #[error("a pipeline worker thread stopped unexpectedly")]
+    WorkerThread,
 }
 
 /// What a run did.
@@ -176,7 +180,8 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
                 let name = site.context.name.clone();
                 let opts = LiveOptions {
                     ready_file: None,
-                    wait_for_subscribers: 1,
+                    // Every worker subscribes before the first batch.
+                    wait_for_subscribers: opts.workers.max(1),
                     ..opts.clone()
                 };
                 let (stop, done) = (stop.clone(), source_done.clone());
@@ -300,8 +305,24 @@ impl SlotTable {
     }
 }
 
+/// Which channel slots a pipeline worker takes.
+#[derive(Debug, Clone, Copy)]
+struct Partition {
+    index: u32,
+    of: u32,
+}
+
+impl Partition {
+    #[inline]
+    fn takes(&self, slot: u32) -> bool {
+        self.of == 1 || slot % self.of == self.index
+    }
+}
+
 /// The pipeline's state between wake-ups.
 struct Worker {
+    /// This worker takes the slots `slot % of == index`.
+    partition: Partition,
     pipeline: Pipeline,
     batch: Batch,
     slots: SlotTable,
@@ -312,11 +333,18 @@ struct Worker {
 
 impl Worker {
     fn take(&mut self, s: &inclino_ipc::RawSample) {
-        self.counters.received += 1;
         let Some(slot) = self.slots.get(s.channel) else {
-            self.counters.unknown_channel += 1;
+            // Counted once, by the first worker.
+            if self.partition.index == 0 {
+                self.counters.received += 1;
+                self.counters.unknown_channel += 1;
+            }
             return;
         };
+        if !self.partition.takes(slot) {
+            return;
+        }
+        self.counters.received += 1;
         let mut input = convert::raw_input(s, slot);
         match self.sequence.observe(slot as usize, s.seq) {
             SequenceVerdict::Duplicate => {
@@ -420,7 +448,8 @@ fn drain(
     worker.flush(out, events)
 }
 
-/// Subscribes to raw samples and publishes results until stopped.
+/// Runs `opts.workers` pipeline threads (each on its share of the channels) until
+/// stopped; their counters add up to the run's.
 fn pipeline_loop(
     site: &Site,
     registry: &Registry,
@@ -428,7 +457,62 @@ fn pipeline_loop(
     stop: &AtomicBool,
     source_done: Option<&AtomicBool>,
 ) -> Result<(Counters, usize), RunError> {
-    let (node, cleaned) = inclino_ipc::node(&format!("inclino-pipeline-{}", std::process::id()))?;
+    let of = opts.workers.max(1) as u32;
+    let shared = Shared {
+        snapshots: std::sync::Mutex::new(vec![Counters::default(); of as usize]),
+        ready: std::sync::Barrier::new(of as usize),
+    };
+    let results: Vec<Result<(Counters, usize), RunError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..of)
+            .map(|index| {
+                let shared = &shared;
+                scope.spawn(move || {
+                    let partition = Partition { index, of };
+                    let r = worker_loop(site, registry, opts, stop, source_done, partition, shared);
+                    // One worker stopping (signal, error, end of input) stops them all.
+                    stop.store(true, Ordering::SeqCst);
+                    r
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or(Err(RunError::WorkerThread)))
+            .collect()
+    });
+    let mut total = Counters::default();
+    let mut cleaned = 0;
+    for r in results {
+        let (c, n) = r?;
+        total.add(&c);
+        cleaned += n;
+    }
+    Ok((total, cleaned))
+}
+
+/// What pipeline workers share: their latest counters (for one status line) and the
+/// barrier they meet at once their ports are up.
+struct Shared {
+    snapshots: std::sync::Mutex<Vec<Counters>>,
+    ready: std::sync::Barrier,
+}
+
+/// One pipeline worker: subscribes to raw samples, takes its share of the channels and
+/// publishes their results until stopped.
+fn worker_loop(
+    site: &Site,
+    registry: &Registry,
+    opts: &LiveOptions,
+    stop: &AtomicBool,
+    source_done: Option<&AtomicBool>,
+    partition: Partition,
+    shared: &Shared,
+) -> Result<(Counters, usize), RunError> {
+    let (node, cleaned) = inclino_ipc::node(&format!(
+        "inclino-pipeline-{}-{}",
+        std::process::id(),
+        partition.index
+    ))?;
     let names = SiteServices::for_site(&site.context.name);
     let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
     let orientation = OrientationTopic::open(&node, &names.orientation, Limits::ORIENTATION)?;
@@ -436,9 +520,14 @@ fn pipeline_loop(
     let mut raw_in = raw.subscriber(Limits::RAW.subscriber_buffer)?;
     let raw_wakeups = raw.wakeups()?;
     // A slow consumer of results or events never stalls the pipeline.
-    let mut out = orientation.publisher(pid_source_id(2), 4096, Delivery::DropForSlowSubscriber)?;
-    let mut events =
-        event_topic.publisher(pid_source_id(2), 64, Delivery::DropForSlowSubscriber)?;
+    // Each worker is its own source: subscribers follow each one's batch sequence.
+    let source = pid_source_id(if partition.index == 0 {
+        2
+    } else {
+        0x10 + u64::from(partition.index)
+    });
+    let mut out = orientation.publisher(source, 4096, Delivery::DropForSlowSubscriber)?;
+    let mut events = event_topic.publisher(source, 64, Delivery::DropForSlowSubscriber)?;
     // Live input may carry any triad; a sensor file decides which it has.
     let inputs = InputColumns {
         magnetometer: true,
@@ -451,6 +540,7 @@ fn pipeline_loop(
     })?;
     let n = site.context.channels.len();
     let mut worker = Worker {
+        partition,
         pipeline,
         batch: Batch::with_capacity(crate::commands::process::BATCH_SAMPLES),
         slots: SlotTable::new(site.context.channels.iter().map(|c| c.id)),
@@ -468,7 +558,9 @@ fn pipeline_loop(
     let _tick_guard = waitset
         .attach_interval(tick)
         .map_err(|e| RunError::Wait(format!("{e:?}")))?;
-    touch(&opts.ready_file);
+    if shared.ready.wait().is_leader() {
+        touch(&opts.ready_file);
+    }
 
     let started = Instant::now();
     let tty = std::io::stderr().is_terminal();
@@ -491,15 +583,22 @@ fn pipeline_loop(
         worker.counters.raw_batches_missed = raw_in.batches_missed;
         let idle = worker.counters.received == before;
 
-        if !opts.quiet && last_status.elapsed() >= status_every {
+        if last_status.elapsed() >= status_every {
+            let mut snapshots = shared.snapshots.lock().unwrap_or_else(|e| e.into_inner());
+            snapshots[partition.index as usize] = worker.counters;
+            let mut total = Counters::default();
+            for c in snapshots.iter() {
+                total.add(c);
+            }
+            drop(snapshots);
             let dt = last_status.elapsed().as_secs_f64();
-            let rate = (worker.counters.processed - last_processed) as f64 / dt;
-            last_processed = worker.counters.processed;
+            let rate = (total.processed - last_processed) as f64 / dt;
+            last_processed = total.processed;
             last_status = Instant::now();
-            let line = worker
-                .counters
-                .status_line(started.elapsed().as_secs_f64(), rate);
-            if tty {
+            let line = total.status_line(started.elapsed().as_secs_f64(), rate);
+            if opts.quiet || partition.index != 0 {
+                // Only the first worker prints, the sum of all.
+            } else if tty {
                 eprint!("\r{line}");
             } else {
                 eprintln!("{line}");
@@ -520,7 +619,7 @@ fn pipeline_loop(
     // Whatever arrived last is processed and published before stopping.
     drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
     worker.counters.raw_batches_missed = raw_in.batches_missed;
-    if !opts.quiet && tty {
+    if !opts.quiet && tty && partition.index == 0 {
         eprintln!();
     }
     Ok((worker.counters, cleaned))

@@ -32,6 +32,38 @@ pub struct Counters {
 }
 
 impl Counters {
+    /// Adds another worker's counters to these.
+    pub fn add(&mut self, o: &Counters) {
+        let Counters {
+            received,
+            processed,
+            gaps,
+            missing,
+            duplicates,
+            unknown_channel,
+            raw_batches_missed,
+            subscriber_batches_dropped,
+            subscriber_samples_dropped,
+            events,
+            events_dropped,
+            anomalies,
+            invalid,
+        } = *o;
+        self.received += received;
+        self.processed += processed;
+        self.gaps += gaps;
+        self.missing += missing;
+        self.duplicates += duplicates;
+        self.unknown_channel += unknown_channel;
+        self.raw_batches_missed += raw_batches_missed;
+        self.subscriber_batches_dropped += subscriber_batches_dropped;
+        self.subscriber_samples_dropped += subscriber_samples_dropped;
+        self.events += events;
+        self.events_dropped += events_dropped;
+        self.anomalies += anomalies;
+        self.invalid += invalid;
+    }
+
     /// One status line.
     pub fn status_line(&self, elapsed_s: f64, rate: f64) -> String {
         format!(

@@ -592,3 +592,81 @@ fn an_out_of_process_python_stage_changes_results_and_its_absence_is_flagged() {
     }
     assert_eq!(spikes, 1);
 }
+
+/// Two pipeline workers (each on its half of the channels) give every sample exactly
+/// once, each channel in order, equal bit for bit to `inclino process`.
+#[test]
+fn two_pipeline_workers_match_process_bit_for_bit_channel_by_channel() {
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let site_name = unique_site("workers");
+    let site = example_site(d, &site_name, "400.0");
+    let expected = 2400u64;
+    let sub = Proc::spawn(
+        "subscriber",
+        bin()
+            .args(["subscribe", "--site", &site_name, "--output"])
+            .arg(d.join("sub.csv"))
+            .args(["--count", &expected.to_string(), "--duration", "60"])
+            .arg("--ready-file")
+            .arg(d.join("sub.ready")),
+    );
+    wait_for(&d.join("sub.ready"), Duration::from_secs(20));
+    let run = Proc::spawn(
+        "run",
+        bin()
+            .args(["run", "--quiet", "--workers", "2", "--config"])
+            .arg(&site),
+    );
+    let (code, out, err) = run.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "run: {err}");
+    assert!(
+        out.contains(&format!("results published          {expected}")),
+        "{out}"
+    );
+    let (code, out, err) = sub.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "subscriber: {err}");
+    assert!(out.contains("missed 0 batches"), "{out}");
+    let processed = inclino(
+        d,
+        &[
+            "process",
+            "--config",
+            site.to_str().unwrap(),
+            "--input",
+            repo().join("config/example/raw.csv").to_str().unwrap(),
+            "--output",
+            "process.csv",
+        ],
+    );
+    assert!(processed.ok(), "{}", processed.stderr);
+    let (ph, prows) = results(&d.join("process.csv"));
+    let (sh, srows) = results(&d.join("sub.csv"));
+    assert_eq!(srows.len(), prows.len(), "every sample once");
+    // Per channel, in the order each arrived: the workers interleave channels freely.
+    let by_channel = |h: &[String], rows: &[Vec<String>]| {
+        let mut m: std::collections::BTreeMap<String, Vec<Vec<String>>> = Default::default();
+        let c = column(h, "channel");
+        for r in rows {
+            m.entry(r[c].clone()).or_default().push(r.clone());
+        }
+        m
+    };
+    let (p, s) = (by_channel(&ph, &prows), by_channel(&sh, &srows));
+    assert_eq!(p.keys().collect::<Vec<_>>(), s.keys().collect::<Vec<_>>());
+    for (channel, prow) in &p {
+        let srow = &s[channel];
+        assert_eq!(srow.len(), prow.len(), "channel {channel}");
+        for (i, (a, b)) in srow.iter().zip(prow).enumerate() {
+            for n in ["t_s", "zenith_deg", "azimuth_deg", "tilt1_deg", "dip_deg"] {
+                let (x, y) = (&a[column(&sh, n)], &b[column(&ph, n)]);
+                assert!(
+                    same_number(x, y),
+                    "channel {channel} row {i} {n}: {x} vs {y}"
+                );
+            }
+            assert_eq!(a[column(&sh, "flags")], b[column(&ph, "flags")]);
+        }
+    }
+}

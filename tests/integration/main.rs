@@ -2,11 +2,13 @@
 
 mod anomaly;
 mod bad_input;
+mod bench;
 mod budget;
 mod common;
 mod examples;
 mod field;
 mod golden;
+mod hot_path;
 mod live;
 mod plugins;
 mod record;

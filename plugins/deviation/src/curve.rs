@@ -29,7 +29,9 @@ pub fn corrected_azimuth_deg(coefficients: &[f64; 5], measured_deg: f64) -> f64 
 fn harmonics(a_deg: f64) -> [f64; 5] {
     let a = a_deg.to_radians();
     let (s1, c1) = a.sin_cos();
-    let (s2, c2) = (2.0 * a).sin_cos();
+    // Double-angle identities: one sin_cos a sample instead of two (the hot path's
+    // costliest call after atan2); the same values to a few ulp.
+    let (s2, c2) = (2.0 * s1 * c1, (c1 - s1) * (c1 + s1));
     [1.0, s1, c1, s2, c2]
 }
 

@@ -64,9 +64,9 @@ impl Limits {
         subscriber_buffer: 64,
         history: 0,
     };
-    /// Results: one pipeline (or a few), many consumers.
+    /// Results: the pipeline's workers (up to 16), many consumers.
     pub const ORIENTATION: Limits = Limits {
-        max_publishers: 4,
+        max_publishers: 16,
         max_subscribers: 16,
         max_nodes: 32,
         subscriber_buffer: 64,
@@ -74,7 +74,7 @@ impl Limits {
     };
     /// Events: rare, small; a late subscriber sees the recent ones.
     pub const EVENTS: Limits = Limits {
-        max_publishers: 8,
+        max_publishers: 24,
         max_subscribers: 16,
         max_nodes: 32,
         subscriber_buffer: 1024,
