@@ -201,8 +201,9 @@ fn main() {
         .unwrap_or(f64::NAN);
     stop.store(true, Ordering::Relaxed);
     let (sent, raw_drops) = publisher.join().unwrap();
-    // SAFETY: kill(2) on our own child.
-    unsafe { kill(pid as i32, 15) };
+    let _ = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
     let out = pipeline.wait_with_output().unwrap();
     let summary = String::from_utf8_lossy(&out.stdout);
 
@@ -238,8 +239,4 @@ fn main() {
     {
         println!("  pipeline:{line}");
     }
-}
-
-unsafe extern "C" {
-    fn kill(pid: i32, sig: i32) -> i32;
 }

@@ -4,6 +4,8 @@
 //! formats (`table`, `raw_csv`, `results_csv`), the stage `registry` and the `pipeline`,
 //! the Earth field (`wmm`), and the commands (`commands`, `cli`).
 
+#![forbid(unsafe_code)]
+
 pub mod archive;
 pub mod atomic;
 pub mod bench;
@@ -22,6 +24,7 @@ pub mod table;
 pub mod toa5;
 pub mod wmm;
 
+pub use inclino_ipc as ipc;
 pub use inclino_sdk as sdk;
 pub use pipeline::Pipeline;
 pub use registry::Registry;

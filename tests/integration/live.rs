@@ -33,8 +33,11 @@ impl Proc {
     }
 
     pub(crate) fn signal(&self, sig: i32) {
-        // SAFETY: kill(2) on our own child's pid.
-        unsafe { libc_kill(self.pid(), sig) };
+        // kill(1), not libc: the project has no `unsafe` outside iceoryx2's payloads.
+        let _ = Command::new("kill")
+            .arg(format!("-{sig}"))
+            .arg(self.pid().to_string())
+            .status();
     }
 
     /// Waits for the exit (bounded); returns (status code, stdout, stderr).
@@ -74,10 +77,6 @@ impl Drop for Proc {
     }
 }
 
-unsafe extern "C" {
-    #[link_name = "kill"]
-    fn libc_kill(pid: i32, sig: i32) -> i32;
-}
 pub(crate) const SIGTERM: i32 = 15;
 const SIGKILL: i32 = 9;
 
@@ -300,7 +299,7 @@ fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bi
 }
 
 /// The simulator as the source, a fast, a slow and a dying subscriber.
-fn simulator_site(dir: &Path, name: &str, speed: f64) -> PathBuf {
+pub(crate) fn simulator_site(dir: &Path, name: &str, speed: f64) -> PathBuf {
     let text = inclino::commands::run::DEFAULT_SITE
         .replace("name = \"default\"", &format!("name = \"{name}\""))
         .replace("speed = 1.0", &format!("speed = {speed}"))
@@ -669,4 +668,14 @@ fn two_pipeline_workers_match_process_bit_for_bit_channel_by_channel() {
             assert_eq!(a[column(&sh, "flags")], b[column(&ph, "flags")]);
         }
     }
+}
+
+/// The number after `label` in a run's summary.
+pub(crate) fn summary_number(summary: &str, label: &str) -> u64 {
+    summary
+        .lines()
+        .find_map(|l| l.trim().strip_prefix(label))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no `{label}` in:\n{summary}"))
 }

@@ -1,5 +1,6 @@
 //! inclino's integration tests: one binary, one module a concern.
 
+mod access;
 mod anomaly;
 mod bad_input;
 mod bench;

@@ -135,6 +135,8 @@
 //! false alarms per channel-day, the error of the anomaly vector and of the corrected
 //! azimuth, each beside the baseline checks.
 
+#![forbid(unsafe_code)]
+
 pub mod arl;
 pub mod detector;
 pub mod stage;

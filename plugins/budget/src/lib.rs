@@ -5,6 +5,8 @@
 //! The bounds and the simulation answer the same question for an uncompensated sensor:
 //! how far the angles are off when the grade's errors are not calibrated out.
 
+#![forbid(unsafe_code)]
+
 pub mod analytic;
 pub mod monte_carlo;
 pub mod spec;

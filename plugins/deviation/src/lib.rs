@@ -2,6 +2,8 @@
 //! about axis 3 (`hard_iron`), the A..E deviation curve and its fit (`curve`), and the stage
 //! that corrects the azimuth (`stage`).
 
+#![forbid(unsafe_code)]
+
 pub mod curve;
 pub mod hard_iron;
 pub mod stage;

@@ -2,6 +2,12 @@
 //! other processes subscribe to, the service names of a site, and the ports that publish
 //! and receive batches with every drop counted.
 
+#![deny(unsafe_code)]
+
+pub mod access;
+// iceoryx2's `ZeroCopySend` derive and `type_name` are `unsafe`: the only unsafe code of
+// inclino, each use with its reason.
+#[allow(unsafe_code)]
 pub mod payload;
 pub mod services;
 

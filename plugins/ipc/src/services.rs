@@ -180,8 +180,25 @@ pub fn node(name: &str) -> Result<(Node<ipc::Service>, usize), OpenError> {
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
-        .map_err(|e| OpenError::Node(format!("{e:?}")))?;
+        .map_err(|e| OpenError::Node(explain_node_error(&config, &format!("{e:?}"))))?;
+    for warning in crate::access::harden_shared_memory(&config) {
+        eprintln!("inclino: warning: {warning}");
+    }
     Ok((node, cleaned))
+}
+
+/// iceoryx2's own word ("InternalError"), with the usual cause when it is one: the
+/// shared-memory folder belongs to another user (everything in it is owner-only).
+fn explain_node_error(config: &Config, reason: &str) -> String {
+    let root = std::path::PathBuf::from(config.global.root_path().to_string());
+    match crate::access::foreign_owner(&root) {
+        Some(owner) => format!(
+            "{reason}: {} belongs to user id {owner}, and inclino's shared memory is owner-only: \
+             run as the user that runs the site",
+            root.display()
+        ),
+        None => reason.to_string(),
+    }
 }
 
 /// A publish-subscribe service of slices of `T` and its wake-up event service.

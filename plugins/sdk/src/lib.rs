@@ -9,6 +9,8 @@
 //! - `rng`: a small reproducible random generator for simulations.
 //! - `uncertainty`: a channel's calibration covariance and noise, for the uncertainty stage.
 
+#![forbid(unsafe_code)]
+
 pub mod batch;
 pub mod calibration;
 pub mod event;

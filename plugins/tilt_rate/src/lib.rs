@@ -80,6 +80,8 @@
 //! Vibration of a real structure is not white: check the rate's noise on the site's own
 //! quiet data before lowering the threshold.
 
+#![forbid(unsafe_code)]
+
 pub mod stage;
 pub mod window;
 

@@ -2,6 +2,8 @@
 //! calibration fits' parameter covariance and the sensor noise, propagated linearly through
 //! the angle functions (`propagate`), applied per sample by the stage (`stage`).
 
+#![forbid(unsafe_code)]
+
 pub mod propagate;
 pub mod stage;
 
