@@ -83,6 +83,11 @@ impl GapDetector {
         }
     }
 
+    /// The time of `slot`'s last sample (`NaN` before the first).
+    pub fn last_t_s(&self, slot: usize) -> f64 {
+        self.last_t_s[slot]
+    }
+
     /// Records a sample of `slot` at `t_s`: its flags (`gap`), or an error when time does
     /// not increase within the channel.
     pub fn observe(&mut self, slot: usize, t_s: f64) -> Result<u32, TimeOrderError> {
@@ -130,6 +135,16 @@ impl SequenceTracker {
         Self {
             next: vec![None; slots],
         }
+    }
+
+    /// The seq expected next on `slot` (0 before the first).
+    pub fn expected(&self, slot: usize) -> u64 {
+        self.next[slot].unwrap_or(0)
+    }
+
+    /// The source of `slot` began again at `seq` (a restart, not a duplicate).
+    pub fn restart(&mut self, slot: usize, seq: u64) {
+        self.next[slot] = Some(seq + 1);
     }
 
     pub fn observe(&mut self, slot: usize, seq: u64) -> SequenceVerdict {

@@ -347,6 +347,22 @@ impl Worker {
         self.counters.received += 1;
         let mut input = convert::raw_input(s, slot);
         match self.sequence.observe(slot as usize, s.seq) {
+            // A step back in seq with time going on is a restarted source (its counter
+            // began again): a new stream. With time not going on it is a repeat.
+            SequenceVerdict::Duplicate if s.t_s > self.gaps.last_t_s(slot as usize) => {
+                self.counters.source_restarts += 1;
+                self.batch.push_event(
+                    Event::new(
+                        EventKind::SourceRestart,
+                        EventLevel::Warning,
+                        s.channel,
+                        s.seq,
+                        s.t_s,
+                    )
+                    .with_values(&[self.sequence.expected(slot as usize) as f64, s.seq as f64]),
+                );
+                self.sequence.restart(slot as usize, s.seq);
+            }
             SequenceVerdict::Duplicate => {
                 self.counters.duplicates += 1;
                 return;

@@ -13,8 +13,11 @@ pub struct Counters {
     /// the samples missing in those gaps.
     pub gaps: u64,
     pub missing: u64,
-    /// Samples seen again (same or older sequence number): dropped, not processed twice.
+    /// Samples seen again (same or older sequence number, time not going on): dropped,
+    /// not processed twice.
     pub duplicates: u64,
+    /// Channels whose source began its sequence numbers again (time going on).
+    pub source_restarts: u64,
     /// Samples of a channel the site does not configure: dropped.
     pub unknown_channel: u64,
     /// Raw batches that never reached the pipeline (its own buffer was full).
@@ -40,6 +43,7 @@ impl Counters {
             gaps,
             missing,
             duplicates,
+            source_restarts,
             unknown_channel,
             raw_batches_missed,
             subscriber_batches_dropped,
@@ -54,6 +58,7 @@ impl Counters {
         self.gaps += gaps;
         self.missing += missing;
         self.duplicates += duplicates;
+        self.source_restarts += source_restarts;
         self.unknown_channel += unknown_channel;
         self.raw_batches_missed += raw_batches_missed;
         self.subscriber_batches_dropped += subscriber_batches_dropped;
@@ -90,6 +95,7 @@ impl fmt::Display for Counters {
             self.gaps, self.missing
         )?;
         writeln!(f, "  duplicates dropped         {}", self.duplicates)?;
+        writeln!(f, "  source restarts (channels) {}", self.source_restarts)?;
         writeln!(f, "  unknown-channel dropped    {}", self.unknown_channel)?;
         writeln!(
             f,

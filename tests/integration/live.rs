@@ -679,3 +679,106 @@ pub(crate) fn summary_number(summary: &str, label: &str) -> u64 {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no `{label}` in:\n{summary}"))
 }
+
+/// The raw publisher killed with SIGKILL mid-stream and started again: its sequence
+/// numbers begin again while time goes on, so the pipeline takes the new stream (one
+/// `source_restart` event a channel, the first sample after the pause flagged `gap`)
+/// instead of dropping it as duplicates; every sample it received reaches the subscriber
+/// once, each channel's time increasing.
+#[test]
+fn a_publisher_killed_and_restarted_mid_stream_is_a_new_stream_not_duplicates() {
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let name = unique_site("restart");
+    let site = simulator_site(d, &name, 1.0);
+    let sub = Proc::spawn(
+        "subscriber",
+        bin()
+            .args(["subscribe", "--site", &name, "--duration", "60", "--output"])
+            .arg(d.join("sub.csv"))
+            .arg("--events")
+            .arg(d.join("events.csv"))
+            .arg("--ready-file")
+            .arg(d.join("sub.ready")),
+    );
+    wait_for(&d.join("sub.ready"), Duration::from_secs(20));
+    let pipeline = Proc::spawn(
+        "pipeline",
+        bin()
+            .args(["run", "--role", "pipeline", "--quiet", "--config"])
+            .arg(&site)
+            .arg("--ready-file")
+            .arg(d.join("pipeline.ready")),
+    );
+    wait_for(&d.join("pipeline.ready"), Duration::from_secs(20));
+    let publish = || {
+        let mut c = bin();
+        c.args([
+            "run",
+            "--role",
+            "publisher",
+            "--quiet",
+            "--wait-for-subscribers",
+            "1",
+        ])
+        .args(["--duration", "3", "--config"])
+        .arg(&site);
+        c
+    };
+    let first = Proc::spawn("first publisher", &mut publish());
+    std::thread::sleep(Duration::from_millis(2500));
+    first.signal(SIGKILL);
+    let _ = first.finish(Duration::from_secs(10));
+    std::thread::sleep(Duration::from_millis(1500));
+    let second = Proc::spawn("second publisher", &mut publish());
+    let (code, out, err) = second.finish(Duration::from_secs(30));
+    assert_eq!(code, Some(0), "second publisher: {err}");
+    let second_published = summary_number(&out, "raw samples published");
+    std::thread::sleep(Duration::from_millis(500));
+    pipeline.signal(SIGTERM);
+    let (code, summary, err) = pipeline.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "pipeline: {err}");
+    sub.signal(SIGTERM);
+    let (code, _, err) = sub.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "subscriber: {err}");
+
+    let received = summary_number(&summary, "raw samples received");
+    let published = summary_number(&summary, "results published");
+    assert_eq!(
+        summary_number(&summary, "duplicates dropped"),
+        0,
+        "{summary}"
+    );
+    assert_eq!(
+        summary_number(&summary, "source restarts (channels)"),
+        64,
+        "{summary}"
+    );
+    assert_eq!(received, published, "{summary}");
+    assert!(received > second_published, "{summary}");
+    let (h, rows) = results(&d.join("sub.csv"));
+    assert_eq!(
+        rows.len() as u64,
+        published,
+        "the subscriber got every result"
+    );
+    let (c, t, f) = (
+        column(&h, "channel"),
+        column(&h, "t_s"),
+        column(&h, "flags"),
+    );
+    let mut last: std::collections::HashMap<&str, f64> = Default::default();
+    let mut gaps = 0;
+    for r in &rows {
+        let t_s: f64 = r[t].parse().unwrap();
+        if let Some(prev) = last.insert(&r[c], t_s) {
+            assert!(t_s > prev, "channel {}: time {t_s} after {prev}", r[c]);
+        }
+        gaps += usize::from(r[f].split('|').any(|w| w == "gap"));
+    }
+    assert_eq!(last.len(), 64);
+    assert!(gaps >= 64, "the pause is flagged once a channel: {gaps}");
+    let events = std::fs::read_to_string(d.join("events.csv")).unwrap();
+    assert_eq!(events.matches("source_restart").count(), 64, "{events}");
+}

@@ -25,6 +25,10 @@ pub enum EventKind {
     /// unchanged. `values`: batches missed so far, why (0 no process attached, 1 request
     /// not sent, 2 timeout, 3 malformed reply).
     ExternalStageMissed = 13,
+    /// A source started its sequence numbers again while its time went on (an acquisition
+    /// process restarted): its samples are taken as a new stream, not dropped as
+    /// duplicates. `values`: the seq expected, the seq received.
+    SourceRestart = 14,
     /// The tilt-rate alarm was raised on the channel (`plugins/tilt_rate`). `values`: rate of
     /// tilt1 deg/h, rate of tilt2 deg/h (at the sample that raised it), threshold deg/h.
     TiltRateAlarm = 20,
@@ -44,6 +48,7 @@ impl EventKind {
             EventKind::SubscriberOverflow => "subscriber_overflow",
             EventKind::EventsDropped => "events_dropped",
             EventKind::ExternalStageMissed => "external_stage_missed",
+            EventKind::SourceRestart => "source_restart",
             EventKind::TiltRateAlarm => "tilt_rate_alarm",
             EventKind::TiltRateCleared => "tilt_rate_cleared",
         }
@@ -59,6 +64,7 @@ impl EventKind {
             11 => EventKind::SubscriberOverflow,
             12 => EventKind::EventsDropped,
             13 => EventKind::ExternalStageMissed,
+            14 => EventKind::SourceRestart,
             20 => EventKind::TiltRateAlarm,
             21 => EventKind::TiltRateCleared,
             _ => return None,
