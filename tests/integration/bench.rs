@@ -68,3 +68,37 @@ fn bench_refuses_a_bad_year() {
     assert_eq!(run.code, Some(1), "{}", run.stderr);
     assert!(run.stderr.contains("--year 0"), "{}", run.stderr);
 }
+
+#[test]
+fn bench_year_projects_from_a_measured_run_and_samples_memory() {
+    let _one = crate::live::serial();
+    let dir = scratch();
+    let json = dir.path().join("year.json");
+    let run = inclino(
+        dir.path(),
+        &["bench", "--year", "0.25", "--json", json.to_str().unwrap()],
+    );
+    assert!(
+        run.ok(),
+        "bench --year failed:\n{}\n{}",
+        run.stdout,
+        run.stderr
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // 500 channels x 365.25 days x 86400 s.
+    assert_eq!(doc["year_samples"].as_f64().unwrap(), 15_778_800_000.0);
+    let rate = doc["samples_per_s"].as_f64().unwrap();
+    let projected = doc["projected_year_s"].as_f64().unwrap();
+    assert!(rate > 0.0);
+    assert!((projected * rate / 15_778_800_000.0 - 1.0).abs() < 1e-9);
+    // Resident memory sampled about once a second over the 15 s.
+    let rss = doc["pipeline_rss_kib"].as_array().unwrap();
+    assert!(rss.len() >= 8, "{rss:?}");
+    assert!(rss.iter().all(|r| r[1].as_u64().unwrap() > 0));
+    assert!(
+        run.stdout.contains("projected replay time of the year"),
+        "{}",
+        run.stdout
+    );
+}
