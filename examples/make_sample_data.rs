@@ -177,7 +177,27 @@ fn default_site(config: &Path) {
         );
     }
     s.push_str(
-        "[[stages]]\ntype = \"temperature\"\n\n[[stages]]\ntype = \"misalignment\"\n\n\
+        "# Sensor faults (flags and rate-limited events; README, \"Sensor health\"). To see them,\n\
+         # inject some with a [source.faults] table, e.g. (uncommented):\n\
+         #   [source.faults]\n\
+         #   seed = 7\n\
+         #   invalid_per_h = 2.0           # NaN or inf readings, per channel-hour\n\
+         #   spike_per_h = 2.0\n\
+         #   saturation_per_h = 1.0        # an accelerometer axis pinned at saturation_g = 2.5\n\
+         #   stuck_per_h = 1.0             # an axis repeating its reading for stuck_s = 5.0\n\
+         #   dropout_per_h = 2.0           # nothing published for dropout_s = 0.5\n\
+         #   vanish_per_h = 0.5            # nothing published for vanish_s = 30.0\n\
+         #   time_backwards_per_h = 1.0    # one sample stamped time_backwards_s = 1.0 early\n\
+         [[stages]]\ntype = \"health\"                     # first: it reads the raw signals\n\
+         accelerometer_full_scale_g = 2.0    # an element at or beyond its full scale is saturated (0: off)\n\
+         magnetometer_full_scale_nt = 100000.0\n\
+         gyro_full_scale_deg_per_h = 360000.0\n\
+         stuck_samples = 10                  # identical raw readings in a row on one axis (0: off)\n\
+         spike_sigmas = 20.0                 # a jump of this many noise sigmas (0: off)\n\
+         spike_window = 9                    # readings in the spike detector's median\n\
+         vanish_periods = 20.0               # no sample for this many of its steps: vanished (0: off)\n\
+         clear_samples = 100                 # samples without a fault that end its episode\n\n\
+         [[stages]]\ntype = \"temperature\"\n\n[[stages]]\ntype = \"misalignment\"\n\n\
          [[stages]]\ntype = \"orientation\"\n\n[[stages]]\ntype = \"deviation\"\n\n[[stages]]\ntype = \"anomaly\"\n",
     );
     write(&config.join("default.toml"), &s);

@@ -32,6 +32,10 @@ pub enum Command {
         /// Results CSV to write (appears only when complete).
         #[arg(long)]
         output: PathBuf,
+        /// Events CSV to write (gaps, sensor-health episodes, anomalies, ...), as
+        /// `inclino subscribe --events` writes it.
+        #[arg(long)]
+        events: Option<PathBuf>,
     },
     /// The live pipeline on shared memory. Without --config: the embedded default site
     /// (a simulated foundation).
@@ -285,7 +289,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             config,
             input,
             output,
-        } => process::process_file(&config, &input, &output)
+            events,
+        } => process::process_file_with_events(&config, &input, &output, events.as_deref())
             .map(|s| s.to_string())
             .map_err(|e| e.to_string()),
         Command::Field {

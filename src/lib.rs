@@ -1,13 +1,14 @@
 //! inclino: raw inclinometer signals to trustworthy orientation.
 //!
 //! The runtime around the stages of `plugins/`: configuration (`site`, `sensor_file`), file
-//! formats (`table`, `raw_csv`, `results_csv`), the stage `registry` and the `pipeline`,
+//! formats (`table`, `raw_csv`, `results_csv`, `events_csv`), the stage `registry` and the `pipeline`,
 //! the Earth field (`wmm`), and the commands (`commands`, `cli`).
 
 pub mod archive;
 pub mod atomic;
 pub mod cli;
 pub mod commands;
+pub mod events_csv;
 pub mod external;
 pub mod live;
 pub mod pipeline;

@@ -1,9 +1,13 @@
 //! The pipeline: the configured stages run in order over each batch, fused (no copy
-//! between stages), plus the per-channel time checks that make every gap visible.
-//! One code path for `process` (files) and the live drivers.
+//! between stages), plus the per-channel intake checks (sequence, time, readings) that
+//! make every gap, repeat and failed reading visible. One code path for `process` (files)
+//! and the live drivers.
 
 use inclino_sdk::model::wrap_360;
-use inclino_sdk::{Batch, Flag, InputColumns, SiteContext, Stage, StageError};
+use inclino_sdk::{
+    Batch, Event, EventKind, EventLevel, Flag, InputColumns, RawInput, SiteContext, Stage,
+    StageError,
+};
 
 use crate::registry::{Registry, StageBuildError};
 use crate::site::Site;
@@ -40,11 +44,13 @@ impl Pipeline {
         self.stages.iter().map(|s| s.type_name()).collect()
     }
 
-    /// Runs every stage over the batch, then derives the true azimuth.
+    /// Runs every stage over the batch, then derives the true azimuth and puts the
+    /// batch's events in time order.
     pub fn process(&mut self, batch: &mut Batch) -> Result<(), StageError> {
         for stage in &mut self.stages {
             stage.process(batch)?;
         }
+        sort_events_by_time(&mut batch.events);
         if let Some(d) = self.declination_deg {
             let r = &mut batch.results;
             for (t, a) in r.true_azimuth_deg.iter_mut().zip(&r.azimuth_deg) {
@@ -59,6 +65,21 @@ impl Pipeline {
     }
 }
 
+/// Sorts events by `t_s`, equal times in the order they were raised. The runtime's (a
+/// gap, found as samples are taken) come before the stages' (found when the batch is
+/// processed) whatever their times, and a channel's vanishing is dated when it became
+/// overdue, before the sample that found it. Insertion sort: nearly sorted already,
+/// stable, and it allocates nothing (a slice's stable sort may).
+fn sort_events_by_time(events: &mut [Event]) {
+    for i in 1..events.len() {
+        let mut j = i;
+        while j > 0 && events[j - 1].t_s.total_cmp(&events[j].t_s).is_gt() {
+            events.swap(j - 1, j);
+            j -= 1;
+        }
+    }
+}
+
 /// Time order and gaps per channel slot, from the samples' own time.
 #[derive(Debug, Clone)]
 pub struct GapDetector {
@@ -66,6 +87,9 @@ pub struct GapDetector {
     last_t_s: Vec<f64>,
     /// Smallest step seen so far per slot: the nominal sampling interval.
     nominal_dt_s: Vec<f64>,
+    /// Samples refused for their time since the slot's last accepted one: they came in
+    /// between, so the next step may be that many nominal steps longer without a gap.
+    refused: Vec<u32>,
 }
 
 /// A sample whose time does not advance.
@@ -74,34 +98,63 @@ pub struct TimeOrderError {
     pub previous_t_s: f64,
 }
 
+/// A sample's step from its channel's previous one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimeStep {
+    /// The step is beyond `gap_factor` nominal steps.
+    pub gap: bool,
+    /// s; NaN for a channel's first sample.
+    pub step_s: f64,
+    /// The channel's nominal step before this sample, s (NaN while unknown).
+    pub nominal_s: f64,
+}
+
 impl GapDetector {
     pub fn new(slots: usize, gap_factor: f64) -> Self {
         Self {
             gap_factor,
             last_t_s: vec![f64::NAN; slots],
             nominal_dt_s: vec![f64::INFINITY; slots],
+            refused: vec![0; slots],
         }
     }
 
-    /// Records a sample of `slot` at `t_s`: its flags (`gap`), or an error when time does
-    /// not increase within the channel.
-    pub fn observe(&mut self, slot: usize, t_s: f64) -> Result<u32, TimeOrderError> {
+    /// Records a sample of `slot` at `t_s`: its step (a `gap` or not), or an error when
+    /// time does not increase within the channel (the channel's newest time is kept).
+    pub fn observe(&mut self, slot: usize, t_s: f64) -> Result<TimeStep, TimeOrderError> {
         let last = self.last_t_s[slot];
         self.last_t_s[slot] = t_s;
+        let nominal = self.nominal_dt_s[slot];
+        let nominal_s = if nominal.is_finite() {
+            nominal
+        } else {
+            f64::NAN
+        };
         if last.is_nan() {
-            return Ok(0);
+            return Ok(TimeStep {
+                gap: false,
+                step_s: f64::NAN,
+                nominal_s,
+            });
         }
         let dt = t_s - last;
         if dt.is_nan() || dt <= 0.0 {
             self.last_t_s[slot] = last;
+            self.refused[slot] = self.refused[slot].saturating_add(1);
             return Err(TimeOrderError { previous_t_s: last });
         }
-        let nominal = self.nominal_dt_s[slot];
-        let gap = self.gap_factor > 0.0 && nominal.is_finite() && dt > self.gap_factor * nominal;
+        let between = f64::from(std::mem::take(&mut self.refused[slot]));
+        let gap = self.gap_factor > 0.0
+            && nominal.is_finite()
+            && dt > self.gap_factor * nominal * (1.0 + between);
         if dt < nominal {
             self.nominal_dt_s[slot] = dt;
         }
-        Ok(if gap { Flag::GAP.0 } else { 0 })
+        Ok(TimeStep {
+            gap,
+            step_s: dt,
+            nominal_s,
+        })
     }
 }
 
@@ -147,6 +200,117 @@ impl SequenceTracker {
     }
 }
 
+/// What the runtime checks on every sample before the stages, the same in `process` and
+/// live: its sequence number (a jump is a gap, a repeat a duplicate), its time (a step
+/// beyond the gap factor is a gap, one that does not advance is out of order) and the
+/// readings of the triads its sensor has (NaN or infinite: set to NaN, flagged
+/// `invalid_input`, so no stage ever sees an infinity). A gap is flagged on the sample
+/// after it and reported by one `gap` event.
+#[derive(Debug, Clone)]
+pub struct Intake {
+    sequence: SequenceTracker,
+    gaps: GapDetector,
+    /// Per slot: accelerometer, magnetometer, gyro present in its sensor and the input.
+    triads: Vec<[bool; 3]>,
+}
+
+/// What `Intake::admit` decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Admission {
+    /// Process it (its flags are set). `missing`: samples its sequence number says were
+    /// lost just before it; `backwards`: its time is not after the channel's newest (that
+    /// time), flagged `time_backwards`.
+    Take {
+        missing: u64,
+        backwards: Option<f64>,
+    },
+    /// Seen before (same or older sequence number): not to be processed again.
+    Duplicate,
+}
+
+impl Intake {
+    pub fn new(site: &SiteContext, gap_factor: f64, inputs: InputColumns) -> Self {
+        let n = site.channels.len();
+        Self {
+            sequence: SequenceTracker::new(n),
+            gaps: GapDetector::new(n, gap_factor),
+            triads: site
+                .channels
+                .iter()
+                .map(|c| {
+                    [
+                        c.sensor.accelerometer.is_some(),
+                        c.sensor.magnetometer.is_some() && inputs.magnetometer,
+                        c.sensor.gyro.is_some() && inputs.gyro,
+                    ]
+                })
+                .collect(),
+        }
+    }
+
+    /// Checks one sample of a known slot, setting its flags; a gap's event goes into
+    /// `batch` (before the sample, which the caller pushes).
+    pub fn admit(&mut self, s: &mut RawInput, batch: &mut Batch) -> Admission {
+        let slot = s.slot as usize;
+        let (first_missing, missing) = match self.sequence.observe(slot, s.seq) {
+            SequenceVerdict::Duplicate => return Admission::Duplicate,
+            SequenceVerdict::Gap {
+                first_missing,
+                missing,
+            } => (first_missing as f64, missing),
+            SequenceVerdict::InOrder => (f64::NAN, 0),
+        };
+        let (step, backwards) = match self.gaps.observe(slot, s.t_s) {
+            Ok(step) => (step, None),
+            // Time that does not advance is a logger or link fault: flagged, kept.
+            Err(e) => (
+                TimeStep {
+                    gap: false,
+                    step_s: s.t_s - e.previous_t_s,
+                    nominal_s: f64::NAN,
+                },
+                Some(e.previous_t_s),
+            ),
+        };
+        if backwards.is_some() {
+            s.flags |= Flag::TIME_BACKWARDS.0;
+        }
+        if missing > 0 || step.gap {
+            s.flags |= Flag::GAP.0;
+            batch.push_event(
+                Event::new(EventKind::Gap, EventLevel::Warning, s.channel, s.seq, s.t_s)
+                    .with_values(&[
+                        first_missing,
+                        if missing > 0 {
+                            missing as f64
+                        } else {
+                            f64::NAN
+                        },
+                        step.step_s,
+                        step.nominal_s,
+                    ]),
+            );
+        }
+        let triads = self.triads.get(slot).copied().unwrap_or([true; 3]);
+        for (present, reading) in triads.iter().zip([&mut s.accel, &mut s.mag, &mut s.gyro]) {
+            if !present {
+                continue;
+            }
+            for x in reading.iter_mut() {
+                if !x.is_finite() {
+                    *x = f64::NAN;
+                    s.flags |= Flag::INVALID_INPUT.0;
+                }
+            }
+        }
+        if !s.temp_c.is_finite() {
+            // The temperature stage flags it when it needs one.
+            s.temp_c = f64::NAN;
+        }
+        Admission::Take { missing, backwards }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,13 +336,136 @@ mod tests {
     #[test]
     fn gaps_and_time_order() {
         let mut g = GapDetector::new(2, 1.5);
-        assert_eq!(g.observe(0, 0.0), Ok(0));
-        assert_eq!(g.observe(0, 1.0), Ok(0));
-        assert_eq!(g.observe(1, 0.5), Ok(0));
-        assert_eq!(g.observe(0, 2.1), Ok(0));
-        assert_eq!(g.observe(0, 4.1), Ok(Flag::GAP.0));
-        assert_eq!(g.observe(0, 5.1), Ok(0));
+        let gap = |g: &mut GapDetector, slot, t| g.observe(slot, t).map(|s| s.gap);
+        assert_eq!(gap(&mut g, 0, 0.0), Ok(false));
+        assert_eq!(gap(&mut g, 0, 1.0), Ok(false));
+        assert_eq!(gap(&mut g, 1, 0.5), Ok(false));
+        assert_eq!(gap(&mut g, 0, 2.1), Ok(false));
+        let step = g.observe(0, 4.1).unwrap();
+        assert!(step.gap && (step.step_s - 2.0).abs() < 1e-12 && step.nominal_s == 1.0);
+        assert_eq!(gap(&mut g, 0, 5.1), Ok(false));
         assert_eq!(g.observe(0, 5.1), Err(TimeOrderError { previous_t_s: 5.1 }));
-        assert_eq!(g.observe(0, 6.1), Ok(0));
+        assert_eq!(g.observe(0, 5.0), Err(TimeOrderError { previous_t_s: 5.1 }));
+        // Two samples came in between with wrong times: 3 steps is no gap, 5 is.
+        assert_eq!(gap(&mut g, 0, 8.1), Ok(false));
+        assert_eq!(g.observe(0, 7.0), Err(TimeOrderError { previous_t_s: 8.1 }));
+        assert_eq!(gap(&mut g, 0, 12.1), Ok(true));
+    }
+
+    #[test]
+    fn events_in_time_order_stable() {
+        let e = |t_s, seq| Event::new(EventKind::Gap, EventLevel::Info, 1, seq, t_s);
+        let mut es = [e(3.0, 0), e(1.0, 1), e(3.0, 2), e(2.0, 3), e(1.0, 4)];
+        sort_events_by_time(&mut es);
+        let order: Vec<u64> = es.iter().map(|e| e.seq).collect();
+        assert_eq!(order, [1, 4, 3, 0, 2]);
+    }
+
+    fn input(slot: u32, seq: u64, t_s: f64, accel: [f64; 3]) -> RawInput {
+        RawInput {
+            slot,
+            channel: slot + 1,
+            seq,
+            t_s,
+            temp_c: f64::INFINITY,
+            accel,
+            mag: [f64::INFINITY; 3],
+            gyro: [f64::NAN; 3],
+            flags: 0,
+        }
+    }
+
+    /// A dropout, a duplicate, time going back, an infinite reading: each flagged on its
+    /// sample, one `gap` event for the dropout, the duplicate refused; a triad the sensor
+    /// lacks is not a failed reading.
+    #[test]
+    fn intake_flags_each_fault_of_the_stream() {
+        let site = SiteContext {
+            channels: vec![inclino_sdk::ChannelContext {
+                id: 1,
+                sensor_path: "s".into(),
+                sensor: inclino_sdk::SensorCalibration {
+                    accelerometer: Some(Default::default()),
+                    ..Default::default()
+                },
+                installation_azimuth_deg: None,
+                uncertainty: Default::default(),
+            }],
+            ..Default::default()
+        };
+        let all = InputColumns {
+            magnetometer: true,
+            gyro: true,
+            temperature: true,
+        };
+        let mut intake = Intake::new(&site, 1.5, all);
+        let mut batch = Batch::with_capacity(8);
+        let ok = [0.0, 0.0, 1.0];
+        let mut admit = |s: &mut RawInput| intake.admit(s, &mut batch);
+        let mut s = input(0, 0, 0.0, ok);
+        assert_eq!(
+            admit(&mut s),
+            Admission::Take {
+                missing: 0,
+                backwards: None
+            }
+        );
+        assert_eq!(s.flags, 0);
+        assert!(s.mag[0].is_infinite(), "no magnetometer: left alone");
+        assert!(s.temp_c.is_nan());
+        let mut s = input(0, 1, 0.1, ok);
+        assert_eq!(
+            admit(&mut s),
+            Admission::Take {
+                missing: 0,
+                backwards: None
+            }
+        );
+        // seq 2..4 lost: a gap of 3, flagged on seq 5.
+        let mut s = input(0, 5, 0.5, ok);
+        assert_eq!(
+            admit(&mut s),
+            Admission::Take {
+                missing: 3,
+                backwards: None
+            }
+        );
+        assert_eq!(s.flags, Flag::GAP.0);
+        let mut s = input(0, 5, 0.5, ok);
+        assert_eq!(admit(&mut s), Admission::Duplicate);
+        let mut s = input(0, 6, 0.3, [f64::NEG_INFINITY, 0.0, 1.0]);
+        assert_eq!(
+            admit(&mut s),
+            Admission::Take {
+                missing: 0,
+                backwards: Some(0.5)
+            }
+        );
+        assert_eq!(s.flags, Flag::TIME_BACKWARDS.0 | Flag::INVALID_INPUT.0);
+        assert!(s.accel[0].is_nan());
+        // A time step of 4 nominal steps without a sequence jump, with one sample in
+        // between (the one out of order): a gap too, beyond the 2 x 1.5 steps allowed.
+        let mut s = input(0, 7, 0.9, ok);
+        assert_eq!(
+            admit(&mut s),
+            Admission::Take {
+                missing: 0,
+                backwards: None
+            }
+        );
+        assert_eq!(s.flags, Flag::GAP.0);
+        let gaps: Vec<[f64; 4]> = batch
+            .events
+            .iter()
+            .map(|e| {
+                assert_eq!(e.kind, EventKind::Gap);
+                [e.values[0], e.values[1], e.values[2], e.values[3]]
+            })
+            .collect();
+        assert_eq!(gaps.len(), 2);
+        assert_eq!(gaps[0][..2], [2.0, 3.0]);
+        assert!((gaps[0][2] - 0.4).abs() < 1e-12 && (gaps[0][3] - 0.1).abs() < 1e-12);
+        assert!(gaps[1][0].is_nan() && gaps[1][1].is_nan());
+        assert!((gaps[1][2] - 0.4).abs() < 1e-12);
     }
 }

@@ -52,6 +52,7 @@ impl Registry {
         r.register::<crate::external::ExternalStage>();
         r.register::<inclino_uncertainty::UncertaintyStage>();
         r.register::<inclino_tilt_rate::TiltRateStage>();
+        r.register::<inclino_health::HealthStage>();
         r
     }
 

@@ -1,13 +1,14 @@
 //! `inclino process`: the configured stages over a raw samples CSV, writing the results
-//! CSV whole or not at all.
+//! CSV (and the events CSV) whole or not at all.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use inclino_sdk::{Batch, FLAG_WORDS};
+use inclino_sdk::{Batch, EventKind, EventLevel, FLAG_WORDS};
 
 use crate::atomic::AtomicFile;
-use crate::pipeline::{GapDetector, Pipeline};
+use crate::live::status::HEALTH_FLAGS;
+use crate::pipeline::{Admission, Intake, Pipeline};
 use crate::raw_csv::RawCsvReader;
 use crate::registry::{Registry, StageBuildError};
 use crate::results_csv::{ResultColumns, ResultsWriter};
@@ -56,6 +57,11 @@ pub struct ProcessSummary {
     /// Count per flag word, in `FLAG_WORDS` order.
     pub flag_counts: Vec<(&'static str, u64)>,
     pub stages: Vec<&'static str>,
+    /// Per sensor-health flag (`HEALTH_FLAGS` order): the ids of the channels that had it.
+    pub unhealthy: Vec<(&'static str, Vec<u32>)>,
+    /// Events raised, per kind (those that occurred), and events that did not fit a batch.
+    pub events: Vec<(&'static str, u64)>,
+    pub events_dropped: u64,
 }
 
 impl std::fmt::Display for ProcessSummary {
@@ -74,6 +80,29 @@ impl std::fmt::Display for ProcessSummary {
         for (word, n) in &self.flag_counts {
             writeln!(f, "  {word:<18} {n}")?;
         }
+        for (word, ids) in self.unhealthy.iter().filter(|(_, ids)| !ids.is_empty()) {
+            let first: Vec<String> = ids.iter().take(10).map(u32::to_string).collect();
+            let more = if ids.len() > 10 { ", ..." } else { "" };
+            writeln!(
+                f,
+                "  {word} on {} channel(s): {}{more}",
+                ids.len(),
+                first.join(", ")
+            )?;
+        }
+        if !self.events.is_empty() || self.events_dropped > 0 {
+            let kinds: Vec<String> = self
+                .events
+                .iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect();
+            writeln!(
+                f,
+                "  events: {} (dropped {})",
+                kinds.join(", "),
+                self.events_dropped
+            )?;
+        }
         Ok(())
     }
 }
@@ -84,8 +113,18 @@ pub fn process_file(
     input: &Path,
     output: &Path,
 ) -> Result<ProcessSummary, ProcessError> {
+    process_file_with_events(config, input, output, None)
+}
+
+/// `process`, also writing the events to `events` (the events CSV) when given.
+pub fn process_file_with_events(
+    config: &Path,
+    input: &Path,
+    output: &Path,
+    events: Option<&Path>,
+) -> Result<ProcessSummary, ProcessError> {
     let site = Site::load(config)?;
-    process_site(&site, &Registry::builtin(), input, output)
+    process_site(&site, &Registry::builtin(), input, output, events)
 }
 
 /// Runs `process` for a resolved site with a given registry.
@@ -94,6 +133,7 @@ pub fn process_site(
     registry: &Registry,
     input: &Path,
     output: &Path,
+    events_path: Option<&Path>,
 ) -> Result<ProcessSummary, ProcessError> {
     let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
     let mut reader = RawCsvReader::open(input, &ids)?;
@@ -116,7 +156,20 @@ pub fn process_site(
     };
     let file = AtomicFile::create(output).map_err(out_error)?;
     let mut writer = ResultsWriter::new(file, columns).map_err(out_error)?;
-    let mut gaps = GapDetector::new(ids.len(), site.gap_factor);
+    let events_error = |source| ProcessError::Output {
+        path: events_path.map(Path::to_owned).unwrap_or_default(),
+        source,
+    };
+    let mut events_file = match events_path {
+        Some(p) => {
+            let mut f = AtomicFile::create(p).map_err(events_error)?;
+            f.write_all(crate::events_csv::HEADER.as_bytes())
+                .map_err(events_error)?;
+            Some(f)
+        }
+        None => None,
+    };
+    let mut intake = Intake::new(&site.context, site.gap_factor, inputs);
     let mut batch = Batch::with_capacity(BATCH_SAMPLES);
     let mut summary = ProcessSummary {
         stages: pipeline.stage_names(),
@@ -124,18 +177,57 @@ pub fn process_site(
         ..Default::default()
     };
     let mut seen = vec![false; ids.len()];
+    // Per slot: the health flags it had.
+    let mut had = vec![0u32; ids.len()];
+    let mut event_counts = [0u64; EventKind::ALL.len()];
+    let mut rows = String::new();
     let mut flush = |batch: &mut Batch,
                      writer: &mut ResultsWriter<AtomicFile>,
+                     events_file: &mut Option<AtomicFile>,
                      summary: &mut ProcessSummary|
      -> Result<(), ProcessError> {
         pipeline.process(batch)?;
         writer.write_batch(batch).map_err(out_error)?;
-        for &bits in &batch.flags {
+        for (&bits, &slot) in batch.flags.iter().zip(&batch.slot) {
             for ((flag, _, _), (_, n)) in FLAG_WORDS.iter().zip(summary.flag_counts.iter_mut()) {
                 if flag.is_set(bits) {
                     *n += 1;
                 }
             }
+            had[slot as usize] |= bits;
+        }
+        rows.clear();
+        for e in &batch.events {
+            if let Some(k) = EventKind::ALL.iter().position(|k| *k == e.kind) {
+                event_counts[k] += 1;
+            }
+            crate::events_csv::push_row(
+                &mut rows,
+                e.t_s,
+                e.seq,
+                e.channel,
+                e.kind as u32,
+                e.level as u32,
+                &e.values,
+            );
+        }
+        if batch.events_dropped > 0 {
+            // Said in the events too, at the batch where the loss happened.
+            let mut values = [f64::NAN; 6];
+            values[0] = batch.events_dropped as f64;
+            crate::events_csv::push_row(
+                &mut rows,
+                batch.t_s[0],
+                batch.seq[0],
+                batch.channel[0],
+                EventKind::EventsDropped as u32,
+                EventLevel::Warning as u32,
+                &values,
+            );
+            summary.events_dropped += batch.events_dropped;
+        }
+        if let Some(f) = events_file {
+            f.write_all(rows.as_bytes()).map_err(events_error)?;
         }
         summary.samples += batch.len() as u64;
         batch.clear();
@@ -144,26 +236,53 @@ pub fn process_site(
     while let Some(mut sample) = reader.next_sample()? {
         let slot = sample.slot as usize;
         seen[slot] = true;
-        sample.flags |= gaps
-            .observe(slot, sample.t_s)
-            .map_err(|e| ProcessError::TimeOrder {
+        // Rows are numbered per channel, so none is a duplicate; time must advance.
+        if let Admission::Take {
+            backwards: Some(previous),
+            ..
+        } = intake.admit(&mut sample, &mut batch)
+        {
+            return Err(ProcessError::TimeOrder {
                 path: input.to_owned(),
                 line: reader.line(),
                 channel: sample.channel,
                 t_s: sample.t_s,
-                previous: e.previous_t_s,
-            })?;
+                previous,
+            });
+        }
         batch.push(&sample);
         if batch.len() == BATCH_SAMPLES {
-            flush(&mut batch, &mut writer, &mut summary)?;
+            flush(&mut batch, &mut writer, &mut events_file, &mut summary)?;
         }
     }
     if !batch.is_empty() {
-        flush(&mut batch, &mut writer, &mut summary)?;
+        flush(&mut batch, &mut writer, &mut events_file, &mut summary)?;
     }
     let mut file = writer.into_inner();
     file.flush().map_err(out_error)?;
     file.commit().map_err(out_error)?;
+    if let Some(mut f) = events_file {
+        f.flush().map_err(events_error)?;
+        f.commit().map_err(events_error)?;
+    }
     summary.channels_seen = seen.iter().filter(|s| **s).count();
+    summary.unhealthy = HEALTH_FLAGS
+        .iter()
+        .map(|(flag, word)| {
+            let ids_with: Vec<u32> = had
+                .iter()
+                .zip(&ids)
+                .filter(|(bits, _)| flag.is_set(**bits))
+                .map(|(_, id)| *id)
+                .collect();
+            (*word, ids_with)
+        })
+        .collect();
+    summary.events = EventKind::ALL
+        .iter()
+        .zip(event_counts)
+        .filter(|(_, n)| *n > 0)
+        .map(|(k, n)| (k.name(), n))
+        .collect();
     Ok(summary)
 }

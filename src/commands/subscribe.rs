@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use inclino_ipc::{EventTopic, Limits, OpenError, OrientationTopic, ReceiveError, SiteServices};
-use inclino_sdk::{Batch, EventKind};
+use inclino_sdk::Batch;
 
 use crate::atomic::AtomicFile;
 use crate::live::convert::push_orientation;
@@ -63,7 +63,7 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
         uncertainty: true,
     };
     let mut writer = ResultsWriter::new(file, columns).map_err(out_error(&o.output))?;
-    let mut event_lines = String::from("t_s,seq,channel,kind,level,v1,v2,v3,v4,v5,v6\n");
+    let mut event_lines = String::from(crate::events_csv::HEADER);
     if let Some(p) = &o.ready_file {
         let _ = std::fs::write(p, b"ready\n");
     }
@@ -93,26 +93,15 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
         }
         event_sub.receive_all(|_, events| {
             for e in events {
-                let kind = EventKind::from_u32(e.kind).map_or("unknown", |k| k.name());
-                let v: Vec<String> = e
-                    .values
-                    .iter()
-                    .map(|x| {
-                        if x.is_finite() {
-                            x.to_string()
-                        } else {
-                            String::new()
-                        }
-                    })
-                    .collect();
-                event_lines.push_str(&format!(
-                    "{},{},{},{kind},{},{}\n",
+                crate::events_csv::push_row(
+                    &mut event_lines,
                     e.t_s,
                     e.seq,
                     e.channel,
+                    e.kind,
                     e.level,
-                    v.join(",")
-                ));
+                    &e.values,
+                );
             }
         })?;
         let done_count = o.count.is_some_and(|c| received >= c);

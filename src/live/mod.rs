@@ -23,15 +23,15 @@ use inclino_ipc::{
     Delivery, EventTopic, Limits, OpenError, OrientationTopic, PublishError, RawTopic,
     ReceiveError, SiteServices,
 };
-use inclino_sdk::{Batch, Event, EventKind, EventLevel, Flag, InputColumns, RawInput, StageError};
+use inclino_sdk::{Batch, Event, EventKind, EventLevel, InputColumns, RawInput, StageError};
 
-use crate::pipeline::{GapDetector, Pipeline, SequenceTracker, SequenceVerdict};
+use crate::pipeline::{Admission, Intake, Pipeline};
 use crate::registry::{Registry, StageBuildError};
 use crate::site::Site;
 use crate::table::TableError;
 
 pub use source::{CsvReplay, Pacer, Simulator, Source, SourceConfig, Speed};
-pub use status::Counters;
+pub use status::{Counters, HealthBoard};
 
 /// Which parts run in this process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -87,8 +87,12 @@ pub enum RunError {
 #[derive(Debug, Clone, Default)]
 pub struct RunSummary {
     pub counters: Counters,
+    /// The channels unhealthy at the end (pipeline roles).
+    pub health: HealthBoard,
     /// Raw samples the source published (when this process ran one).
     pub published: u64,
+    /// What the source says it did (the simulator: the faults it injected).
+    pub source_report: String,
     pub wall_s: f64,
     pub dead_nodes_cleaned: usize,
 }
@@ -99,6 +103,7 @@ impl std::fmt::Display for RunSummary {
         if self.published > 0 {
             writeln!(f, "  raw samples published      {}", self.published)?;
         }
+        write!(f, "{}", self.source_report)?;
         if self.dead_nodes_cleaned > 0 {
             writeln!(
                 f,
@@ -106,7 +111,11 @@ impl std::fmt::Display for RunSummary {
                 self.dead_nodes_cleaned
             )?;
         }
-        write!(f, "{}", self.counters)
+        write!(f, "{}", self.counters)?;
+        if self.counters.received > 0 {
+            write!(f, "{}", self.health)?;
+        }
+        Ok(())
     }
 }
 
@@ -160,14 +169,16 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
                 path: site.path.clone(),
                 message: "type = \"ipc\" has nothing to publish; run the publisher role with a simulator or csv source".into(),
             })?;
-            let (published, cleaned) =
+            let (published, report, cleaned) =
                 publisher_loop(source, &site.context.name, opts, &stop, &source_done)?;
             summary.published = published;
+            summary.source_report = report;
             summary.dead_nodes_cleaned = cleaned;
         }
         Role::Pipeline => {
-            let (counters, cleaned) = pipeline_loop(site, registry, opts, &stop, None)?;
+            let (counters, health, cleaned) = pipeline_loop(site, registry, opts, &stop, None)?;
             summary.counters = counters;
+            summary.health = health;
             summary.dead_nodes_cleaned = cleaned;
         }
         Role::All => {
@@ -191,11 +202,14 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
             );
             stop.store(true, Ordering::SeqCst);
             if let Some(handle) = publisher {
-                let (published, _) = handle.join().map_err(|_| RunError::SourceThread)??;
+                let (published, report, _) =
+                    handle.join().map_err(|_| RunError::SourceThread)??;
                 summary.published = published;
+                summary.source_report = report;
             }
-            let (counters, cleaned) = result?;
+            let (counters, health, cleaned) = result?;
             summary.counters = counters;
+            summary.health = health;
             summary.dead_nodes_cleaned = cleaned;
         }
     }
@@ -217,7 +231,7 @@ fn publisher_loop(
     opts: &LiveOptions,
     stop: &AtomicBool,
     done: &AtomicBool,
-) -> Result<(u64, usize), RunError> {
+) -> Result<(u64, String, usize), RunError> {
     let (node, cleaned) = inclino_ipc::node(&format!("inclino-source-{}", std::process::id()))?;
     let names = SiteServices::for_site(site_name);
     let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
@@ -238,7 +252,7 @@ fn publisher_loop(
     });
     if !waiting {
         done.store(true, Ordering::SeqCst);
-        return Ok((0, cleaned));
+        return Ok((0, String::new(), cleaned));
     }
     let (tick_s, wall_per_s) = source.pacing();
     let pacer = Pacer::new(tick_s, wall_per_s);
@@ -264,7 +278,7 @@ fn publisher_loop(
         inclino_ipc::linger(&node);
     }
     done.store(true, Ordering::SeqCst);
-    Ok((published, cleaned))
+    Ok((published, source.report(), cleaned))
 }
 
 /// Channel id to slot: a direct table when the ids are small (the usual case: 1..N), a
@@ -305,9 +319,9 @@ struct Worker {
     pipeline: Pipeline,
     batch: Batch,
     slots: SlotTable,
-    sequence: SequenceTracker,
-    gaps: GapDetector,
+    intake: Intake,
     counters: Counters,
+    health: HealthBoard,
 }
 
 impl Worker {
@@ -318,29 +332,19 @@ impl Worker {
             return;
         };
         let mut input = convert::raw_input(s, slot);
-        match self.sequence.observe(slot as usize, s.seq) {
-            SequenceVerdict::Duplicate => {
+        match self.intake.admit(&mut input, &mut self.batch) {
+            Admission::Duplicate => {
                 self.counters.duplicates += 1;
                 return;
             }
-            SequenceVerdict::Gap {
-                first_missing,
-                missing,
-            } => {
-                self.counters.gaps += 1;
-                self.counters.missing += missing;
-                input.flags |= Flag::GAP.0;
-                self.batch.push_event(
-                    Event::new(EventKind::Gap, EventLevel::Warning, s.channel, s.seq, s.t_s)
-                        .with_values(&[first_missing as f64, missing as f64]),
-                );
+            // Time that does not advance is flagged `time_backwards` and kept: a live
+            // pipeline never stops for a logger's clock.
+            Admission::Take { missing, .. } => {
+                if missing > 0 {
+                    self.counters.gaps += 1;
+                    self.counters.missing += missing;
+                }
             }
-            SequenceVerdict::InOrder => {}
-        }
-        match self.gaps.observe(slot as usize, s.t_s) {
-            Ok(flags) => input.flags |= flags,
-            // Time that does not advance is a sensor or logger fault: flagged, kept.
-            Err(_) => input.flags |= Flag::INVALID_INPUT.0,
         }
         self.batch.push(&input);
     }
@@ -357,11 +361,7 @@ impl Worker {
         let b = &self.batch;
         out.publish_with(b.len(), |i| convert::orientation_sample(b, i))?;
         self.counters.processed += b.len() as u64;
-        self.counters.invalid += b
-            .flags
-            .iter()
-            .filter(|f| Flag::INVALID_INPUT.is_set(**f))
-            .count() as u64;
+        self.counters.count_flags(&b.flags);
         let drops = out.drops();
         if drops.batches > self.counters.subscriber_batches_dropped {
             // A subscriber lost results: said on the events service, not only counted.
@@ -381,11 +381,12 @@ impl Worker {
         self.counters.subscriber_samples_dropped = drops.samples;
         let b = &self.batch;
         if !b.events.is_empty() {
-            self.counters.anomalies += b
-                .events
-                .iter()
-                .filter(|e| e.kind == EventKind::AnomalyOnset)
-                .count() as u64;
+            for e in &b.events {
+                self.counters.count_event(e);
+                if let Some(slot) = self.slots.get(e.channel) {
+                    self.health.observe(slot as usize, e);
+                }
+            }
             events.publish_with(b.events.len(), |i| convert::event_sample(&b.events[i]))?;
             self.counters.events += b.events.len() as u64;
         }
@@ -427,7 +428,7 @@ fn pipeline_loop(
     opts: &LiveOptions,
     stop: &AtomicBool,
     source_done: Option<&AtomicBool>,
-) -> Result<(Counters, usize), RunError> {
+) -> Result<(Counters, HealthBoard, usize), RunError> {
     let (node, cleaned) = inclino_ipc::node(&format!("inclino-pipeline-{}", std::process::id()))?;
     let names = SiteServices::for_site(&site.context.name);
     let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
@@ -449,14 +450,13 @@ fn pipeline_loop(
         path: site.path.clone(),
         source,
     })?;
-    let n = site.context.channels.len();
     let mut worker = Worker {
         pipeline,
         batch: Batch::with_capacity(crate::commands::process::BATCH_SAMPLES),
         slots: SlotTable::new(site.context.channels.iter().map(|c| c.id)),
-        sequence: SequenceTracker::new(n),
-        gaps: GapDetector::new(n, site.gap_factor),
+        intake: Intake::new(&site.context, site.gap_factor, inputs),
         counters: Counters::default(),
+        health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect()),
     };
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
@@ -496,9 +496,10 @@ fn pipeline_loop(
             let rate = (worker.counters.processed - last_processed) as f64 / dt;
             last_processed = worker.counters.processed;
             last_status = Instant::now();
-            let line = worker
-                .counters
-                .status_line(started.elapsed().as_secs_f64(), rate);
+            let line =
+                worker
+                    .counters
+                    .status_line(started.elapsed().as_secs_f64(), rate, &worker.health);
             if tty {
                 eprint!("\r{line}");
             } else {
@@ -523,7 +524,7 @@ fn pipeline_loop(
     if !opts.quiet && tty {
         eprintln!();
     }
-    Ok((worker.counters, cleaned))
+    Ok((worker.counters, worker.health, cleaned))
 }
 
 #[cfg(test)]

@@ -136,6 +136,191 @@ pub struct SimulatorConfig {
     pub temperature_period_s: f64,
     #[serde(default)]
     pub anomalies: Vec<AnomalyEpisode>,
+    /// Sensor faults injected at random (`[source.faults]`); none when absent.
+    #[serde(default)]
+    pub faults: Option<FaultConfig>,
+}
+
+/// `[source.faults]`: sensor and link faults injected at random times, each kind at its
+/// own rate per channel-hour of simulated time (Poisson), from their own seeded generator
+/// (the clean signals are the same with and without faults). Every rate defaults to 0.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultConfig {
+    #[serde(default = "default_fault_seed")]
+    pub seed: u64,
+    /// One reading of a random axis NaN, +inf or -inf (a third each).
+    #[serde(default)]
+    pub invalid_per_h: f64,
+    /// One reading of a random axis off by `spike_sigmas` of its noise, either sign.
+    #[serde(default)]
+    pub spike_per_h: f64,
+    #[serde(default = "default_spike_sigmas")]
+    pub spike_sigmas: f64,
+    /// An accelerometer axis pinned at `saturation_g` (a shock beyond its range) for
+    /// `saturation_s`.
+    #[serde(default)]
+    pub saturation_per_h: f64,
+    #[serde(default = "default_saturation_g")]
+    pub saturation_g: f64,
+    #[serde(default = "default_saturation_s")]
+    pub saturation_s: f64,
+    /// A random axis repeats its reading for `stuck_s`.
+    #[serde(default)]
+    pub stuck_per_h: f64,
+    #[serde(default = "default_stuck_s")]
+    pub stuck_s: f64,
+    /// The channel publishes nothing for `dropout_s` (its sequence numbers run on).
+    #[serde(default)]
+    pub dropout_per_h: f64,
+    #[serde(default = "default_dropout_s")]
+    pub dropout_s: f64,
+    /// The same for `vanish_s`: long enough for the health stage to call it vanished.
+    #[serde(default)]
+    pub vanish_per_h: f64,
+    #[serde(default = "default_vanish_s")]
+    pub vanish_s: f64,
+    /// One sample stamped `time_backwards_s` early.
+    #[serde(default)]
+    pub time_backwards_per_h: f64,
+    #[serde(default = "default_time_backwards_s")]
+    pub time_backwards_s: f64,
+}
+
+fn default_fault_seed() -> u64 {
+    7
+}
+fn default_spike_sigmas() -> f64 {
+    1000.0
+}
+fn default_saturation_g() -> f64 {
+    2.5
+}
+fn default_saturation_s() -> f64 {
+    1.0
+}
+fn default_stuck_s() -> f64 {
+    5.0
+}
+fn default_dropout_s() -> f64 {
+    0.5
+}
+fn default_vanish_s() -> f64 {
+    30.0
+}
+fn default_time_backwards_s() -> f64 {
+    1.0
+}
+
+/// A kind of injected fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FaultKind {
+    Invalid,
+    Spike,
+    Saturation,
+    Stuck,
+    Dropout,
+    Vanish,
+    TimeBackwards,
+}
+
+impl FaultKind {
+    pub const ALL: [FaultKind; 7] = [
+        FaultKind::Invalid,
+        FaultKind::Spike,
+        FaultKind::Saturation,
+        FaultKind::Stuck,
+        FaultKind::Dropout,
+        FaultKind::Vanish,
+        FaultKind::TimeBackwards,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::Invalid => "invalid",
+            FaultKind::Spike => "spike",
+            FaultKind::Saturation => "saturation",
+            FaultKind::Stuck => "stuck",
+            FaultKind::Dropout => "dropout",
+            FaultKind::Vanish => "vanish",
+            FaultKind::TimeBackwards => "time_backwards",
+        }
+    }
+}
+
+/// One sample a fault touched (a dropped one included): what the pipeline should find.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InjectedFault {
+    pub channel: u32,
+    pub seq: u64,
+    pub kind: FaultKind,
+    /// 0 accelerometer, 1 magnetometer (where a reading is touched).
+    pub reading: usize,
+    /// 0..3.
+    pub axis: usize,
+    /// Samples since the fault began on this channel (0 at its first).
+    pub since: u64,
+}
+
+/// A fault lasting several ticks on one channel.
+#[derive(Debug, Clone, Copy)]
+struct Lasting {
+    kind: FaultKind,
+    start_tick: u64,
+    until_tick: u64,
+    reading: usize,
+    axis: usize,
+    value: f64,
+}
+
+impl FaultConfig {
+    fn check(&self) -> Result<(), String> {
+        let rates = [
+            ("invalid_per_h", self.invalid_per_h),
+            ("spike_per_h", self.spike_per_h),
+            ("saturation_per_h", self.saturation_per_h),
+            ("stuck_per_h", self.stuck_per_h),
+            ("dropout_per_h", self.dropout_per_h),
+            ("vanish_per_h", self.vanish_per_h),
+            ("time_backwards_per_h", self.time_backwards_per_h),
+        ];
+        for (key, v) in rates {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "[source.faults] {key} = {v}: give a rate per channel-hour, 0 or more"
+                ));
+            }
+        }
+        let positive = [
+            ("spike_sigmas", self.spike_sigmas),
+            ("saturation_g", self.saturation_g),
+            ("saturation_s", self.saturation_s),
+            ("stuck_s", self.stuck_s),
+            ("dropout_s", self.dropout_s),
+            ("vanish_s", self.vanish_s),
+            ("time_backwards_s", self.time_backwards_s),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "[source.faults] {key} = {v}: give a positive number"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The fault injector's state.
+struct Faults {
+    config: FaultConfig,
+    rng: Rng,
+    /// Per slot: the fault lasting on it, if any (one at a time a channel).
+    lasting: Vec<Option<Lasting>>,
+    /// The samples touched in the last tick.
+    injected: Vec<InjectedFault>,
+    /// Faults begun, per `FaultKind::ALL`.
+    begun: [u64; FaultKind::ALL.len()],
 }
 
 fn default_rate_hz() -> f64 {
@@ -190,6 +375,10 @@ pub trait Source: Send {
     fn next_tick(&mut self, out: &mut Vec<RawInput>) -> Result<bool, TableError>;
     /// Source seconds per tick, and wall seconds per source second.
     fn pacing(&self) -> (f64, f64);
+    /// Lines for the run's summary (what the source did), empty by default.
+    fn report(&self) -> String {
+        String::new()
+    }
 }
 
 /// One simulated sensor: its true attitude and site position.
@@ -207,6 +396,10 @@ pub struct Simulator {
     config: SimulatorConfig,
     site: SiteContext,
     channels: Vec<SimChannel>,
+    /// Per slot, per triad (accelerometer, magnetometer): each element's |S_i| (raw units
+    /// per g or nT along its axis) and zero signal.
+    elements: Vec<[[(f64, f64); 3]; 2]>,
+    faults: Option<Faults>,
     rng: Rng,
     tick: u64,
     t0_s: f64,
@@ -227,6 +420,9 @@ impl Simulator {
                 "[source] rate_hz = {}: give a rate in (0, 10000] Hz",
                 config.rate_hz
             ));
+        }
+        if let Some(f) = &config.faults {
+            f.check()?;
         }
         let mut rng = Rng::new(config.seed);
         let channels = site
@@ -253,7 +449,33 @@ impl Simulator {
                 }
             })
             .collect();
+        let elements = site
+            .channels
+            .iter()
+            .map(|c| {
+                let of = |t: &Option<inclino_sdk::TriadCalibration>| {
+                    let t = t.clone().unwrap_or_default();
+                    std::array::from_fn(|i| {
+                        let r = t.matrix[i];
+                        (
+                            (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt(),
+                            t.offset[i],
+                        )
+                    })
+                };
+                [of(&c.sensor.accelerometer), of(&c.sensor.magnetometer)]
+            })
+            .collect();
+        let faults = config.faults.clone().map(|f| Faults {
+            rng: Rng::new(f.seed),
+            config: f,
+            lasting: vec![None; site.channels.len()],
+            injected: Vec::new(),
+            begun: [0; FaultKind::ALL.len()],
+        });
         Ok(Self {
+            elements,
+            faults,
             field_nt: site.reference.field_nt.unwrap_or(50_000.0),
             dip_deg: site.reference.dip_deg.unwrap_or(66.0),
             config,
@@ -294,6 +516,152 @@ impl Simulator {
         total
     }
 
+    /// The samples the last tick's faults touched (dropped ones included).
+    pub fn injected(&self) -> &[InjectedFault] {
+        self.faults.as_ref().map_or(&[], |f| &f.injected)
+    }
+
+    /// Faults begun so far, per kind.
+    pub fn faults_begun(&self) -> Vec<(FaultKind, u64)> {
+        self.faults.as_ref().map_or_else(Vec::new, |f| {
+            FaultKind::ALL.iter().copied().zip(f.begun).collect()
+        })
+    }
+
+    /// Applies the faults to one channel's sample of this tick; `false`: not published.
+    fn inject(&mut self, sample: &mut RawInput) -> bool {
+        let Some(f) = self.faults.as_mut() else {
+            return true;
+        };
+        let (slot, tick) = (sample.slot as usize, self.tick);
+        let dt_s = 1.0 / self.config.rate_hz;
+        let c = &f.config;
+        let has_mag = sample.mag[0].is_finite();
+        // Fixed draw order, the same every tick, so a seed gives the same faults.
+        let draws = [
+            (FaultKind::Invalid, c.invalid_per_h),
+            (FaultKind::Spike, c.spike_per_h),
+            (FaultKind::Saturation, c.saturation_per_h),
+            (FaultKind::Stuck, c.stuck_per_h),
+            (FaultKind::Dropout, c.dropout_per_h),
+            (FaultKind::Vanish, c.vanish_per_h),
+            (FaultKind::TimeBackwards, c.time_backwards_per_h),
+        ];
+        let mut starts = [false; 7];
+        for (k, (_, rate)) in draws.iter().enumerate() {
+            let u = f.rng.unit();
+            starts[k] = u < rate * dt_s / 3600.0;
+        }
+        let reading = if has_mag && f.rng.unit() < 0.5 { 1 } else { 0 };
+        let axis = (f.rng.unit() * 3.0) as usize % 3;
+        let choice = f.rng.unit();
+        let sign = if f.rng.unit() < 0.5 { -1.0 } else { 1.0 };
+        let ticks = |s: f64| ((s / dt_s).round() as u64).max(1);
+        let touched = |kind, reading, axis, since| InjectedFault {
+            channel: sample.channel,
+            seq: sample.seq,
+            kind,
+            reading,
+            axis,
+            since,
+        };
+        // A fault lasting from an earlier tick goes on; only one lasts at a time.
+        if let Some(l) = f.lasting[slot]
+            && tick >= l.until_tick
+        {
+            f.lasting[slot] = None;
+        }
+        if f.lasting[slot].is_none() {
+            let lasting = [
+                (2, FaultKind::Saturation, c.saturation_s),
+                (3, FaultKind::Stuck, c.stuck_s),
+                (4, FaultKind::Dropout, c.dropout_s),
+                (5, FaultKind::Vanish, c.vanish_s),
+            ];
+            if let Some(&(k, kind, s)) = lasting.iter().find(|(k, _, _)| starts[*k]) {
+                let (reading, value) = match kind {
+                    FaultKind::Saturation => {
+                        let (gain, offset) = self.elements[slot][0][axis];
+                        (0, offset + sign * gain * c.saturation_g)
+                    }
+                    FaultKind::Stuck => (
+                        reading,
+                        if reading == 0 {
+                            sample.accel[axis]
+                        } else {
+                            sample.mag[axis]
+                        },
+                    ),
+                    _ => (0, f64::NAN),
+                };
+                f.begun[k] += 1;
+                f.lasting[slot] = Some(Lasting {
+                    kind,
+                    start_tick: tick,
+                    until_tick: tick + ticks(s),
+                    reading,
+                    axis,
+                    value,
+                });
+            }
+        }
+        if let Some(l) = f.lasting[slot] {
+            let since = tick - l.start_tick;
+            f.injected.push(touched(l.kind, l.reading, l.axis, since));
+            match l.kind {
+                FaultKind::Dropout | FaultKind::Vanish => return false,
+                FaultKind::Saturation => sample.accel[l.axis] = l.value,
+                _ => {
+                    let r = if l.reading == 0 {
+                        &mut sample.accel
+                    } else {
+                        &mut sample.mag
+                    };
+                    r[l.axis] = l.value;
+                }
+            }
+        }
+        if starts[0] {
+            f.begun[0] += 1;
+            f.injected
+                .push(touched(FaultKind::Invalid, reading, axis, 0));
+            let r = if reading == 0 {
+                &mut sample.accel
+            } else {
+                &mut sample.mag
+            };
+            r[axis] = if choice < 1.0 / 3.0 {
+                f64::NAN
+            } else if choice < 2.0 / 3.0 {
+                f64::INFINITY
+            } else {
+                f64::NEG_INFINITY
+            };
+        }
+        if starts[1] {
+            f.begun[1] += 1;
+            f.injected.push(touched(FaultKind::Spike, reading, axis, 0));
+            let noise = if reading == 0 {
+                self.config.noise_g
+            } else {
+                self.config.noise_nt
+            };
+            let (gain, _) = self.elements[slot][reading][axis];
+            let r = if reading == 0 {
+                &mut sample.accel
+            } else {
+                &mut sample.mag
+            };
+            r[axis] += sign * c.spike_sigmas * noise * gain;
+        }
+        if starts[6] {
+            f.begun[6] += 1;
+            f.injected.push(touched(FaultKind::TimeBackwards, 0, 0, 0));
+            sample.t_s -= c.time_backwards_s;
+        }
+        true
+    }
+
     /// The true attitude of a channel at a time (settlement tilts it slowly).
     pub fn attitude(&self, slot: usize, elapsed_s: f64) -> Orientation {
         let c = &self.channels[slot];
@@ -306,20 +674,24 @@ impl Simulator {
 impl Source for Simulator {
     fn next_tick(&mut self, out: &mut Vec<RawInput>) -> Result<bool, TableError> {
         out.clear();
+        if let Some(f) = self.faults.as_mut() {
+            f.injected.clear();
+        }
         let elapsed = self.tick as f64 / self.config.rate_hz;
         let t_s = self.t0_s + elapsed;
-        let cfg = &self.config;
-        let phase = std::f64::consts::TAU * elapsed / cfg.temperature_period_s.max(1e-9);
+        let (temp_mean_c, temp_amplitude_c) = (
+            self.config.temperature_mean_c,
+            self.config.temperature_amplitude_c,
+        );
+        let (noise_g, noise_nt) = (self.config.noise_g, self.config.noise_nt);
+        let phase = std::f64::consts::TAU * elapsed / self.config.temperature_period_s.max(1e-9);
         let g_fixed = model::gravity_fixed(self.site.reference.gravity);
         let t_earth = model::field_fixed(self.field_nt, self.dip_deg.to_radians());
         for slot in 0..self.channels.len() {
             let o = self.attitude(slot, elapsed);
             let c = &self.channels[slot];
-            let temp_c = cfg.temperature_mean_c
-                + cfg.temperature_amplitude_c * phase.sin()
-                + c.temp_offset_c;
+            let temp_c = temp_mean_c + temp_amplitude_c * phase.sin() + c.temp_offset_c;
             let t_fixed = t_earth + self.anomaly_nt(elapsed, &c.position_m);
-            let (noise_g, noise_nt) = (cfg.noise_g, cfg.noise_nt);
             let mut gb = o.to_body(&g_fixed);
             let mut tb = o.to_body(&t_fixed);
             for k in 0..3 {
@@ -336,7 +708,7 @@ impl Source for Simulator {
                 .as_ref()
                 .map(|m| m.forward_at(&tb, temp_c));
             let triad = |v: Option<Vec3>| v.map_or([f64::NAN; 3], |v| [v[0], v[1], v[2]]);
-            out.push(RawInput {
+            let mut sample = RawInput {
                 slot: slot as u32,
                 channel: c.id,
                 seq: self.tick,
@@ -346,7 +718,10 @@ impl Source for Simulator {
                 mag: triad(mag),
                 gyro: [f64::NAN; 3],
                 flags: 0,
-            });
+            };
+            if self.inject(&mut sample) {
+                out.push(sample);
+            }
         }
         self.tick += 1;
         Ok(true)
@@ -357,6 +732,18 @@ impl Source for Simulator {
             1.0 / self.config.rate_hz,
             self.config.speed.wall_per_source_s(),
         )
+    }
+
+    fn report(&self) -> String {
+        let begun = self.faults_begun();
+        if begun.is_empty() {
+            return String::new();
+        }
+        let parts: Vec<String> = begun
+            .iter()
+            .map(|(k, n)| format!("{} {n}", k.name()))
+            .collect();
+        format!("  faults injected            {}\n", parts.join(", "))
     }
 }
 

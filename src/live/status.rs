@@ -1,6 +1,40 @@
-//! What the live pipeline counts, for its status line, its summary and its events.
+//! What the live pipeline counts, for its status line, its summary and its events; and
+//! which channels are unhealthy now (from the health stage's events).
 
 use std::fmt;
+
+use inclino_sdk::{Event, EventKind, Flag};
+
+/// The sensor-health flags counted per sample, with the names the status output uses.
+pub const HEALTH_FLAGS: [(Flag, &str); 7] = [
+    (Flag::INVALID_INPUT, "invalid_input"),
+    (Flag::SATURATED, "saturated"),
+    (Flag::STUCK, "stuck"),
+    (Flag::SPIKE, "spike"),
+    (Flag::GAP, "gap"),
+    (Flag::TIME_BACKWARDS, "time_backwards"),
+    (Flag::CHANNEL_APPEARED, "channel_appeared"),
+];
+
+/// The health stage's episode kinds (onset events), in the order of `FAULT_NAMES`.
+const EPISODES: [EventKind; 5] = [
+    EventKind::InvalidInput,
+    EventKind::Saturated,
+    EventKind::Stuck,
+    EventKind::Spike,
+    EventKind::TimeBackwards,
+];
+
+/// Names of the faults a channel can have now (bits of a `HealthBoard` mask).
+pub const FAULT_NAMES: [&str; 6] = [
+    "invalid_input",
+    "saturated",
+    "stuck",
+    "spike",
+    "time_backwards",
+    "vanished",
+];
+const VANISHED_BIT: u8 = 1 << 5;
 
 /// Counters of one run; every sample that is not processed is in one of them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -29,13 +63,54 @@ pub struct Counters {
     pub anomalies: u64,
     /// Samples flagged `invalid_input`.
     pub invalid: u64,
+    /// Samples carrying each of `HEALTH_FLAGS`.
+    pub health_flagged: [u64; HEALTH_FLAGS.len()],
+    /// Fault episodes begun (onset events), per kind of `FAULT_NAMES` but `vanished`.
+    pub episodes: [u64; EPISODES.len()],
+    /// `channel_vanished` and `channel_appeared` events.
+    pub vanished: u64,
+    pub appeared: u64,
 }
 
 impl Counters {
+    /// Counts the health flags of processed samples.
+    pub fn count_flags(&mut self, flags: &[u32]) {
+        for &bits in flags {
+            if bits & Flag::HEALTH_BITS == 0 {
+                continue;
+            }
+            for ((flag, _), n) in HEALTH_FLAGS.iter().zip(self.health_flagged.iter_mut()) {
+                if flag.is_set(bits) {
+                    *n += 1;
+                }
+            }
+        }
+        self.invalid = self.health_flagged[0];
+    }
+
+    /// Counts what published events say about health.
+    pub fn count_event(&mut self, e: &Event) {
+        match e.kind {
+            EventKind::AnomalyOnset => self.anomalies += 1,
+            EventKind::ChannelVanished => self.vanished += 1,
+            EventKind::ChannelAppeared => self.appeared += 1,
+            k => {
+                if let Some(i) = EPISODES.iter().position(|x| *x == k) {
+                    self.episodes[i] += 1;
+                }
+            }
+        }
+    }
+
+    /// Fault episodes begun, all kinds.
+    pub fn fault_episodes(&self) -> u64 {
+        self.episodes.iter().sum::<u64>() + self.vanished
+    }
+
     /// One status line.
-    pub fn status_line(&self, elapsed_s: f64, rate: f64) -> String {
+    pub fn status_line(&self, elapsed_s: f64, rate: f64, health: &HealthBoard) -> String {
         format!(
-            "[inclino] {elapsed_s:7.1} s  samples {}  {rate:.0}/s  gaps {} (missing {})  duplicates {}  drops: raw {} batches, subscribers {} samples  anomalies {}  events {}",
+            "[inclino] {elapsed_s:7.1} s  samples {}  {rate:.0}/s  gaps {} (missing {})  duplicates {}  drops: raw {} batches, subscribers {} samples  anomalies {}  faults {}  unhealthy {}  events {}",
             self.processed,
             self.gaps,
             self.missing,
@@ -43,6 +118,8 @@ impl Counters {
             self.raw_batches_missed,
             self.subscriber_samples_dropped,
             self.anomalies,
+            self.fault_episodes(),
+            health.brief(3),
             self.events,
         )
     }
@@ -73,8 +150,162 @@ impl fmt::Display for Counters {
         writeln!(f, "  anomaly onsets             {}", self.anomalies)?;
         writeln!(
             f,
+            "  sensor health              samples flagged, fault episodes (events), flagged without an event of their own"
+        )?;
+        for (k, (_, name)) in HEALTH_FLAGS.iter().enumerate() {
+            let flagged = self.health_flagged[k];
+            match EPISODES
+                .iter()
+                .position(|e| e.name() == *name)
+                .map(|i| self.episodes[i])
+            {
+                Some(episodes) => writeln!(
+                    f,
+                    "    {name:<22} {flagged} {episodes} {}",
+                    flagged.saturating_sub(episodes)
+                )?,
+                None => writeln!(f, "    {name:<22} {flagged}")?,
+            }
+        }
+        writeln!(
+            f,
+            "    {:<22} {} (appeared {})",
+            "channel_vanished", self.vanished, self.appeared
+        )?;
+        writeln!(
+            f,
             "  events published           {} (dropped {})",
             self.events, self.events_dropped
         )
+    }
+}
+
+/// Which channels have a fault now, by slot: set by an onset or `channel_vanished`
+/// event, cleared by `health_cleared` or `channel_appeared`.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct HealthBoard {
+    ids: Vec<u32>,
+    /// Per slot: bits of `FAULT_NAMES`.
+    faults: Vec<u8>,
+}
+
+impl HealthBoard {
+    pub fn new(ids: Vec<u32>) -> Self {
+        let faults = vec![0; ids.len()];
+        Self { ids, faults }
+    }
+
+    /// Applies a health event of the channel in `slot`.
+    pub fn observe(&mut self, slot: usize, e: &Event) {
+        let Some(mask) = self.faults.get_mut(slot) else {
+            return;
+        };
+        let bit = |kind: EventKind| EPISODES.iter().position(|k| *k == kind).map(|i| 1u8 << i);
+        match e.kind {
+            EventKind::ChannelVanished => *mask |= VANISHED_BIT,
+            EventKind::ChannelAppeared => *mask &= !VANISHED_BIT,
+            EventKind::HealthCleared => {
+                if let Some(b) = EventKind::from_u32(e.values[0] as u32).and_then(bit) {
+                    *mask &= !b;
+                }
+            }
+            k => {
+                if let Some(b) = bit(k) {
+                    *mask |= b;
+                }
+            }
+        }
+    }
+
+    /// The unhealthy channels: (id, fault names).
+    pub fn unhealthy(&self) -> impl Iterator<Item = (u32, Vec<&'static str>)> + '_ {
+        self.ids
+            .iter()
+            .zip(&self.faults)
+            .filter(|(_, m)| **m != 0)
+            .map(|(id, m)| {
+                let names = FAULT_NAMES
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| m & (1 << i) != 0)
+                    .map(|(_, n)| *n)
+                    .collect();
+                (*id, names)
+            })
+    }
+
+    pub fn unhealthy_count(&self) -> usize {
+        self.faults.iter().filter(|m| **m != 0).count()
+    }
+
+    /// `N` and the first `first` ids: `3 [2 5 9]`, `12 [2 5 9 ...]`.
+    pub fn brief(&self, first: usize) -> String {
+        let n = self.unhealthy_count();
+        if n == 0 {
+            return "0".into();
+        }
+        let ids: Vec<String> = self
+            .unhealthy()
+            .take(first)
+            .map(|(id, _)| id.to_string())
+            .collect();
+        let more = if n > first { " ..." } else { "" };
+        format!("{n} [{}{more}]", ids.join(" "))
+    }
+}
+
+impl fmt::Display for HealthBoard {
+    /// The unhealthy channels at the end of a run, at most 20 listed.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let n = self.unhealthy_count();
+        write!(f, "  unhealthy channels now     {n}")?;
+        for (k, (id, names)) in self.unhealthy().enumerate() {
+            if k == 20 {
+                write!(f, "; and {} more", n - 20)?;
+                break;
+            }
+            write!(
+                f,
+                "{} {id} ({})",
+                if k == 0 { ":" } else { ";" },
+                names.join(", ")
+            )?;
+        }
+        writeln!(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use inclino_sdk::EventLevel;
+
+    #[test]
+    fn board_follows_onsets_and_ends() {
+        let mut b = HealthBoard::new(vec![7, 8, 9]);
+        let ev = |kind, values: &[f64]| {
+            Event::new(kind, EventLevel::Warning, 0, 0, 0.0).with_values(values)
+        };
+        b.observe(0, &ev(EventKind::Stuck, &[]));
+        b.observe(2, &ev(EventKind::ChannelVanished, &[]));
+        b.observe(2, &ev(EventKind::Spike, &[]));
+        assert_eq!(b.brief(1), "2 [7 ...]");
+        let all: Vec<_> = b.unhealthy().collect();
+        assert_eq!(
+            all,
+            vec![(7, vec!["stuck"]), (9, vec!["spike", "vanished"])]
+        );
+        b.observe(
+            0,
+            &ev(EventKind::HealthCleared, &[EventKind::Stuck as u32 as f64]),
+        );
+        b.observe(2, &ev(EventKind::ChannelAppeared, &[]));
+        assert_eq!(b.brief(3), "1 [9]");
+        b.observe(
+            2,
+            &ev(EventKind::HealthCleared, &[EventKind::Spike as u32 as f64]),
+        );
+        assert_eq!(b.brief(3), "0");
+        assert_eq!(b.to_string(), "  unhealthy channels now     0\n");
     }
 }

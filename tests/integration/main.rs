@@ -7,6 +7,7 @@ mod common;
 mod examples;
 mod field;
 mod golden;
+mod health;
 mod live;
 mod plugins;
 mod record;

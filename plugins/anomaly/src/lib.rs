@@ -27,7 +27,9 @@
 //! north-south cable, moves the azimuth at first order while |T| and dip change only at
 //! second order). Each drives a two-sided CUSUM `S+ = max(0, S+ + z - k)`,
 //! `S- = max(0, S- - z - k)`; an onset is declared when any exceeds `h`. Samples with
-//! invalid input or |g| outside `gravity_tolerance` (shock, vibration) do not move it.
+//! invalid input, readings the health stage calls suspect (`Flag::SUSPECT_BITS`: stuck,
+//! a spike, time going backwards) or |g| outside `gravity_tolerance` (shock, vibration)
+//! do not move it.
 //!
 //! Defaults `cusum_k = 1`, `cusum_h = 10` (sigma), chosen from the false-alarm budget of
 //! at most one per channel-day at 10 Hz (864 000 samples). By Siegmund's approximation

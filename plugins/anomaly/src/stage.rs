@@ -369,7 +369,11 @@ impl Stage for AnomalyStage {
                     slot,
                 });
             };
-            let clean = !shaken && !Flag::INVALID_INPUT.is_set(batch.flags[i]);
+            // Failed readings, and readings the health stage found suspect (stuck, a
+            // spike, a wrong time), neither teach the reference nor move the CUSUM.
+            let clean = !shaken
+                && !Flag::INVALID_INPUT.is_set(batch.flags[i])
+                && batch.flags[i] & Flag::SUSPECT_BITS == 0;
             // The vector part needs the azimuth to be defined (not near the vertical).
             let reference = match *azimuth {
                 AzimuthReference::None => None,

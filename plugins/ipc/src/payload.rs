@@ -52,8 +52,10 @@ pub struct OrientationSample {
     pub t_s: f64,
     pub seq: u64,
     pub channel: u32,
-    /// Flag bits (see the README's flag table: bit 0 near_vertical, 1 anomaly,
-    /// 2 anomaly_corrected, 3 gravity, 4 gap, 5 invalid_input).
+    /// Flag bits (`inclino_sdk::FLAG_WORDS`, the README's flag table: bit 0
+    /// near_vertical, 1 anomaly, 2 anomaly_corrected, 3 gravity, 4 gap, 5 invalid_input,
+    /// 6 tilt_rate, 7 external_missed, 8 saturated, 9 stuck, 10 spike, 11 time_backwards,
+    /// 12 channel_appeared; room for 32).
     pub flags: u32,
     pub zenith_deg: f64,
     pub azimuth_deg: f64,

@@ -14,7 +14,9 @@ pub enum EventKind {
     AnomalyEstimate = 2,
     /// The anomaly ended. `values`: duration s, peak d|T| nT, peak d dip deg.
     AnomalyCleared = 3,
-    /// Samples were missing before this one. `values`: first missing seq, count missing.
+    /// Samples were missing before this one. `values`: first missing seq, count missing
+    /// (both NaN when only the time step shows the gap: the sequence numbers run on), time
+    /// step from the channel's previous sample s, its nominal step s (NaN while unknown).
     Gap = 10,
     /// A subscriber's buffer was full and data for it were dropped. `values`: batches
     /// dropped so far for that subscriber, samples dropped so far.
@@ -31,9 +33,62 @@ pub enum EventKind {
     /// The tilt-rate alarm ended. `values`: duration s, peak |rate of tilt1| deg/h, peak
     /// |rate of tilt2| deg/h.
     TiltRateCleared = 21,
+    /// Sensor health (`plugins/health`): one event at the onset of each fault episode of a
+    /// channel, one `HealthCleared` at its end, never one a sample. Where `values` name a
+    /// reading: `reading` 0 accelerometer, 1 magnetometer, 2 gyro, 3 temperature, and
+    /// `axis` 1..3; the raw value is in the sensor's raw unit.
+    ///
+    /// A failed reading (empty, NaN or infinite). `values`: reading, axis (NaN where the
+    /// runtime or another stage flagged it and no raw reading is missing).
+    InvalidInput = 30,
+    /// A reading at or beyond the element's full scale. `values`: reading, axis, raw value,
+    /// the element's reading in g, nT or deg/h, the full scale in the same unit.
+    Saturated = 31,
+    /// The same raw reading `stuck_samples` times in a row. `values`: reading, axis, raw
+    /// value, identical readings so far.
+    Stuck = 32,
+    /// A spike. `values`: reading, axis, raw value, median of the recent readings (raw),
+    /// the jump in noise sigmas (the smaller of the two), the threshold in sigmas.
+    Spike = 33,
+    /// Time went backwards. `values`: the channel's newest earlier t_s, how far back s.
+    TimeBackwards = 34,
+    /// A channel went silent: no sample for `vanish_periods` of its nominal step while the
+    /// site's data time went on. `t_s` is when it became overdue (its last t_s plus the
+    /// horizon), `seq` its last. `values`: its last t_s (NaN: never heard from), its
+    /// nominal step s (for a channel never heard from: the longest of the others), the
+    /// horizon in periods.
+    ChannelVanished = 35,
+    /// A channel that was absent sent a sample (flag `channel_appeared`). `values`: its
+    /// previous t_s (NaN: never heard from), how long it was silent s.
+    ChannelAppeared = 36,
+    /// A fault episode ended: `clear_samples` samples in a row without it. `values`: the
+    /// onset's kind (30..34), duration s (onset to last flagged sample), samples flagged,
+    /// samples flagged without an event of their own (the onset's is the only one).
+    HealthCleared = 39,
 }
 
 impl EventKind {
+    /// Every kind, in numeric order.
+    pub const ALL: [EventKind; 17] = [
+        EventKind::AnomalyOnset,
+        EventKind::AnomalyEstimate,
+        EventKind::AnomalyCleared,
+        EventKind::Gap,
+        EventKind::SubscriberOverflow,
+        EventKind::EventsDropped,
+        EventKind::ExternalStageMissed,
+        EventKind::TiltRateAlarm,
+        EventKind::TiltRateCleared,
+        EventKind::InvalidInput,
+        EventKind::Saturated,
+        EventKind::Stuck,
+        EventKind::Spike,
+        EventKind::TimeBackwards,
+        EventKind::ChannelVanished,
+        EventKind::ChannelAppeared,
+        EventKind::HealthCleared,
+    ];
+
     /// The name used in logs and files.
     pub fn name(self) -> &'static str {
         match self {
@@ -46,6 +101,14 @@ impl EventKind {
             EventKind::ExternalStageMissed => "external_stage_missed",
             EventKind::TiltRateAlarm => "tilt_rate_alarm",
             EventKind::TiltRateCleared => "tilt_rate_cleared",
+            EventKind::InvalidInput => "invalid_input",
+            EventKind::Saturated => "saturated",
+            EventKind::Stuck => "stuck",
+            EventKind::Spike => "spike",
+            EventKind::TimeBackwards => "time_backwards",
+            EventKind::ChannelVanished => "channel_vanished",
+            EventKind::ChannelAppeared => "channel_appeared",
+            EventKind::HealthCleared => "health_cleared",
         }
     }
 
@@ -61,6 +124,14 @@ impl EventKind {
             13 => EventKind::ExternalStageMissed,
             20 => EventKind::TiltRateAlarm,
             21 => EventKind::TiltRateCleared,
+            30 => EventKind::InvalidInput,
+            31 => EventKind::Saturated,
+            32 => EventKind::Stuck,
+            33 => EventKind::Spike,
+            34 => EventKind::TimeBackwards,
+            35 => EventKind::ChannelVanished,
+            36 => EventKind::ChannelAppeared,
+            39 => EventKind::HealthCleared,
             _ => return None,
         })
     }
@@ -105,5 +176,28 @@ impl Event {
             *slot = *v;
         }
         self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_round_trip_by_number_and_have_distinct_names() {
+        let mut names = std::collections::HashSet::new();
+        let mut last = 0;
+        for kind in EventKind::ALL {
+            let n = kind as u32;
+            assert!(n > last, "ALL is in numeric order");
+            last = n;
+            assert_eq!(EventKind::from_u32(n), Some(kind));
+            assert!(names.insert(kind.name()), "{} twice", kind.name());
+        }
+        for n in 0..100 {
+            if let Some(k) = EventKind::from_u32(n) {
+                assert!(EventKind::ALL.contains(&k));
+            }
+        }
     }
 }

@@ -47,6 +47,31 @@ pub const FLAG_WORDS: &[(Flag, &str, &str)] = &[
         "external_missed",
         "an out-of-process stage did not answer in time (or answered wrongly): this sample passed it unchanged",
     ),
+    (
+        Flag::SATURATED,
+        "saturated",
+        "a raw reading is at or beyond its sensing element's configured full scale (health stage): the reading is treated as failed (`invalid_input` too) and the quantities it feeds are left empty",
+    ),
+    (
+        Flag::STUCK,
+        "stuck",
+        "an axis has given the same raw reading `stuck_samples` times in a row or more (health stage): a frozen converter or link; the values are kept but suspect",
+    ),
+    (
+        Flag::SPIKE,
+        "spike",
+        "a raw reading jumped more than `spike_sigmas` noise sigmas away from both its axis's last accepted reading and the median of its recent readings (health stage); the values are kept but suspect",
+    ),
+    (
+        Flag::TIME_BACKWARDS,
+        "time_backwards",
+        "t_s is not after the channel's newest earlier sample (live: a clock stepped back or a sample out of order; `process` refuses such a file instead); the values are kept",
+    ),
+    (
+        Flag::CHANNEL_APPEARED,
+        "channel_appeared",
+        "the first sample of a channel that was absent: not heard from since the run began although others were, or silent for the health stage's `vanish_periods` (an event `channel_vanished` came before)",
+    ),
 ];
 
 impl Flag {
@@ -58,11 +83,40 @@ impl Flag {
     pub const INVALID_INPUT: Flag = Flag(1 << 5);
     pub const TILT_RATE: Flag = Flag(1 << 6);
     pub const EXTERNAL_MISSED: Flag = Flag(1 << 7);
+    pub const SATURATED: Flag = Flag(1 << 8);
+    pub const STUCK: Flag = Flag(1 << 9);
+    pub const SPIKE: Flag = Flag(1 << 10);
+    pub const TIME_BACKWARDS: Flag = Flag(1 << 11);
+    pub const CHANNEL_APPEARED: Flag = Flag(1 << 12);
+
+    /// The sensor-health flags (issue: faults of a sensor or its link): a sample without
+    /// any of them came from a healthy, continuous channel.
+    pub const HEALTH_BITS: u32 = Flag::GAP.0
+        | Flag::INVALID_INPUT.0
+        | Flag::SATURATED.0
+        | Flag::STUCK.0
+        | Flag::SPIKE.0
+        | Flag::TIME_BACKWARDS.0
+        | Flag::CHANNEL_APPEARED.0;
+
+    /// Samples a stage that learns from the data (a reference, a noise level) must not
+    /// learn from: readings that are suspect though finite, or whose time is wrong. Failed
+    /// readings are NaN and flagged `invalid_input`, which such a stage skips anyway.
+    pub const SUSPECT_BITS: u32 =
+        Flag::SATURATED.0 | Flag::STUCK.0 | Flag::SPIKE.0 | Flag::TIME_BACKWARDS.0;
 
     /// Whether `bits` holds this flag.
     pub fn is_set(self, bits: u32) -> bool {
         bits & self.0 != 0
     }
+}
+
+/// The words of `bits`, in print order (for writers that log them one by one).
+pub fn flag_words(bits: u32) -> impl Iterator<Item = &'static str> {
+    FLAG_WORDS
+        .iter()
+        .filter(move |(flag, _, _)| flag.is_set(bits))
+        .map(|(_, word, _)| *word)
 }
 
 /// Writes the words of `bits` joined by `|` (nothing when no flag is set).
@@ -102,6 +156,23 @@ mod tests {
         assert_eq!(parse_flag_words(&s), Some(bits));
         assert_eq!(parse_flag_words(""), Some(0));
         assert_eq!(parse_flag_words("nonsense"), None);
+    }
+
+    #[test]
+    fn health_words_and_masks() {
+        let bits = Flag::GAP.0 | Flag::SPIKE.0 | Flag::CHANNEL_APPEARED.0;
+        let mut s = String::new();
+        write_flag_words(bits, &mut s);
+        assert_eq!(s, "gap|spike|channel_appeared");
+        assert_eq!(flag_words(bits).collect::<Vec<_>>().join("|"), s);
+        assert_eq!(parse_flag_words(&s), Some(bits));
+        // The bits that existed before the health flags keep their numbers (an interface).
+        assert_eq!(Flag::INVALID_INPUT.0, 32);
+        assert_eq!(Flag::EXTERNAL_MISSED.0, 128);
+        assert_eq!(Flag::SATURATED.0, 256);
+        assert_eq!(Flag::CHANNEL_APPEARED.0, 4096);
+        assert_eq!(Flag::SUSPECT_BITS & !Flag::HEALTH_BITS, 0);
+        assert_eq!(Flag::HEALTH_BITS & Flag::NEAR_VERTICAL.0, 0);
     }
 
     #[test]

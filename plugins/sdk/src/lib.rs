@@ -24,7 +24,7 @@ pub use calibration::{
     CalibrationError, SensorCalibration, TemperatureCoefficients, TriadCalibration, TriadKind,
 };
 pub use event::{Event, EventKind, EventLevel};
-pub use flags::{FLAG_WORDS, Flag};
+pub use flags::{FLAG_WORDS, Flag, flag_words};
 pub use model::{Angles, Mat3, Orientation, Vec3};
 pub use stage::{
     BuildError, ChannelContext, InputColumns, ReferenceSource, SiteContext, SiteReference, Stage,

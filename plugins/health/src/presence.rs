@@ -1,0 +1,289 @@
+//! Channels that vanish and appear, from the data's own time (never the wall clock: the
+//! same samples give the same verdicts live and offline, in any batching).
+//!
+//! The site's data time is the newest `t_s` of any channel. A channel has vanished when
+//! the site's data time is more than `K = vanish_periods` of its nominal step (its
+//! smallest step so far) past its last sample. A channel not heard from since the run
+//! began (or heard from once, so with no step of its own) vanishes the same way, from the
+//! site's first `t_s` (or its one sample) and the longest nominal step any channel has had.
+//! Its next sample *appears*. A channel heard from
+//! within the horizon of the start is simply present: a run's start is not a fault.
+//!
+//! Checking every channel at every sample would cost the channel count a sample. Instead
+//! the earliest deadline of all channels is kept; only when the data time passes it are
+//! the channels swept (and the earliest recomputed). A channel's deadline only moves later
+//! as its samples arrive, and each new deadline is folded in, so the kept one is never
+//! later than the true one: a sweep comes
+//! about once every `K - 1` periods, one channel count of work per `(K - 1)` samples a
+//! channel.
+
+/// How a channel stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Status {
+    /// Not heard from yet, not yet overdue.
+    Expected,
+    Present,
+    /// Vanished (or never heard from and overdue).
+    Absent,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Channel {
+    status: Status,
+    /// Its newest sample's time and sequence number (NaN, 0 before the first).
+    last_t_s: f64,
+    last_seq: u64,
+    /// Smallest step between its samples, s (infinite until it has two).
+    nominal_s: f64,
+}
+
+/// A channel that went silent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Vanished {
+    pub slot: usize,
+    /// When it became overdue: its last t_s (or the site's first) plus the horizon.
+    pub t_s: f64,
+    /// Its last sample's t_s (NaN: never heard from) and seq (0 then).
+    pub last_t_s: f64,
+    pub last_seq: u64,
+    /// The step the horizon was counted in, s.
+    pub nominal_s: f64,
+}
+
+/// A channel that was absent sent a sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Appeared {
+    /// Its previous sample's t_s (NaN: never heard from).
+    pub previous_t_s: f64,
+    /// How long it was silent, s (from the site's first sample if never heard from).
+    pub silent_s: f64,
+}
+
+/// Presence of every channel of a site.
+#[derive(Debug, Clone)]
+pub struct Presence {
+    /// The horizon in nominal steps; 0: channels never vanish.
+    periods: f64,
+    channels: Vec<Channel>,
+    first_t_s: f64,
+    newest_t_s: f64,
+    /// No channel is overdue before this data time.
+    earliest_deadline_s: f64,
+    /// The longest nominal step any channel has had (NaN until one has two samples): the
+    /// step of a channel whose own is not known.
+    longest_nominal_s: f64,
+}
+
+impl Presence {
+    pub fn new(slots: usize, periods: f64) -> Self {
+        Self {
+            periods,
+            channels: vec![
+                Channel {
+                    status: Status::Expected,
+                    last_t_s: f64::NAN,
+                    last_seq: 0,
+                    nominal_s: f64::INFINITY,
+                };
+                slots
+            ],
+            first_t_s: f64::NAN,
+            newest_t_s: f64::NAN,
+            earliest_deadline_s: f64::INFINITY,
+            longest_nominal_s: f64::NAN,
+        }
+    }
+
+    /// The newest t_s of `slot` (NaN before its first sample).
+    pub fn last_t_s(&self, slot: usize) -> f64 {
+        self.channels[slot].last_t_s
+    }
+
+    /// The step a channel's horizon is counted in (infinite while no step is known).
+    fn step(&self, c: &Channel) -> f64 {
+        if c.nominal_s.is_finite() {
+            c.nominal_s
+        } else if self.longest_nominal_s.is_nan() {
+            f64::INFINITY
+        } else {
+            self.longest_nominal_s
+        }
+    }
+
+    fn deadline(&self, c: &Channel) -> f64 {
+        let step = self.step(c);
+        let since = if c.last_t_s.is_nan() {
+            self.first_t_s
+        } else {
+            c.last_t_s
+        };
+        since + self.periods * step
+    }
+
+    fn sweep(&mut self, vanished: &mut dyn FnMut(Vanished)) {
+        let mut earliest = f64::INFINITY;
+        for slot in 0..self.channels.len() {
+            let c = self.channels[slot];
+            if c.status == Status::Absent {
+                continue;
+            }
+            let deadline = self.deadline(&c);
+            if deadline < self.newest_t_s {
+                self.channels[slot].status = Status::Absent;
+                vanished(Vanished {
+                    slot,
+                    t_s: deadline,
+                    last_t_s: c.last_t_s,
+                    last_seq: c.last_seq,
+                    nominal_s: self.step(&c),
+                });
+            } else {
+                earliest = earliest.min(deadline);
+            }
+        }
+        self.earliest_deadline_s = earliest;
+    }
+
+    /// Records a sample of `slot` whose time comes after the channel's previous one (the
+    /// runtime flags the others `time_backwards`; they are not given here). Channels found
+    /// overdue on the way are reported to `vanished` first, this one included when its
+    /// own sample comes after its horizon; `Some` when this sample makes it appear.
+    pub fn observe(
+        &mut self,
+        slot: usize,
+        t_s: f64,
+        seq: u64,
+        vanished: &mut dyn FnMut(Vanished),
+    ) -> Option<Appeared> {
+        if self.first_t_s.is_nan() {
+            self.first_t_s = t_s;
+        }
+        if self.newest_t_s.is_nan() || t_s > self.newest_t_s {
+            self.newest_t_s = t_s;
+        }
+        if self.periods > 0.0 && self.newest_t_s > self.earliest_deadline_s {
+            self.sweep(vanished);
+        }
+        let first = self.first_t_s;
+        let c = &mut self.channels[slot];
+        let mut new_step = None;
+        let appeared = match c.status {
+            Status::Expected => None,
+            Status::Present => {
+                let step = t_s - c.last_t_s;
+                if step > 0.0 && step < c.nominal_s {
+                    c.nominal_s = step;
+                    new_step = Some(step);
+                }
+                None
+            }
+            Status::Absent => Some(Appeared {
+                previous_t_s: c.last_t_s,
+                silent_s: t_s
+                    - if c.last_t_s.is_nan() {
+                        first
+                    } else {
+                        c.last_t_s
+                    },
+            }),
+        };
+        c.status = Status::Present;
+        c.last_t_s = t_s;
+        c.last_seq = seq;
+        let c = *c;
+        if let Some(step) = new_step
+            && (self.longest_nominal_s.is_nan() || step > self.longest_nominal_s)
+        {
+            self.longest_nominal_s = step;
+            // Every channel without a step of its own is due from at least the first t_s.
+            let bound = self.first_t_s + self.periods * step;
+            self.earliest_deadline_s = self.earliest_deadline_s.min(bound);
+        }
+        if self.periods > 0.0 {
+            self.earliest_deadline_s = self.earliest_deadline_s.min(self.deadline(&c));
+        }
+        appeared
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Feeds `(slot, t_s)` in order; the vanishings and appearances, as (sample index,
+    /// what).
+    fn run(slots: usize, periods: f64, samples: &[(usize, f64)]) -> Vec<(usize, String)> {
+        let mut p = Presence::new(slots, periods);
+        let mut out = Vec::new();
+        for (k, (slot, t)) in samples.iter().enumerate() {
+            let mut v = Vec::new();
+            let a = p.observe(*slot, *t, k as u64, &mut |x| v.push(x));
+            for x in v {
+                out.push((
+                    k,
+                    format!("vanished {} at {} (last {})", x.slot, x.t_s, x.last_t_s),
+                ));
+            }
+            if let Some(a) = a {
+                out.push((k, format!("appeared {slot} after {} s", a.silent_s)));
+            }
+        }
+        out
+    }
+
+    /// Three channels at 1 s; channel 1 silent from t = 10 to t = 20 (exclusive), channel 2
+    /// never heard from. With K = 5: channel 2 is overdue once the data time passes 0 + 5 x
+    /// 1 s, channel 1 once it passes 9 + 5 s. Each is reported by the first sample beyond
+    /// its horizon, with the horizon's time; channel 1's return is an appearance.
+    #[test]
+    fn vanish_and_appear_by_data_time() {
+        let mut samples = Vec::new();
+        for t in 0..30 {
+            samples.push((0, t as f64));
+            if !(10..20).contains(&t) {
+                samples.push((1, t as f64));
+            }
+        }
+        let got = run(3, 5.0, &samples);
+        let index = |slot: usize, t: f64| samples.iter().position(|s| *s == (slot, t)).unwrap();
+        assert_eq!(
+            got,
+            vec![
+                (index(0, 6.0), "vanished 2 at 5 (last NaN)".to_string()),
+                (index(0, 15.0), "vanished 1 at 14 (last 9)".to_string()),
+                (index(1, 20.0), "appeared 1 after 11 s".to_string()),
+            ]
+        );
+    }
+
+    /// A silence of exactly K periods is not a vanishing; one sample of another channel
+    /// beyond it is. Off (K = 0): nothing ever.
+    #[test]
+    fn horizon_is_strict_and_zero_is_off() {
+        let samples = [(0, 0.0), (1, 0.0), (0, 1.0), (1, 1.0), (0, 4.0), (1, 4.0)];
+        assert!(run(2, 3.0, &samples).is_empty());
+        let samples = [(0, 0.0), (1, 0.0), (0, 1.0), (1, 1.0), (0, 4.5), (1, 4.5)];
+        // Both overdue at the first sample past the horizon (channel 0's own), then both
+        // appear.
+        let got = run(2, 3.0, &samples);
+        assert_eq!(got.len(), 4, "{got:?}");
+        assert!(got[0].1.starts_with("vanished 0 at 4") && got[1].1.starts_with("vanished 1 at 4"));
+        assert!(run(2, 0.0, &samples).is_empty());
+    }
+
+    /// The verdicts do not depend on how the samples are split (there is no batch here:
+    /// each is judged as it comes) nor on interleaving within the horizon.
+    #[test]
+    fn interleaving_within_the_horizon_is_harmless() {
+        // Channel 1 lags channel 0 by 3 s throughout (two loggers with skewed clocks): with
+        // K = 5 it is never overdue.
+        let mut samples = Vec::new();
+        for t in 0..100 {
+            samples.push((0, t as f64));
+            if t >= 3 {
+                samples.push((1, (t - 3) as f64));
+            }
+        }
+        assert!(run(2, 5.0, &samples).is_empty());
+    }
+}
