@@ -28,6 +28,7 @@ impl Pipeline {
             inputs,
             ..site.context.clone()
         };
+        check_health_first(site)?;
         let stages = site
             .stages
             .iter()
@@ -63,6 +64,31 @@ impl Pipeline {
         }
         Ok(())
     }
+}
+
+/// The health stage reads raw signals (its full scales are mapped through the sensor's
+/// raw calibration): after a stage that corrects them its checks would be silently wrong.
+fn check_health_first(site: &Site) -> Result<(), StageBuildError> {
+    let health = <inclino_health::HealthStage as inclino_sdk::StagePlugin>::TYPE;
+    let correcting = ["temperature", "misalignment"];
+    let mut seen = None;
+    for spec in &site.stages {
+        if correcting.contains(&spec.type_name.as_str()) {
+            seen.get_or_insert(spec.type_name.as_str());
+        } else if spec.type_name == health
+            && let Some(before) = seen
+        {
+            return Err(StageBuildError {
+                line: spec.line,
+                index: spec.index,
+                type_name: spec.type_name.clone(),
+                message: format!(
+                    "must come before `{before}`: it checks the raw signals, which `{before}` corrects"
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Sorts events by `t_s`, equal times in the order they were raised. The runtime's (a
@@ -205,14 +231,22 @@ impl SequenceTracker {
 /// beyond the gap factor is a gap, one that does not advance is out of order) and the
 /// readings of the triads its sensor has (NaN or infinite: set to NaN, flagged
 /// `invalid_input`, so no stage ever sees an infinity). A gap is flagged on the sample
-/// after it and reported by one `gap` event.
+/// after it. A sequence jump (samples known lost) is reported by one `gap` event each; a
+/// gap seen only in the time steps raises one when the channel had none for
+/// `TIME_GAP_QUIET_SAMPLES` samples, so a jittery clock, which can flag many, is one event
+/// and its flags, not an event a sample.
 #[derive(Debug, Clone)]
 pub struct Intake {
     sequence: SequenceTracker,
     gaps: GapDetector,
     /// Per slot: accelerometer, magnetometer, gyro present in its sensor and the input.
     triads: Vec<[bool; 3]>,
+    /// Per slot: samples since its last time-only gap.
+    since_time_gap: Vec<u32>,
 }
+
+/// Samples without a time-only gap before another raises an event.
+pub const TIME_GAP_QUIET_SAMPLES: u32 = 100;
 
 /// What `Intake::admit` decided.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -245,6 +279,7 @@ impl Intake {
                     ]
                 })
                 .collect(),
+            since_time_gap: vec![u32::MAX; n],
         }
     }
 
@@ -275,8 +310,18 @@ impl Intake {
         if backwards.is_some() {
             s.flags |= Flag::TIME_BACKWARDS.0;
         }
+        let quiet = &mut self.since_time_gap[slot];
+        let time_only = step.gap && missing == 0;
+        let evented = missing > 0 || (time_only && *quiet >= TIME_GAP_QUIET_SAMPLES);
+        *quiet = if time_only {
+            0
+        } else {
+            quiet.saturating_add(1)
+        };
         if missing > 0 || step.gap {
             s.flags |= Flag::GAP.0;
+        }
+        if evented {
             batch.push_event(
                 Event::new(EventKind::Gap, EventLevel::Warning, s.channel, s.seq, s.t_s)
                     .with_values(&[
@@ -446,6 +491,16 @@ mod tests {
         // A time step of 4 nominal steps without a sequence jump, with one sample in
         // between (the one out of order): a gap too, beyond the 2 x 1.5 steps allowed.
         let mut s = input(0, 7, 0.9, ok);
+        assert_eq!(
+            admit(&mut s),
+            Admission::Take {
+                missing: 0,
+                backwards: None
+            }
+        );
+        assert_eq!(s.flags, Flag::GAP.0);
+        // Another right after: flagged, but one event says so for a jittery clock.
+        let mut s = input(0, 8, 1.3, ok);
         assert_eq!(
             admit(&mut s),
             Admission::Take {

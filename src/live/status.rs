@@ -65,6 +65,9 @@ pub struct Counters {
     pub invalid: u64,
     /// Samples carrying each of `HEALTH_FLAGS`.
     pub health_flagged: [u64; HEALTH_FLAGS.len()],
+    /// Samples flagged `invalid_input` but not `saturated` (a saturated reading is
+    /// invalid too, in the saturation's episode).
+    pub invalid_unsaturated: u64,
     /// Fault episodes begun (onset events), per kind of `FAULT_NAMES` but `vanished`.
     pub episodes: [u64; EPISODES.len()],
     /// `channel_vanished` and `channel_appeared` events.
@@ -83,6 +86,9 @@ impl Counters {
                 if flag.is_set(bits) {
                     *n += 1;
                 }
+            }
+            if Flag::INVALID_INPUT.is_set(bits) && !Flag::SATURATED.is_set(bits) {
+                self.invalid_unsaturated += 1;
             }
         }
         self.invalid = self.health_flagged[0];
@@ -154,6 +160,11 @@ impl fmt::Display for Counters {
         )?;
         for (k, (_, name)) in HEALTH_FLAGS.iter().enumerate() {
             let flagged = self.health_flagged[k];
+            let own = if k == 0 {
+                self.invalid_unsaturated
+            } else {
+                flagged
+            };
             match EPISODES
                 .iter()
                 .position(|e| e.name() == *name)
@@ -162,7 +173,7 @@ impl fmt::Display for Counters {
                 Some(episodes) => writeln!(
                     f,
                     "    {name:<22} {flagged} {episodes} {}",
-                    flagged.saturating_sub(episodes)
+                    own.saturating_sub(episodes)
                 )?,
                 None => writeln!(f, "    {name:<22} {flagged}")?,
             }

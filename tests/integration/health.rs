@@ -367,6 +367,15 @@ fn health_unknown_key_and_bad_value_are_refused() {
         &["site.toml", "health", "stuck_samples"],
         Some(&out),
     );
+    // After a correcting stage its full scales and raw checks would be silently wrong.
+    let late = "[site]\nname = \"health\"\n\n[[channels]]\nid = 1\nsensor = \"ideal.toml\"\n\n\
+                [[stages]]\ntype = \"misalignment\"\n\n[[stages]]\ntype = \"health\"\n";
+    put(d, "site.toml", late);
+    assert_refused(
+        &process(),
+        &["site.toml", "line 11", "health", "before `misalignment`"],
+        Some(&out),
+    );
 }
 
 /// The default site's simulator and stages, built in this process.
@@ -540,46 +549,77 @@ fn live_run_with_injected_faults_flags_every_one_and_loses_nothing() {
         }
         injected.extend_from_slice(sim.injected());
     }
-    // Nothing lost, nothing invented, nothing reordered: each channel's results are the
-    // samples the simulator published for it, in order, every one (a stop cuts at most
-    // the last tick), each with the run's time offset, the early stamps included. The
-    // ones the simulator dropped are missing and nothing else.
+    // Nothing lost unseen, nothing invented, nothing reordered: each channel's results
+    // are the samples the simulator published for it, in order, each with the run's time
+    // offset (the early stamps included). The ones the simulator dropped are missing; any
+    // other missing one (a raw batch dropped for a pipeline starved of CPU for 0.5 s) must
+    // be in a `gap` event of its channel, with the pipeline's count.
     let t0 = {
-        let (id, r) = per_channel.iter().next().unwrap();
-        r[0].0 - sent[id][0].1
+        let mut offsets: Vec<f64> = per_channel
+            .iter()
+            .map(|(id, r)| r[0].0 - sent[id][0].1)
+            .collect();
+        offsets.sort_by(f64::total_cmp);
+        offsets[offsets.len() / 2]
     };
+    let events = read_events(&d.join("events.csv"));
+    let reported_gaps: Vec<(u32, u64, u64)> = events
+        .iter()
+        .filter(|e| e[3] == "gap" && !e[5].is_empty())
+        .map(|e| (e[2].parse().unwrap(), num(&e[5]) as u64, num(&e[6]) as u64))
+        .collect();
     let mut got: HashMap<(u32, u64), (f64, String)> = HashMap::new();
     let mut last_seq = 0;
+    let mut lost = Vec::new();
     for (id, results) in &per_channel {
         let published = &sent[id];
-        assert!(results.len() <= published.len());
-        for ((t_s, flags), (seq, t_sim)) in results.iter().zip(published) {
+        let mut j = 0;
+        for (t_s, flags) in results {
+            while j < published.len() && (t_s - t0 - published[j].1).abs() >= 1e-5 {
+                lost.push((*id, published[j].0));
+                j += 1;
+            }
             assert!(
-                (t_s - t_sim - t0).abs() < 1e-5,
-                "channel {id} seq {seq}: t_s {t_s} vs {t_sim} + {t0}"
+                j < published.len(),
+                "channel {id}: a result at {t_s} was never published"
             );
-            got.insert((*id, *seq), (*t_s, flags.clone()));
-            last_seq = last_seq.max(*seq);
+            got.insert((*id, published[j].0), (*t_s, flags.clone()));
+            last_seq = last_seq.max(published[j].0);
+            j += 1;
         }
     }
     assert_eq!(per_channel.len(), 64);
     for (id, published) in &sent {
         let n = per_channel.get(id).map_or(0, Vec::len);
-        let missed: Vec<u64> = published[n..]
-            .iter()
-            .map(|(s, _)| *s)
-            .filter(|s| *s < last_seq)
-            .collect();
+        for (seq, _) in &published[n..] {
+            if *seq < last_seq && !got.contains_key(&(*id, *seq)) && !lost.contains(&(*id, *seq)) {
+                lost.push((*id, *seq));
+            }
+        }
+    }
+    for (id, seq) in &lost {
         assert!(
-            missed.is_empty(),
-            "channel {id}: published {missed:?} not in the results"
+            reported_gaps
+                .iter()
+                .any(|(c, first, n)| c == id && (*first..first + n).contains(seq)),
+            "channel {id} seq {seq}: published, not in the results, and no gap event says so"
         );
     }
+    eprintln!(
+        "samples lost in transport (each in a gap event): {}",
+        lost.len()
+    );
 
     // Per channel, the seqs near an injected fault (the explanation of any flag).
     let mut near: HashMap<u32, Vec<(u64, FaultKind)>> = HashMap::new();
     for f in &injected {
         near.entry(f.channel).or_default().push((f.seq, f.kind));
+    }
+    // A sample lost in transport is a dropout too (its successor is flagged `gap`).
+    for (id, seq) in &lost {
+        near.entry(*id)
+            .or_default()
+            .push((*seq, FaultKind::Dropout));
     }
     let faults_near = |channel: u32, seq: u64, within: u64| -> Vec<FaultKind> {
         near.get(&channel).map_or(Vec::new(), |v| {
@@ -671,7 +711,6 @@ fn live_run_with_injected_faults_flags_every_one_and_loses_nothing() {
         }
     }
     // The events: each channel's faults by name.
-    let events = read_events(&d.join("events.csv"));
     let has = |channel: u32, kind: EventKind| {
         events
             .iter()

@@ -66,14 +66,16 @@
 //!   whose noise is about 1 LSB (`p = 0.28`, `p^9 = 1e-5` a sample: a false alarm a few
 //!   hours per axis at 10 Hz) needs 20 or more.
 //! - `spike_sigmas = 20`, `spike_window = 9`: see `spike`. At the default noise (10
-//!   micro-g, 1 nT) a jump of 0.2 milli-g or 20 nT in one sample; slower changes, such as
-//!   a crane that drives up (a few nT a sample), are never spikes. A window of 9 flags a
-//!   spike of up to 4 samples on each, and a real step on at most 5.
+//!   micro-g, 1 nT) a jump of 0.2 milli-g or 20 nT in one sample. Real changes are slower:
+//!   the default site's crane moves its nearest sensor's field by at most 13 nT a sample
+//!   (13 sigma) and is never a spike; noise alone never gives two 20-sigma deviations. A
+//!   window of 9 flags a spike of up to 4 samples on each of them, and a real step of more
+//!   than 20 sigma on at most its first 5 samples.
 //! - `vanish_periods = 20`: 2 s at 10 Hz. Samples of one scan arrive within a period of
 //!   each other, and loggers on different clocks some periods apart, so a horizon of a few
 //!   periods would call a late scan a vanishing; much longer would leave a dead channel
 //!   unreported. A site whose channels run at different rates is fine: the horizon is in
-//!   each channel's own nominal step (its smallest so far).
+//!   each channel's own nominal step (the mean of its last 16 steps).
 //! - `clear_samples = 100` (10 s at 10 Hz, 1 s at 100 Hz): an intermittent fault stays one
 //!   episode instead of an event pair each time it comes back.
 

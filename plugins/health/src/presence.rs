@@ -2,8 +2,12 @@
 //! same samples give the same verdicts live and offline, in any batching).
 //!
 //! The site's data time is the newest `t_s` of any channel. A channel has vanished when
-//! the site's data time is more than `K = vanish_periods` of its nominal step (its
-//! smallest step so far) past its last sample. A channel not heard from since the run
+//! the site's data time is more than `K = vanish_periods` of its nominal step past its
+//! last sample. The nominal step is the mean step over its last `STEPS` samples (known
+//! from its `STEPS + 1`th sample on; until then it cannot vanish): a
+//! smallest step would be fooled by time stamps that come in bursts (a logger that
+//! delivers a backlog, stamps taken on arrival), a mean over a few is not; after a long
+//! silence it is longer for a while, which only makes the next vanishing reported later. A channel not heard from since the run
 //! began (or heard from once, so with no step of its own) vanishes the same way, from the
 //! site's first `t_s` (or its one sample) and the longest nominal step any channel has had.
 //! Its next sample *appears*. A channel heard from
@@ -27,14 +31,20 @@ enum Status {
     Absent,
 }
 
+/// Samples the nominal step is averaged over.
+pub const STEPS: usize = 16;
+
 #[derive(Debug, Clone, Copy)]
 struct Channel {
     status: Status,
     /// Its newest sample's time and sequence number (NaN, 0 before the first).
     last_t_s: f64,
     last_seq: u64,
-    /// Smallest step between its samples, s (infinite until it has two).
+    /// Mean step over its last `STEPS` samples, s (infinite until it has two).
     nominal_s: f64,
+    /// The times of its last `STEPS` samples (a ring; `count` of them filled).
+    times: [f64; STEPS],
+    count: u32,
 }
 
 /// A channel that went silent.
@@ -84,6 +94,8 @@ impl Presence {
                     last_t_s: f64::NAN,
                     last_seq: 0,
                     nominal_s: f64::INFINITY,
+                    times: [f64::NAN; STEPS],
+                    count: 0,
                 };
                 slots
             ],
@@ -166,17 +178,8 @@ impl Presence {
         }
         let first = self.first_t_s;
         let c = &mut self.channels[slot];
-        let mut new_step = None;
         let appeared = match c.status {
-            Status::Expected => None,
-            Status::Present => {
-                let step = t_s - c.last_t_s;
-                if step > 0.0 && step < c.nominal_s {
-                    c.nominal_s = step;
-                    new_step = Some(step);
-                }
-                None
-            }
+            Status::Expected | Status::Present => None,
             Status::Absent => Some(Appeared {
                 previous_t_s: c.last_t_s,
                 silent_s: t_s
@@ -190,6 +193,19 @@ impl Presence {
         c.status = Status::Present;
         c.last_t_s = t_s;
         c.last_seq = seq;
+        // The ring's oldest is where this one goes; the mean step spans it.
+        let at = c.count as usize % STEPS;
+        let n = (c.count as usize).min(STEPS);
+        let oldest = if n < STEPS { c.times[0] } else { c.times[at] };
+        c.times[at] = t_s;
+        c.count = c.count.saturating_add(1);
+        // Known once the ring is full: the mean of a few first steps is no better than
+        // the smallest.
+        let mut new_step = None;
+        if n == STEPS && t_s > oldest {
+            c.nominal_s = (t_s - oldest) / STEPS as f64;
+            new_step = Some(c.nominal_s);
+        }
         let c = *c;
         if let Some(step) = new_step
             && (self.longest_nominal_s.is_nan() || step > self.longest_nominal_s)
@@ -231,16 +247,17 @@ mod tests {
         out
     }
 
-    /// Three channels at 1 s; channel 1 silent from t = 10 to t = 20 (exclusive), channel 2
-    /// never heard from. With K = 5: channel 2 is overdue once the data time passes 0 + 5 x
-    /// 1 s, channel 1 once it passes 9 + 5 s. Each is reported by the first sample beyond
-    /// its horizon, with the horizon's time; channel 1's return is an appearance.
+    /// Three channels at 1 s; channel 1 silent from t = 30 to t = 40 (exclusive), channel 2
+    /// never heard from. With K = 5: the first nominal step is known at a channel's 17th
+    /// sample (t = 16), so channel 2 is found overdue then, dated 0 + 5 x 1 s; channel 1
+    /// once the data time passes 29 + 5 s. Each is reported by the first sample beyond its
+    /// horizon, with the horizon's time; channel 1's return is an appearance.
     #[test]
     fn vanish_and_appear_by_data_time() {
         let mut samples = Vec::new();
-        for t in 0..30 {
+        for t in 0..60 {
             samples.push((0, t as f64));
-            if !(10..20).contains(&t) {
+            if !(30..40).contains(&t) {
                 samples.push((1, t as f64));
             }
         }
@@ -249,9 +266,9 @@ mod tests {
         assert_eq!(
             got,
             vec![
-                (index(0, 6.0), "vanished 2 at 5 (last NaN)".to_string()),
-                (index(0, 15.0), "vanished 1 at 14 (last 9)".to_string()),
-                (index(1, 20.0), "appeared 1 after 11 s".to_string()),
+                (index(1, 16.0), "vanished 2 at 5 (last NaN)".to_string()),
+                (index(0, 35.0), "vanished 1 at 34 (last 29)".to_string()),
+                (index(1, 40.0), "appeared 1 after 11 s".to_string()),
             ]
         );
     }
@@ -260,15 +277,43 @@ mod tests {
     /// beyond it is. Off (K = 0): nothing ever.
     #[test]
     fn horizon_is_strict_and_zero_is_off() {
-        let samples = [(0, 0.0), (1, 0.0), (0, 1.0), (1, 1.0), (0, 4.0), (1, 4.0)];
-        assert!(run(2, 3.0, &samples).is_empty());
-        let samples = [(0, 0.0), (1, 0.0), (0, 1.0), (1, 1.0), (0, 4.5), (1, 4.5)];
+        let with_last = |t_last: f64| {
+            let mut samples: Vec<(usize, f64)> = Vec::new();
+            for t in 0..20 {
+                samples.extend([(0, t as f64), (1, t as f64)]);
+            }
+            samples.extend([(0, t_last), (1, t_last)]);
+            samples
+        };
+        assert!(run(2, 3.0, &with_last(22.0)).is_empty());
         // Both overdue at the first sample past the horizon (channel 0's own), then both
         // appear.
-        let got = run(2, 3.0, &samples);
+        let got = run(2, 3.0, &with_last(22.5));
         assert_eq!(got.len(), 4, "{got:?}");
-        assert!(got[0].1.starts_with("vanished 0 at 4") && got[1].1.starts_with("vanished 1 at 4"));
-        assert!(run(2, 0.0, &samples).is_empty());
+        assert!(
+            got[0].1.starts_with("vanished 0 at 22") && got[1].1.starts_with("vanished 1 at 22")
+        );
+        assert!(run(2, 0.0, &with_last(22.5)).is_empty());
+    }
+
+    /// Stamps that come in bursts: pairs of scans 1 ms apart every 2 s (a mean step of
+    /// 1 s, a smallest of 1 ms). With K = 5 nothing vanishes; a real 10 s silence does.
+    #[test]
+    fn bursty_stamps_are_not_silences() {
+        let mut samples = Vec::new();
+        for pair in 0..100 {
+            let t = pair as f64 * 2.0;
+            for dt in [0.0, 0.001] {
+                samples.push((0, t + dt));
+                if !(100.0..110.0).contains(&t) {
+                    samples.push((1, t + dt));
+                }
+            }
+        }
+        let got = run(2, 5.0, &samples);
+        assert_eq!(got.len(), 2, "{got:?}");
+        assert!(got[0].1.starts_with("vanished 1"), "{got:?}");
+        assert!(got[1].1.starts_with("appeared 1 after 11.99"), "{got:?}");
     }
 
     /// The verdicts do not depend on how the samples are split (there is no batch here:

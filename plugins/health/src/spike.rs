@@ -28,9 +28,9 @@
 //! - noise that grows (vibration) raises `s_W` within half a window, so it is not flagged.
 //!
 //! On white Gaussian noise a false spike needs two deviations of `T = 20` sigmas: never, in
-//! any run there will be. State is fixed-size (a ring of at most `MAX_SPIKE_WINDOW`
-//! readings); the median and scale are computed only for a reading that jumped, so a quiet
-//! axis costs a comparison a sample.
+//! any run there will be. State is fixed-size: a few numbers, and a ring of `W` readings
+//! the caller allocates once (`W` at most `MAX_SPIKE_WINDOW`); the median and scale are
+//! computed only for a reading that jumped, so a quiet axis costs a comparison a sample.
 
 /// The longest window.
 pub const MAX_SPIKE_WINDOW: usize = 31;
@@ -59,26 +59,26 @@ pub struct Spike {
     pub sigmas: f64,
 }
 
-/// One axis's state.
+/// One axis's state, besides its ring of the last `W` readings (the caller's, so that
+/// many axes' rings sit in one allocation).
 #[derive(Debug, Clone, Copy)]
 pub struct SpikeAxis {
-    ring: [f64; MAX_SPIKE_WINDOW],
-    len: usize,
-    next: usize,
     /// The last two accepted readings, newest first.
     accepted: [f64; 2],
     /// Exponential mean of |d2|, raw units (NaN until the window first fills).
     mean_abs_d2: f64,
+    /// Readings in the ring (up to `W`) and where the next goes.
+    len: u32,
+    next: u32,
 }
 
 impl Default for SpikeAxis {
     fn default() -> Self {
         Self {
-            ring: [0.0; MAX_SPIKE_WINDOW],
-            len: 0,
-            next: 0,
             accepted: [f64::NAN; 2],
             mean_abs_d2: f64::NAN,
+            len: 0,
+            next: 0,
         }
     }
 }
@@ -96,16 +96,26 @@ impl SpikeAxis {
     }
 
     /// The learned noise sigma, raw units (NaN while warming up).
+    #[inline]
     pub fn sigma(&self) -> f64 {
-        self.mean_abs_d2 / D2_MEAN_ABS_PER_SIGMA
+        self.mean_abs_d2 * (1.0 / D2_MEAN_ABS_PER_SIGMA)
     }
 
-    fn push(&mut self, p: &SpikeParams, x: f64) {
-        self.ring[self.next] = x;
-        self.next = (self.next + 1) % p.window;
-        self.len = (self.len + 1).min(p.window);
+    #[inline]
+    fn push(&mut self, p: &SpikeParams, ring: &mut [f64], x: f64) {
+        if let Some(slot) = ring.get_mut(self.next as usize) {
+            *slot = x;
+        }
+        self.next += 1;
+        if self.next as usize >= p.window {
+            self.next = 0;
+        }
+        if (self.len as usize) < p.window {
+            self.len += 1;
+        }
     }
 
+    #[inline]
     fn accept(&mut self, p: &SpikeParams, x: f64) {
         let [a1, a2] = self.accepted;
         if self.mean_abs_d2.is_finite() && a2.is_finite() {
@@ -117,17 +127,18 @@ impl SpikeAxis {
             } else {
                 d2
             };
-            self.mean_abs_d2 += (d2 - self.mean_abs_d2) / NOISE_SAMPLES;
+            self.mean_abs_d2 += (d2 - self.mean_abs_d2) * (1.0 / NOISE_SAMPLES);
         }
         self.accepted = [x, a1];
     }
 
     /// The first noise level: median |d2| over the full window.
-    fn start_noise(&mut self, p: &SpikeParams) {
+    fn start_noise(&mut self, p: &SpikeParams, ring: &[f64]) {
         let n = p.window;
         let mut d2 = [0.0; MAX_SPIKE_WINDOW];
         // The ring in time order starts at `next` once full.
-        let at = |k: usize| self.ring[(self.next + k) % n];
+        let next = self.next as usize;
+        let at = |k: usize| ring[(next + k) % n];
         for (k, d) in d2.iter_mut().enumerate().take(n - 2) {
             *d = (at(k + 2) - 2.0 * at(k + 1) + at(k)).abs();
         }
@@ -135,13 +146,14 @@ impl SpikeAxis {
         self.mean_abs_d2 = med / (MAD_PER_SIGMA * 6f64.sqrt()) * D2_MEAN_ABS_PER_SIGMA;
     }
 
-    /// Judges a finite reading and records it; `Some` when it is a spike.
-    pub fn observe(&mut self, p: &SpikeParams, x: f64) -> Option<Spike> {
-        if self.len < p.window {
-            self.push(p, x);
+    /// Judges a finite reading and records it; `Some` when it is a spike. `ring` is this
+    /// axis's, `p.window` long, untouched by anyone else.
+    pub fn observe(&mut self, p: &SpikeParams, ring: &mut [f64], x: f64) -> Option<Spike> {
+        if (self.len as usize) < p.window {
+            self.push(p, ring, x);
             self.accept(p, x);
-            if self.len == p.window {
-                self.start_noise(p);
+            if self.len as usize == p.window {
+                self.start_noise(p, ring);
             }
             return None;
         }
@@ -151,7 +163,7 @@ impl SpikeAxis {
         let spike = if jump > t * sigma {
             let mut w = [0.0; MAX_SPIKE_WINDOW];
             let w = &mut w[..p.window];
-            w.copy_from_slice(&self.ring[..p.window]);
+            w.copy_from_slice(&ring[..p.window]);
             let m = median(w);
             for v in w.iter_mut() {
                 *v = (*v - m).abs();
@@ -165,7 +177,7 @@ impl SpikeAxis {
         } else {
             None
         };
-        self.push(p, x);
+        self.push(p, ring, x);
         if spike.is_none() {
             self.accept(p, x);
         }
@@ -186,9 +198,10 @@ mod tests {
     /// Runs readings through one axis; the indices flagged.
     fn flagged(xs: &[f64]) -> Vec<usize> {
         let mut a = SpikeAxis::default();
+        let mut ring = vec![0.0; P.window];
         xs.iter()
             .enumerate()
-            .filter_map(|(k, x)| a.observe(&P, *x).map(|_| k))
+            .filter_map(|(k, x)| a.observe(&P, &mut ring, *x).map(|_| k))
             .collect()
     }
 
@@ -204,8 +217,9 @@ mod tests {
         let sigma = 2.5e-5;
         let xs = noise(20_000, sigma, 1);
         let mut a = SpikeAxis::default();
+        let mut ring = vec![0.0; P.window];
         for x in &xs {
-            assert!(a.observe(&P, *x).is_none());
+            assert!(a.observe(&P, &mut ring, *x).is_none());
         }
         assert!((a.sigma() / sigma - 1.0).abs() < 0.1, "{}", a.sigma());
     }
@@ -235,8 +249,9 @@ mod tests {
             *x += 10.0 * (k.clamp(500, 700) - 500) as f64;
         }
         let mut a = SpikeAxis::default();
+        let mut ring = vec![0.0; P.window];
         for x in &xs {
-            assert!(a.observe(&P, *x).is_none());
+            assert!(a.observe(&P, &mut ring, *x).is_none());
         }
         assert!((a.sigma() / sigma - 1.0).abs() < 0.15, "{}", a.sigma());
     }

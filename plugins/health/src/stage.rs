@@ -113,10 +113,10 @@ struct Channel {
     id: u32,
     /// Per reading: whether its sensor has that triad and the input carries it.
     expected: [bool; READINGS],
+    episodes: [Episode; FAULTS.len()],
     /// Per reading: its elements' limits (None: no triad, or the check is off).
     limits: [Option<[ElementLimit; 3]>; READINGS],
     axes: [[Axis; 3]; READINGS],
-    episodes: [Episode; FAULTS.len()],
 }
 
 pub struct HealthStage {
@@ -125,8 +125,13 @@ pub struct HealthStage {
     clear_samples: u32,
     vanish_periods: f64,
     channels: Vec<Channel>,
+    /// The spike detectors' rings: per slot, per reading, per axis, `spike_window`.
+    rings: Vec<f64>,
     presence: Presence,
 }
+
+/// Axes of a channel (three triads of three).
+const AXES: usize = READINGS * 3;
 
 fn bad(key: &'static str, reason: String) -> BuildError {
     BuildError::BadOption {
@@ -233,10 +238,12 @@ impl StagePlugin for HealthStage {
                 }
             })
             .collect();
+        let window = spike_window as usize;
         Ok(Box::new(HealthStage {
+            rings: vec![0.0; site.channels.len() * AXES * window],
             stuck_samples,
             spike: (spike_sigmas > 0.0).then_some(SpikeParams {
-                window: spike_window as usize,
+                window,
                 sigmas: spike_sigmas,
             }),
             clear_samples,
@@ -277,6 +284,7 @@ impl Stage for HealthStage {
             clear_samples,
             vanish_periods,
             channels,
+            rings,
             presence,
         } = self;
         for i in 0..batch.len() {
@@ -376,7 +384,10 @@ impl Stage for HealthStage {
                         }
                     }
                     if let Some(p) = spike
-                        && let Some(s) = axis.spike.observe(p, x)
+                        && let Some(s) = {
+                            let at = ((slot * READINGS + r) * 3 + a) * p.window;
+                            axis.spike.observe(p, &mut rings[at..at + p.window], x)
+                        }
                     {
                         flags |= Flag::SPIKE.0;
                         details[3]
