@@ -119,6 +119,10 @@ pub struct SimulatorConfig {
     pub speed: Speed,
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// The first tick's `t_s`, s (default: the wall clock when the run starts); a fixed
+    /// one makes a run's time stamps reproducible.
+    #[serde(default)]
+    pub start_t_s: Option<f64>,
     /// Accelerometer noise, g (1-sigma per axis).
     #[serde(default = "default_noise_g")]
     pub noise_g: f64,
@@ -136,9 +140,10 @@ pub struct SimulatorConfig {
     pub temperature_period_s: f64,
     #[serde(default)]
     pub anomalies: Vec<AnomalyEpisode>,
-    /// Sensor faults injected at random (`[source.faults]`); none when absent.
+    /// Sensor faults injected at random (`[source.faults]`); none when absent. Boxed:
+    /// it is large and most sites have none.
     #[serde(default)]
-    pub faults: Option<FaultConfig>,
+    pub faults: Option<Box<FaultConfig>>,
 }
 
 /// `[source.faults]`: sensor and link faults injected at random times, each kind at its
@@ -424,6 +429,12 @@ impl Simulator {
         if let Some(f) = &config.faults {
             f.check()?;
         }
+        if let Some(t) = config.start_t_s
+            && !t.is_finite()
+        {
+            return Err(format!("[source] start_t_s = {t}: give a time in seconds"));
+        }
+        let t0_s = config.start_t_s.unwrap_or(t0_s);
         let mut rng = Rng::new(config.seed);
         let channels = site
             .channels
@@ -468,7 +479,7 @@ impl Simulator {
             .collect();
         let faults = config.faults.clone().map(|f| Faults {
             rng: Rng::new(f.seed),
-            config: f,
+            config: *f,
             lasting: vec![None; site.channels.len()],
             injected: Vec::new(),
             begun: [0; FaultKind::ALL.len()],

@@ -386,7 +386,9 @@ fn default_site(dir: &Path, name: &str, speed: f64, faults: &str) -> (std::path:
         .replace(
             "sensor = \"default/",
             &format!("sensor = \"{}/config/default/", repo().display()),
-        );
+        )
+        // A fixed start time: a sample's t_s tells which tick it is.
+        .replace("\nseed = 1\n", "\nseed = 1\nstart_t_s = 1000000000.0\n");
     let path = dir.join("site.toml");
     std::fs::write(&path, format!("{text}\n{faults}")).unwrap();
     let site = Site::load(&path).unwrap_or_else(|e| panic!("{e}"));
@@ -407,6 +409,9 @@ fn simulator(site: &Site) -> Simulator {
 /// no sample carries a health flag and no health event is raised.
 #[test]
 fn quiet_default_site_raises_no_health_flag() {
+    // Some 20 s of CPU in a debug build: not beside the live tests, whose processes it
+    // would starve on two cores.
+    let _serial = serial();
     let dir = scratch();
     let (_, site) = default_site(dir.path(), "quiet", 1.0, "");
     let inputs = InputColumns {
@@ -535,8 +540,8 @@ fn live_run_with_injected_faults_flags_every_one_and_loses_nothing() {
             .push((num(&r[c_t]), r[c_flags].clone()));
     }
 
-    // The same simulator (its time from 0, the run's from the wall clock), tick by tick
-    // beyond what the run can have published.
+    // The same simulator (its time from 0, the run's from start_t_s), tick by tick beyond
+    // what the run can have published.
     let mut sim = simulator(&site);
     let mut tick = Vec::new();
     let mut sent: HashMap<u32, Vec<(u64, f64)>> = HashMap::new();
@@ -554,14 +559,8 @@ fn live_run_with_injected_faults_flags_every_one_and_loses_nothing() {
     // offset (the early stamps included). The ones the simulator dropped are missing; any
     // other missing one (a raw batch dropped for a pipeline starved of CPU for 0.5 s) must
     // be in a `gap` event of its channel, with the pipeline's count.
-    let t0 = {
-        let mut offsets: Vec<f64> = per_channel
-            .iter()
-            .map(|(id, r)| r[0].0 - sent[id][0].1)
-            .collect();
-        offsets.sort_by(f64::total_cmp);
-        offsets[offsets.len() / 2]
-    };
+    // The run's simulator starts at start_t_s, as the test's does: equal times.
+    let t0 = 0.0;
     let events = read_events(&d.join("events.csv"));
     let reported_gaps: Vec<(u32, u64, u64)> = events
         .iter()
