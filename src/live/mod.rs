@@ -23,15 +23,15 @@ use inclino_ipc::{
     Delivery, EventTopic, Limits, OpenError, OrientationTopic, PublishError, RawTopic,
     ReceiveError, SiteServices,
 };
-use inclino_sdk::{Batch, Event, EventKind, EventLevel, Flag, InputColumns, RawInput, StageError};
+use inclino_sdk::{Batch, Event, EventKind, EventLevel, InputColumns, RawInput, StageError};
 
-use crate::pipeline::{GapDetector, Pipeline, SequenceTracker, SequenceVerdict};
+use crate::pipeline::{Admission, Intake, Pipeline};
 use crate::registry::{Registry, StageBuildError};
 use crate::site::Site;
 use crate::table::TableError;
 
 pub use source::{CsvReplay, Pacer, Simulator, Source, SourceConfig, Speed};
-pub use status::Counters;
+pub use status::{Counters, HealthBoard};
 
 /// Which parts run in this process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -91,8 +91,12 @@ pub enum RunError {
 #[derive(Debug, Clone, Default)]
 pub struct RunSummary {
     pub counters: Counters,
+    /// The channels unhealthy at the end (pipeline roles).
+    pub health: HealthBoard,
     /// Raw samples the source published (when this process ran one).
     pub published: u64,
+    /// What the source says it did (the simulator: the faults it injected).
+    pub source_report: String,
     pub wall_s: f64,
     pub dead_nodes_cleaned: usize,
 }
@@ -103,6 +107,7 @@ impl std::fmt::Display for RunSummary {
         if self.published > 0 {
             writeln!(f, "  raw samples published      {}", self.published)?;
         }
+        write!(f, "{}", self.source_report)?;
         if self.dead_nodes_cleaned > 0 {
             writeln!(
                 f,
@@ -110,7 +115,11 @@ impl std::fmt::Display for RunSummary {
                 self.dead_nodes_cleaned
             )?;
         }
-        write!(f, "{}", self.counters)
+        write!(f, "{}", self.counters)?;
+        if self.counters.received > 0 {
+            write!(f, "{}", self.health)?;
+        }
+        Ok(())
     }
 }
 
@@ -164,14 +173,16 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
                 path: site.path.clone(),
                 message: "type = \"ipc\" has nothing to publish; run the publisher role with a simulator or csv source".into(),
             })?;
-            let (published, cleaned) =
+            let (published, report, cleaned) =
                 publisher_loop(source, &site.context.name, opts, &stop, &source_done)?;
             summary.published = published;
+            summary.source_report = report;
             summary.dead_nodes_cleaned = cleaned;
         }
         Role::Pipeline => {
-            let (counters, cleaned) = pipeline_loop(site, registry, opts, &stop, None)?;
+            let (counters, health, cleaned) = pipeline_loop(site, registry, opts, &stop, None)?;
             summary.counters = counters;
+            summary.health = health;
             summary.dead_nodes_cleaned = cleaned;
         }
         Role::All => {
@@ -196,11 +207,14 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
             );
             stop.store(true, Ordering::SeqCst);
             if let Some(handle) = publisher {
-                let (published, _) = handle.join().map_err(|_| RunError::SourceThread)??;
+                let (published, report, _) =
+                    handle.join().map_err(|_| RunError::SourceThread)??;
                 summary.published = published;
+                summary.source_report = report;
             }
-            let (counters, cleaned) = result?;
+            let (counters, health, cleaned) = result?;
             summary.counters = counters;
+            summary.health = health;
             summary.dead_nodes_cleaned = cleaned;
         }
     }
@@ -222,7 +236,7 @@ fn publisher_loop(
     opts: &LiveOptions,
     stop: &AtomicBool,
     done: &AtomicBool,
-) -> Result<(u64, usize), RunError> {
+) -> Result<(u64, String, usize), RunError> {
     let (node, cleaned) = inclino_ipc::node(&format!("inclino-source-{}", std::process::id()))?;
     let names = SiteServices::for_site(site_name);
     let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
@@ -243,7 +257,7 @@ fn publisher_loop(
     });
     if !waiting {
         done.store(true, Ordering::SeqCst);
-        return Ok((0, cleaned));
+        return Ok((0, String::new(), cleaned));
     }
     let (tick_s, wall_per_s) = source.pacing();
     let pacer = Pacer::new(tick_s, wall_per_s);
@@ -269,7 +283,7 @@ fn publisher_loop(
         inclino_ipc::linger(&node);
     }
     done.store(true, Ordering::SeqCst);
-    Ok((published, cleaned))
+    Ok((published, source.report(), cleaned))
 }
 
 /// Channel id to slot: a direct table when the ids are small (the usual case: 1..N), a
@@ -326,9 +340,9 @@ struct Worker {
     pipeline: Pipeline,
     batch: Batch,
     slots: SlotTable,
-    sequence: SequenceTracker,
-    gaps: GapDetector,
+    intake: Intake,
     counters: Counters,
+    health: HealthBoard,
 }
 
 impl Worker {
@@ -346,45 +360,22 @@ impl Worker {
         }
         self.counters.received += 1;
         let mut input = convert::raw_input(s, slot);
-        match self.sequence.observe(slot as usize, s.seq) {
-            // A step back in seq with time going on is a restarted source (its counter
-            // began again): a new stream. With time not going on it is a repeat.
-            SequenceVerdict::Duplicate if s.t_s > self.gaps.last_t_s(slot as usize) => {
-                self.counters.source_restarts += 1;
-                self.batch.push_event(
-                    Event::new(
-                        EventKind::SourceRestart,
-                        EventLevel::Warning,
-                        s.channel,
-                        s.seq,
-                        s.t_s,
-                    )
-                    .with_values(&[self.sequence.expected(slot as usize) as f64, s.seq as f64]),
-                );
-                self.sequence.restart(slot as usize, s.seq);
-            }
-            SequenceVerdict::Duplicate => {
+        match self.intake.admit(&mut input, &mut self.batch) {
+            Admission::Duplicate => {
                 self.counters.duplicates += 1;
                 return;
             }
-            SequenceVerdict::Gap {
-                first_missing,
-                missing,
+            // Time that does not advance is flagged `time_backwards` and kept: a live
+            // pipeline never stops for a logger's clock.
+            Admission::Take {
+                missing, restarted, ..
             } => {
-                self.counters.gaps += 1;
-                self.counters.missing += missing;
-                input.flags |= Flag::GAP.0;
-                self.batch.push_event(
-                    Event::new(EventKind::Gap, EventLevel::Warning, s.channel, s.seq, s.t_s)
-                        .with_values(&[first_missing as f64, missing as f64]),
-                );
+                if missing > 0 {
+                    self.counters.gaps += 1;
+                    self.counters.missing += missing;
+                }
+                self.counters.source_restarts += u64::from(restarted);
             }
-            SequenceVerdict::InOrder => {}
-        }
-        match self.gaps.observe(slot as usize, s.t_s) {
-            Ok(flags) => input.flags |= flags,
-            // Time that does not advance is a sensor or logger fault: flagged, kept.
-            Err(_) => input.flags |= Flag::INVALID_INPUT.0,
         }
         self.batch.push(&input);
     }
@@ -401,11 +392,7 @@ impl Worker {
         let b = &self.batch;
         out.publish_with(b.len(), |i| convert::orientation_sample(b, i))?;
         self.counters.processed += b.len() as u64;
-        self.counters.invalid += b
-            .flags
-            .iter()
-            .filter(|f| Flag::INVALID_INPUT.is_set(**f))
-            .count() as u64;
+        self.counters.count_flags(&b.flags);
         let drops = out.drops();
         if drops.batches > self.counters.subscriber_batches_dropped {
             // A subscriber lost results: said on the events service, not only counted.
@@ -425,11 +412,12 @@ impl Worker {
         self.counters.subscriber_samples_dropped = drops.samples;
         let b = &self.batch;
         if !b.events.is_empty() {
-            self.counters.anomalies += b
-                .events
-                .iter()
-                .filter(|e| e.kind == EventKind::AnomalyOnset)
-                .count() as u64;
+            for e in &b.events {
+                self.counters.count_event(e);
+                if let Some(slot) = self.slots.get(e.channel) {
+                    self.health.observe(slot as usize, e);
+                }
+            }
             events.publish_with(b.events.len(), |i| convert::event_sample(&b.events[i]))?;
             self.counters.events += b.events.len() as u64;
         }
@@ -472,13 +460,14 @@ fn pipeline_loop(
     opts: &LiveOptions,
     stop: &AtomicBool,
     source_done: Option<&AtomicBool>,
-) -> Result<(Counters, usize), RunError> {
+) -> Result<(Counters, HealthBoard, usize), RunError> {
     let of = opts.workers.max(1) as u32;
     let shared = Shared {
-        snapshots: std::sync::Mutex::new(vec![Counters::default(); of as usize]),
+        snapshots: std::sync::Mutex::new(vec![Default::default(); of as usize]),
         ready: std::sync::Barrier::new(of as usize),
     };
-    let results: Vec<Result<(Counters, usize), RunError>> = std::thread::scope(|scope| {
+    type WorkerResult = Result<(Counters, HealthBoard, usize), RunError>;
+    let results: Vec<WorkerResult> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..of)
             .map(|index| {
                 let shared = &shared;
@@ -497,19 +486,21 @@ fn pipeline_loop(
             .collect()
     });
     let mut total = Counters::default();
+    let mut health = HealthBoard::default();
     let mut cleaned = 0;
     for r in results {
-        let (c, n) = r?;
+        let (c, h, n) = r?;
         total.add(&c);
+        health.merge(&h);
         cleaned += n;
     }
-    Ok((total, cleaned))
+    Ok((total, health, cleaned))
 }
 
-/// What pipeline workers share: their latest counters (for one status line) and the
-/// barrier they meet at once their ports are up.
+/// What pipeline workers share: their latest counters and health boards (for one status
+/// line) and the barrier they meet at once their ports are up.
 struct Shared {
-    snapshots: std::sync::Mutex<Vec<Counters>>,
+    snapshots: std::sync::Mutex<Vec<(Counters, HealthBoard)>>,
     ready: std::sync::Barrier,
 }
 
@@ -523,7 +514,7 @@ fn worker_loop(
     source_done: Option<&AtomicBool>,
     partition: Partition,
     shared: &Shared,
-) -> Result<(Counters, usize), RunError> {
+) -> Result<(Counters, HealthBoard, usize), RunError> {
     let (node, cleaned) = inclino_ipc::node(&format!(
         "inclino-pipeline-{}-{}",
         std::process::id(),
@@ -554,15 +545,14 @@ fn worker_loop(
         path: site.path.clone(),
         source,
     })?;
-    let n = site.context.channels.len();
     let mut worker = Worker {
         partition,
         pipeline,
         batch: Batch::with_capacity(crate::commands::process::BATCH_SAMPLES),
         slots: SlotTable::new(site.context.channels.iter().map(|c| c.id)),
-        sequence: SequenceTracker::new(n),
-        gaps: GapDetector::new(n, site.gap_factor),
+        intake: Intake::new(&site.context, site.gap_factor, inputs),
         counters: Counters::default(),
+        health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect()),
     };
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
@@ -601,17 +591,19 @@ fn worker_loop(
 
         if last_status.elapsed() >= status_every {
             let mut snapshots = shared.snapshots.lock().unwrap_or_else(|e| e.into_inner());
-            snapshots[partition.index as usize] = worker.counters;
+            snapshots[partition.index as usize] = (worker.counters, worker.health.clone());
             let mut total = Counters::default();
-            for c in snapshots.iter() {
+            let mut board = HealthBoard::default();
+            for (c, h) in snapshots.iter() {
                 total.add(c);
+                board.merge(h);
             }
             drop(snapshots);
             let dt = last_status.elapsed().as_secs_f64();
             let rate = (total.processed - last_processed) as f64 / dt;
             last_processed = total.processed;
             last_status = Instant::now();
-            let line = total.status_line(started.elapsed().as_secs_f64(), rate);
+            let line = total.status_line(started.elapsed().as_secs_f64(), rate, &board);
             if opts.quiet || partition.index != 0 {
                 // Only the first worker prints, the sum of all.
             } else if tty {
@@ -638,7 +630,7 @@ fn worker_loop(
     if !opts.quiet && tty && partition.index == 0 {
         eprintln!();
     }
-    Ok((worker.counters, cleaned))
+    Ok((worker.counters, worker.health, cleaned))
 }
 
 #[cfg(test)]

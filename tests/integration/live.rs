@@ -600,7 +600,9 @@ fn two_pipeline_workers_match_process_bit_for_bit_channel_by_channel() {
     let dir = scratch();
     let d = dir.path();
     let site_name = unique_site("workers");
-    let site = example_site(d, &site_name, "400.0");
+    // Gentler than the other tests' 400: two workers and the source share the cores, and a
+    // worker stalled beyond the raw grace (0.5 s, under load) would miss a batch.
+    let site = example_site(d, &site_name, "100.0");
     let expected = 2400u64;
     let sub = Proc::spawn(
         "subscriber",

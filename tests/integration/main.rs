@@ -9,6 +9,7 @@ mod common;
 mod examples;
 mod field;
 mod golden;
+mod health;
 mod hot_path;
 mod live;
 mod plugins;

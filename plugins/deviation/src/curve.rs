@@ -16,8 +16,13 @@ use serde::{Deserialize, Serialize};
 /// `delta(a) = A + B sin a + C cos a + D sin 2a + E cos 2a`, degrees, `a` the measured
 /// azimuth in degrees; `coefficients = [A, B, C, D, E]` in degrees.
 pub fn deviation_deg(coefficients: &[f64; 5], measured_azimuth_deg: f64) -> f64 {
-    let row = harmonics(measured_azimuth_deg);
-    coefficients.iter().zip(row).map(|(c, h)| c * h).sum()
+    let (s1, c1) = measured_azimuth_deg.to_radians().sin_cos();
+    // The stages' hot path: sin 2a and cos 2a from the double-angle identities, one
+    // sin_cos a sample instead of two; equal to libm's to a few ulp (the fits keep libm's,
+    // `harmonics`; tests/integration/hot_path.rs holds the stage to 1e-9 deg of it).
+    let (s2, c2) = (2.0 * s1 * c1, (c1 - s1) * (c1 + s1));
+    let c = coefficients;
+    c[0] + c[1] * s1 + c[2] * c1 + c[3] * s2 + c[4] * c2
 }
 
 /// `wrap_360(a + delta(a))`, degrees.
@@ -29,9 +34,7 @@ pub fn corrected_azimuth_deg(coefficients: &[f64; 5], measured_deg: f64) -> f64 
 fn harmonics(a_deg: f64) -> [f64; 5] {
     let a = a_deg.to_radians();
     let (s1, c1) = a.sin_cos();
-    // Double-angle identities: one sin_cos a sample instead of two (the hot path's
-    // costliest call after atan2); the same values to a few ulp.
-    let (s2, c2) = (2.0 * s1 * c1, (c1 - s1) * (c1 + s1));
+    let (s2, c2) = (2.0 * a).sin_cos();
     [1.0, s1, c1, s2, c2]
 }
 
