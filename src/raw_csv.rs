@@ -53,7 +53,12 @@ impl RawCsvReader {
     /// Opens `path` and checks its header; `channel_ids` is the site's channel table in
     /// slot order.
     pub fn open(path: &Path, channel_ids: &[u32]) -> Result<Self, TableError> {
-        let table = TableReader::open(path)?;
+        Self::from_table(TableReader::open(path)?, channel_ids)
+    }
+
+    /// Checks the header of a table already opened (`TableReader::from_reader` for text
+    /// that is not a file).
+    pub fn from_table(table: TableReader, channel_ids: &[u32]) -> Result<Self, TableError> {
         table.refuse_unknown_columns(KNOWN)?;
         let reader = RawCsvReader {
             channel: table.required_column("channel")?,
@@ -81,7 +86,12 @@ impl RawCsvReader {
     /// Opens `path` without a site: every channel id is taken, each given the next slot in
     /// order of first appearance (for `inclino import`).
     pub fn open_any(path: &Path) -> Result<Self, TableError> {
-        let mut reader = Self::open(path, &[])?;
+        Self::any_from_table(TableReader::open(path)?)
+    }
+
+    /// `open_any` over a table already opened.
+    pub fn any_from_table(table: TableReader) -> Result<Self, TableError> {
+        let mut reader = Self::from_table(table, &[])?;
         reader.any_channel = true;
         Ok(reader)
     }

@@ -120,7 +120,8 @@ pub enum SiteError {
 
 /// A TOML parse error as one message: `line L, column C: what`.
 pub fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
-    let what = e.message().trim().to_string();
+    // One short line whatever the text holds (a key's name is quoted in the message).
+    let what = crate::table::clipped(e.message().trim(), 300);
     match e.span() {
         Some(span) => {
             let (line, column) = line_column(text, span.start);

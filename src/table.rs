@@ -28,6 +28,38 @@ pub enum TableError {
     Header { path: PathBuf, message: String },
 }
 
+/// Text from a file as a message shows it: control characters escaped, at most 60
+/// characters (a message stays one short line whatever the file holds).
+pub fn shown(text: &str) -> String {
+    clipped(text, 60)
+}
+
+/// `text` with control characters escaped, cut after `max` characters.
+pub fn clipped(text: &str, max: usize) -> String {
+    let mut out = String::new();
+    for (i, c) in text.chars().enumerate() {
+        if i == max {
+            out.push_str("...");
+            break;
+        }
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Names from a file's header as a message lists them: each `shown`, at most 20.
+pub fn listed(names: &[String]) -> String {
+    let mut out: Vec<String> = names.iter().take(20).map(|n| shown(n)).collect();
+    if names.len() > 20 {
+        out.push(format!("... ({} more)", names.len() - 20));
+    }
+    out.join(", ")
+}
+
 /// Splits one line into fields, unquoting. `None` on an unterminated quote.
 pub fn split_fields(line: &str, out: &mut Vec<String>) -> Option<()> {
     out.clear();
@@ -75,7 +107,7 @@ pub fn split_fields(line: &str, out: &mut Vec<String>) -> Option<()> {
 /// A table being read row by row.
 pub struct TableReader {
     path: PathBuf,
-    lines: std::io::Lines<BufReader<File>>,
+    lines: std::io::Lines<Box<dyn BufRead + Send>>,
     line: usize,
     header: Vec<String>,
     fields: Vec<String>,
@@ -88,9 +120,14 @@ impl TableReader {
             path: path.to_owned(),
             source,
         })?;
+        Self::from_reader(path, Box::new(BufReader::new(file)))
+    }
+
+    /// Reads a table from `input`; `path` names it in messages.
+    pub fn from_reader(path: &Path, input: Box<dyn BufRead + Send>) -> Result<Self, TableError> {
         let mut reader = TableReader {
             path: path.to_owned(),
-            lines: BufReader::new(file).lines(),
+            lines: input.lines(),
             line: 0,
             header: Vec::new(),
             fields: Vec::new(),
@@ -173,7 +210,9 @@ impl TableReader {
         let mut found = self.header.iter().enumerate().filter(|(_, h)| *h == name);
         let first = found.next().map(|(i, _)| i);
         if found.next().is_some() {
-            return Err(self.header_error(format!("column `{name}` appears more than once")));
+            return Err(
+                self.header_error(format!("column `{}` appears more than once", shown(name)))
+            );
         }
         Ok(first)
     }
@@ -183,7 +222,7 @@ impl TableReader {
         self.column(name)?.ok_or_else(|| {
             self.header_error(format!(
                 "required column `{name}` is missing (found: {})",
-                self.header.join(", ")
+                listed(&self.header)
             ))
         })
     }
@@ -193,7 +232,8 @@ impl TableReader {
         for h in &self.header {
             if !h.starts_with("x_") && !known.contains(&h.as_str()) {
                 return Err(self.header_error(format!(
-                    "unknown column `{h}` (known: {}; prefix a column with `x_` to carry it along unread)",
+                    "unknown column `{}` (known: {}; prefix a column with `x_` to carry it along unread)",
+                    shown(h),
                     known.join(", ")
                 )));
             }
@@ -231,7 +271,8 @@ impl TableReader {
     pub fn cell_error(&self, col: usize, what: &str) -> TableError {
         self.line_error(format!(
             "column `{}`: `{}` {what}",
-            self.header[col], self.fields[col]
+            shown(&self.header[col]),
+            shown(&self.fields[col])
         ))
     }
 }

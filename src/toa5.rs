@@ -30,7 +30,7 @@ use std::path::{Path, PathBuf};
 use inclino_ipc::RawSample;
 use inclino_sdk::Flag;
 
-use crate::table::{TableError, split_fields};
+use crate::table::{TableError, listed, shown, split_fields};
 
 const OURS: &[&str] = &[
     "channel", "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
@@ -60,7 +60,7 @@ pub fn parse_mapping(text: &str) -> Result<HashMap<String, String>, String> {
 /// Reads a TOA5 file row by row.
 pub struct Toa5Reader {
     path: PathBuf,
-    lines: std::io::Lines<BufReader<File>>,
+    lines: std::io::Lines<Box<dyn BufRead + Send>>,
     line: usize,
     names: Vec<String>,
     fields: Vec<String>,
@@ -85,9 +85,24 @@ impl Toa5Reader {
             path: path.to_owned(),
             source,
         })?;
+        Self::from_reader(
+            path,
+            Box::new(BufReader::new(file)),
+            mapping,
+            default_channel,
+        )
+    }
+
+    /// Reads a TOA5 file from `input`; `path` names it in messages.
+    pub fn from_reader(
+        path: &Path,
+        input: Box<dyn BufRead + Send>,
+        mapping: &HashMap<String, String>,
+        default_channel: u32,
+    ) -> Result<Self, TableError> {
         let mut r = Toa5Reader {
             path: path.to_owned(),
-            lines: BufReader::new(file).lines(),
+            lines: input.lines(),
             line: 0,
             names: Vec::new(),
             fields: Vec::new(),
@@ -104,6 +119,11 @@ impl Toa5Reader {
         let mut header = Vec::new();
         for what in ["environment", "field names", "units", "processing"] {
             if !r.read_line()? {
+                if r.line == 0 {
+                    return Err(TableError::Empty {
+                        path: path.to_owned(),
+                    });
+                }
                 return Err(r.error(format!(
                     "ends before the {what} line: a TOA5 file has four header lines"
                 )));
@@ -116,7 +136,7 @@ impl Toa5Reader {
                 r.line = 1;
                 return Err(r.error(format!(
                     "the environment line starts with `{}`, not `TOA5` (TOB1 and other formats are not read)",
-                    header[0].first().map(String::as_str).unwrap_or("")
+                    shown(header[0].first().map(String::as_str).unwrap_or(""))
                 )));
             }
         }
@@ -144,7 +164,8 @@ impl Toa5Reader {
             let first = hits.next().map(|(i, _)| i);
             if hits.next().is_some() {
                 return Err(header_error(format!(
-                    "field `{name}` appears more than once"
+                    "field `{}` appears more than once",
+                    shown(name)
                 )));
             }
             Ok(first)
@@ -153,7 +174,7 @@ impl Toa5Reader {
             find(name)?.ok_or_else(|| {
                 header_error(format!(
                     "required field `{name}` is missing (fields: {})",
-                    r.names.join(", ")
+                    listed(&r.names)
                 ))
             })
         };
@@ -162,8 +183,10 @@ impl Toa5Reader {
             match mapping.get(name) {
                 Some(theirs) => find(theirs)?.map(Some).ok_or_else(|| {
                     header_error(format!(
-                        "--map {name}={theirs}: the file has no field `{theirs}` (fields: {})",
-                        r.names.join(", ")
+                        "--map {name}={}: the file has no field `{}` (fields: {})",
+                        shown(theirs),
+                        shown(theirs),
+                        listed(&r.names)
                     ))
                 }),
                 None => find(name),
@@ -184,7 +207,7 @@ impl Toa5Reader {
         let accel = triad(["a1", "a2", "a3"], "accelerometer")?.ok_or_else(|| {
             header_error(format!(
                 "no accelerometer fields a1, a2, a3 (fields: {}); map the logger's names with --map a1=NAME,a2=NAME,a3=NAME",
-                r.names.join(", ")
+                listed(&r.names)
             ))
         })?;
         let mag = triad(["m1", "m2", "m3"], "magnetometer")?;
@@ -212,7 +235,8 @@ impl Toa5Reader {
     fn cell_error(&self, col: usize, what: &str) -> TableError {
         self.error(format!(
             "field `{}`: `{}` {what}",
-            self.names[col], self.fields[col]
+            shown(&self.names[col]),
+            shown(&self.fields[col])
         ))
     }
 
