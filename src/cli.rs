@@ -106,6 +106,14 @@ pub enum Command {
         /// Create this file once subscribed.
         #[arg(long = "ready-file")]
         ready_file: Option<PathBuf>,
+        /// Write the samples received as a record batch at least this often (wall
+        /// seconds): what a killed recorder can lose.
+        #[arg(long = "flush-s", default_value_t = 1.0)]
+        flush_s: f64,
+        /// While the archive cannot be written (disk full), hold up to this many MB of
+        /// samples in memory, written once it can be; samples beyond are counted lost.
+        #[arg(long = "backlog-mb", default_value_t = 64.0)]
+        backlog_mb: f64,
     },
     /// Import a raw samples CSV or a Campbell Scientific TOA5 file into the archive format.
     Import {
@@ -155,6 +163,11 @@ pub enum Command {
         /// No progress lines.
         #[arg(long)]
         quiet: bool,
+        /// Replay what a truncated, damaged or unclosed (`.partial`) file holds before
+        /// the damage, with a warning for each such file (without it, such a file is an
+        /// error and nothing is replayed).
+        #[arg(long = "allow-damaged")]
+        allow_damaged: bool,
     },
     /// Fit calibration parameters from lab or site runs and write the sensor file.
     #[command(subcommand)]
@@ -341,6 +354,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             duration,
             count,
             ready_file,
+            flush_s,
+            backlog_mb,
         } => crate::commands::record::record(&crate::commands::record::RecordOptions {
             site,
             output,
@@ -349,6 +364,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             duration_s: duration,
             count,
             ready_file,
+            flush_s,
+            backlog_mb,
         })
         .map_err(|e| e.to_string()),
         Command::Import {
@@ -379,6 +396,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             loops,
             wait_for_subscribers,
             quiet,
+            allow_damaged,
         } => crate::commands::replay::replay(&crate::commands::replay::ReplayOptions {
             recording,
             site,
@@ -387,6 +405,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             loops,
             wait_for_subscribers,
             quiet,
+            allow_damaged,
         })
         .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),

@@ -1,90 +1,25 @@
-//! The raw archive: Apache Arrow IPC files (the "file" format, with a footer) of raw
-//! samples, one row per sample, lossless (`NaN` kept, flag bits kept), so pyarrow, polars
-//! and the Arrow tools read them directly.
+//! Writing rotating archive files. Each record batch is flushed to the OS once written,
+//! so a writer that is killed loses only the rows not yet in a batch, and its `.partial`
+//! file seals (`super::seal`) up to the last batch.
 //!
-//! Schema (every column non-null; README "Record and replay"):
-//! `channel` u32, `seq` u64, `t_s` f64, `flags` u32, `a1 a2 a3` f64, `m1 m2 m3` f64,
-//! `w1 w2 w3` f64, `temp_c` f64; schema metadata `inclino.archive = raw/1`.
-//!
-//! Files are written as `raw-<index>-<first t_s>.arrow.partial` and renamed to
-//! `raw-<index>-<first t_s>.arrow` only once closed (footer written, synced): a file
-//! without `.partial` is complete. They rotate by size (bytes written) or by sample time
-//! (`t_s` of a sample minus the file's first `t_s`).
+//! When a write fails (the disk full, most often), the open file is sealed up to its last
+//! complete batch, and the writer goes on holding batches in memory, up to a bound (the
+//! backlog); beyond it, samples are dropped and counted. `retry` writes the backlog into a
+//! new file once the disk takes it again. A failed write never leaves a half-written batch
+//! inside a complete file, and never overwrites a file.
 
+use std::collections::VecDeque;
 use std::fs::File;
-use std::io::{BufReader, BufWriter, Write};
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, UInt32Array, UInt64Array};
-use arrow_ipc::reader::FileReader;
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array, UInt64Array};
 use arrow_ipc::writer::FileWriter;
-use arrow_schema::{ArrowError, DataType, Field, Schema};
+use arrow_schema::{ArrowError, Schema};
 use inclino_ipc::RawSample;
 
-/// The schema's metadata key and value.
-pub const ARCHIVE_KEY: &str = "inclino.archive";
-pub const ARCHIVE_VERSION: &str = "raw/1";
-
-/// The f64 columns after `flags`, in order.
-pub const F64_COLUMNS: [&str; 10] = [
-    "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
-];
-
-/// Bytes of one row in the column buffers (the size estimate behind rotation by size).
-pub const ROW_BYTES: u64 = 4 + 8 + 8 + 4 + 10 * 8;
-
-/// The archive's Arrow schema.
-pub fn schema() -> Schema {
-    let mut fields = vec![
-        Field::new("channel", DataType::UInt32, false),
-        Field::new("seq", DataType::UInt64, false),
-        Field::new("t_s", DataType::Float64, false),
-        Field::new("flags", DataType::UInt32, false),
-    ];
-    for name in F64_COLUMNS {
-        fields.push(Field::new(name, DataType::Float64, false));
-    }
-    Schema::new(fields).with_metadata(
-        [(ARCHIVE_KEY.to_string(), ARCHIVE_VERSION.to_string())]
-            .into_iter()
-            .collect::<std::collections::HashMap<_, _>>(),
-    )
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum ArchiveError {
-    #[error("{path}: cannot write: {source}")]
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: cannot write the Arrow file: {source}")]
-    Arrow { path: PathBuf, source: ArrowError },
-    #[error("{path}: cannot read: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error(
-        "{path}: not a complete Arrow IPC file ({reason}); a truncated or still-written (.partial) recording cannot be replayed"
-    )]
-    NotArrow { path: PathBuf, reason: String },
-    #[error("{path}: record batch {batch}: {reason}")]
-    Batch {
-        path: PathBuf,
-        batch: usize,
-        reason: String,
-    },
-    #[error("{path}: column `{column}`: {reason}")]
-    Column {
-        path: PathBuf,
-        column: String,
-        reason: String,
-    },
-    #[error("{dir}: {reason}")]
-    Dir { dir: PathBuf, reason: String },
-}
+use super::{ArchiveError, ROW_BYTES, SealOutcome, schema, seal};
 
 /// When a file is closed and the next one begun.
 #[derive(Debug, Clone, Copy)]
@@ -104,29 +39,42 @@ impl Default for Rotation {
     }
 }
 
-/// Counts what goes through to the file.
-struct Counting<W> {
-    inner: W,
+/// The file under the buffer: counts the bytes that reached it, and after one failed
+/// write refuses every later one, so that nothing (not the buffer's flush on drop) adds
+/// bytes after a batch that was cut short.
+struct Guard {
+    file: File,
     bytes: u64,
+    failed: bool,
 }
 
-impl<W: Write> Write for Counting<W> {
+impl Write for Guard {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.inner.write(buf)?;
-        self.bytes += n as u64;
-        Ok(n)
+        if self.failed {
+            return Err(std::io::Error::other(
+                "an earlier write to this file failed",
+            ));
+        }
+        match self.file.write(buf) {
+            Ok(n) => {
+                self.bytes += n as u64;
+                Ok(n)
+            }
+            Err(e) => {
+                self.failed = true;
+                Err(e)
+            }
+        }
     }
     fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()
+        self.file.flush()
     }
 }
 
 struct OpenFile {
     partial: PathBuf,
     target: PathBuf,
-    writer: FileWriter<Counting<BufWriter<File>>>,
-    first_t_s: f64,
-    rows: u64,
+    writer: FileWriter<BufWriter<Guard>>,
 }
 
 /// Column buffers for one record batch.
@@ -183,9 +131,27 @@ impl Columns {
 /// What a writer has done.
 #[derive(Debug, Clone, Default)]
 pub struct WriteSummary {
-    /// Complete files, in order.
+    /// Complete files, in order (closed, or sealed after a failed write).
     pub files: Vec<PathBuf>,
+    /// Samples given to `push`.
     pub samples: u64,
+    /// Samples in record batches written to the files.
+    pub archived: u64,
+    /// Samples dropped because they could not be written and the backlog was full.
+    pub lost: u64,
+    /// Sample times of the first and last sample dropped.
+    pub lost_t_s: Option<(f64, f64)>,
+    /// `.partial` files found when the writer started, and what sealing them did.
+    pub recovered: Vec<(PathBuf, SealOutcome)>,
+    /// Files that could not be sealed after a failed write (left `.partial`).
+    pub unsealed: Vec<PathBuf>,
+}
+
+/// What is queued for the files.
+enum Item {
+    Batch(RecordBatch),
+    /// Close the open file (rotation by sample time).
+    Close,
 }
 
 /// Writes samples into rotating archive files in a folder.
@@ -197,7 +163,19 @@ pub struct ArchiveWriter {
     next_index: u64,
     open: Option<OpenFile>,
     columns: Columns,
+    /// First `t_s` of the file the rows being pushed go to (rotation by sample time).
+    segment_first_t_s: Option<f64>,
+    queue: VecDeque<Item>,
+    queued_rows: u64,
+    /// Rows held at most while writes fail.
+    backlog_rows: u64,
+    /// The error that stopped writing, while it lasts.
+    failure: Option<String>,
+    /// What became of the file open when writing stopped.
+    last_seal: Option<String>,
     summary: WriteSummary,
+    /// Held for the writer's life: one writer a folder.
+    _lock: File,
 }
 
 /// The index in a name `raw-<index>-...arrow[.partial]`.
@@ -208,19 +186,38 @@ fn index_of(name: &str) -> Option<u64> {
 }
 
 impl ArchiveWriter {
-    /// Creates `dir` if needed; file indices continue after those already in it.
+    /// Creates `dir` if needed and takes it (one writer a folder); seals the `.partial`
+    /// files a writer that stopped without closing them left there; file indices continue
+    /// after those already in it.
     pub fn create(dir: &Path, rotation: Rotation) -> Result<Self, ArchiveError> {
         let dir_error = |reason: String| ArchiveError::Dir {
             dir: dir.to_owned(),
             reason,
         };
         std::fs::create_dir_all(dir).map_err(|e| dir_error(format!("cannot create: {e}")))?;
+        let lock = File::open(dir).map_err(|e| dir_error(format!("cannot open: {e}")))?;
+        lock.try_lock().map_err(|e| {
+            dir_error(format!(
+                "another process writes archive files into this folder ({e})"
+            ))
+        })?;
         let mut next_index = 0;
+        let mut partials = Vec::new();
         for entry in std::fs::read_dir(dir).map_err(|e| dir_error(format!("cannot list: {e}")))? {
             let entry = entry.map_err(|e| dir_error(format!("cannot list: {e}")))?;
-            if let Some(i) = index_of(&entry.file_name().to_string_lossy()) {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if let Some(i) = index_of(&name) {
                 next_index = next_index.max(i + 1);
+                if name.ends_with(".arrow.partial") {
+                    partials.push(entry.path());
+                }
             }
+        }
+        partials.sort();
+        let mut recovered = Vec::new();
+        for p in partials {
+            let outcome = seal(&p)?;
+            recovered.push((p, outcome));
         }
         // A record batch is at most an eighth of a file, so sizes land near the limit.
         let batch_rows = (rotation.max_bytes / ROW_BYTES / 8).clamp(256, 65_536) as usize;
@@ -232,8 +229,29 @@ impl ArchiveWriter {
             next_index,
             open: None,
             columns: Columns::default(),
-            summary: WriteSummary::default(),
+            segment_first_t_s: None,
+            queue: VecDeque::new(),
+            queued_rows: 0,
+            backlog_rows: u64::MAX,
+            failure: None,
+            last_seal: None,
+            summary: WriteSummary {
+                recovered,
+                ..Default::default()
+            },
+            _lock: lock,
         })
+    }
+
+    /// Holds at most this many rows in memory while writes fail (default: no bound).
+    pub fn with_backlog_rows(mut self, rows: u64) -> Self {
+        self.backlog_rows = rows;
+        self
+    }
+
+    /// The `.partial` files found at start, and what sealing them did.
+    pub fn recovered(&self) -> &[(PathBuf, SealOutcome)] {
+        &self.summary.recovered
     }
 
     fn begin(&mut self, first_t_s: f64) -> Result<(), ArchiveError> {
@@ -241,14 +259,23 @@ impl ArchiveWriter {
         let target = self.dir.join(&name);
         let partial = self.dir.join(format!("{name}.partial"));
         self.next_index += 1;
-        let file = File::create(&partial).map_err(|source| ArchiveError::Write {
-            path: partial.clone(),
-            source,
-        })?;
-        let sink = Counting {
-            inner: BufWriter::with_capacity(1 << 20, file),
-            bytes: 0,
-        };
+        // `create_new`: never overwrite, whatever is in the folder.
+        let file = File::options()
+            .write(true)
+            .create_new(true)
+            .open(&partial)
+            .map_err(|source| ArchiveError::Write {
+                path: partial.clone(),
+                source,
+            })?;
+        let sink = BufWriter::with_capacity(
+            1 << 20,
+            Guard {
+                file,
+                bytes: 0,
+                failed: false,
+            },
+        );
         let writer =
             FileWriter::try_new(sink, &self.schema).map_err(|source| ArchiveError::Arrow {
                 path: partial.clone(),
@@ -258,35 +285,84 @@ impl ArchiveWriter {
             partial,
             target,
             writer,
-            first_t_s,
-            rows: 0,
         });
         Ok(())
     }
 
-    /// Writes the buffered rows as one record batch of the open file.
-    fn write_batch(&mut self) -> Result<(), ArchiveError> {
+    /// The buffered rows as one record batch, queued (or dropped and counted when writes
+    /// fail and the backlog is full).
+    fn cut_batch(&mut self) {
+        let rows = self.columns.len() as u64;
+        if rows == 0 {
+            return;
+        }
+        match self.columns.take_batch(&self.schema) {
+            Ok(batch) => {
+                self.queued_rows += rows;
+                self.queue.push_back(Item::Batch(batch));
+            }
+            // The columns always match the schema; counted rather than unwrapped.
+            Err(_) => self.summary.lost += rows,
+        }
+    }
+
+    /// Writes what is queued, in order, while writes succeed. An item leaves the queue
+    /// only once done, so a failed one is tried again, and a done one never twice.
+    fn drain(&mut self) -> Result<(), ArchiveError> {
+        if self.failure.is_some() {
+            return Ok(());
+        }
+        while let Some(item) = self.queue.pop_front() {
+            let result = match &item {
+                Item::Close => self.close_open(),
+                Item::Batch(batch) => self.write_one(batch),
+            };
+            if let Err(e) = result {
+                self.queue.push_front(item);
+                self.fail(&e);
+                return Err(e);
+            }
+            if let Item::Batch(b) = &item {
+                self.queued_rows -= b.num_rows() as u64;
+                let full = self
+                    .open
+                    .as_ref()
+                    .is_some_and(|o| o.writer.get_ref().get_ref().bytes >= self.rotation.max_bytes);
+                if full {
+                    self.queue.push_front(Item::Close);
+                    self.segment_first_t_s = None;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// One batch into the open file (begun if needed), flushed to the OS.
+    fn write_one(&mut self, batch: &RecordBatch) -> Result<(), ArchiveError> {
+        if self.open.is_none() {
+            let t_s = batch
+                .column(2)
+                .as_any()
+                .downcast_ref::<Float64Array>()
+                .map_or(0.0, |a| a.value(0));
+            self.begin(t_s)?;
+        }
         let Some(open) = self.open.as_mut() else {
             return Ok(());
         };
-        if self.columns.len() == 0 {
-            return Ok(());
-        }
         let arrow = |source| ArchiveError::Arrow {
             path: open.partial.clone(),
             source,
         };
-        let rows = self.columns.len() as u64;
-        let batch = self.columns.take_batch(&self.schema).map_err(arrow)?;
-        open.writer.write(&batch).map_err(arrow)?;
-        open.rows += rows;
+        open.writer.write(batch).map_err(arrow)?;
+        open.writer.flush().map_err(arrow)?;
+        self.summary.archived += batch.num_rows() as u64;
         Ok(())
     }
 
-    /// Closes the open file: footer, sync, rename to its final name.
-    pub fn close_file(&mut self) -> Result<(), ArchiveError> {
-        self.write_batch()?;
-        let Some(mut open) = self.open.take() else {
+    /// Footer, sync, rename to its final name.
+    fn close_open(&mut self) -> Result<(), ArchiveError> {
+        let Some(open) = self.open.as_mut() else {
             return Ok(());
         };
         let partial = open.partial.clone();
@@ -299,50 +375,154 @@ impl ArchiveWriter {
             source,
         };
         open.writer.finish().map_err(arrow)?;
-        let sink = open.writer.into_inner().map_err(arrow)?;
-        let file = sink.inner.into_inner().map_err(|e| io(e.into_error()))?;
-        file.sync_all().map_err(io)?;
-        drop(file);
+        open.writer
+            .get_ref()
+            .get_ref()
+            .file
+            .sync_all()
+            .map_err(io)?;
+        let Some(open) = self.open.take() else {
+            return Ok(());
+        };
+        drop(open.writer);
         std::fs::rename(&open.partial, &open.target).map_err(io)?;
         self.summary.files.push(open.target);
         Ok(())
     }
 
-    /// Appends one sample, rotating first when it is due.
-    pub fn push(&mut self, s: &RawSample) -> Result<(), ArchiveError> {
-        if let (Some(open), Some(span)) = (&self.open, self.rotation.max_span_s)
-            && s.t_s - open.first_t_s >= span
-        {
-            self.close_file()?;
+    /// After a failed write: the open file is given up and sealed up to its last complete
+    /// batch (or left `.partial`, cut there, when even its footer cannot be written).
+    fn fail(&mut self, e: &ArchiveError) {
+        self.failure = Some(e.to_string());
+        self.last_seal = None;
+        if let Some(open) = self.open.take() {
+            // The guard refuses the buffer's flush on drop: nothing is added after the
+            // last complete batch.
+            drop(open.writer);
+            self.seal_or_keep(open.partial);
         }
-        if self.open.is_none() {
-            self.begin(s.t_s)?;
-        }
-        self.columns.push(s);
-        self.summary.samples += 1;
-        if self.columns.len() >= self.batch_rows {
-            self.write_batch()?;
-            let written = self.open.as_ref().map_or(0, |o| o.writer.get_ref().bytes);
-            if written >= self.rotation.max_bytes {
-                self.close_file()?;
-            }
-        }
-        Ok(())
     }
 
-    /// Samples so far.
+    fn seal_or_keep(&mut self, partial: PathBuf) {
+        let said = match seal(&partial) {
+            Ok(outcome) => {
+                let said = format!("{}: {outcome}", partial.display());
+                if let SealOutcome::Sealed { path, .. } = outcome {
+                    self.summary.files.push(path);
+                }
+                said
+            }
+            Err(e) => {
+                let said = format!(
+                    "{}: not sealed yet ({e}); it is sealed once the disk takes its footer",
+                    partial.display()
+                );
+                self.summary.unsealed.push(partial);
+                said
+            }
+        };
+        self.last_seal = Some(said);
+    }
+
+    /// What became of the file that was open when writing last stopped.
+    pub fn last_seal(&self) -> Option<&str> {
+        self.last_seal.as_deref()
+    }
+
+    /// The error that stops writing, while it lasts.
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.as_deref()
+    }
+
+    /// Rows held in memory for the files.
+    pub fn queued_rows(&self) -> u64 {
+        self.queued_rows + self.columns.len() as u64
+    }
+
+    /// While writes fail: seals what is left to seal and tries the queue again. `Ok` once
+    /// writing works again; the error while it does not.
+    pub fn retry(&mut self) -> Result<(), ArchiveError> {
+        for p in std::mem::take(&mut self.summary.unsealed) {
+            self.seal_or_keep(p);
+        }
+        self.failure = None;
+        self.drain()
+    }
+
+    /// Appends one sample, rotating first when it is due. An error means writing has just
+    /// stopped (`failure`); the samples are then held (up to the backlog) or counted lost,
+    /// and later calls return `Ok` until `retry` succeeds.
+    pub fn push(&mut self, s: &RawSample) -> Result<(), ArchiveError> {
+        self.summary.samples += 1;
+        if self.failure.is_some() && self.queued_rows() >= self.backlog_rows {
+            self.summary.lost += 1;
+            self.summary.lost_t_s = Some(match self.summary.lost_t_s {
+                Some((a, b)) => (a.min(s.t_s), b.max(s.t_s)),
+                None => (s.t_s, s.t_s),
+            });
+            return Ok(());
+        }
+        if let (Some(first), Some(span)) = (self.segment_first_t_s, self.rotation.max_span_s)
+            && s.t_s - first >= span
+        {
+            self.cut_batch();
+            self.queue.push_back(Item::Close);
+            self.segment_first_t_s = None;
+        }
+        if self.segment_first_t_s.is_none() {
+            self.segment_first_t_s = Some(s.t_s);
+        }
+        self.columns.push(s);
+        if self.columns.len() >= self.batch_rows {
+            self.cut_batch();
+        }
+        self.drain()
+    }
+
+    /// Writes the rows pushed so far as a record batch now, so that they are on disk
+    /// (the recorder calls it every `--flush-s`).
+    pub fn flush(&mut self) -> Result<(), ArchiveError> {
+        self.cut_batch();
+        self.drain()
+    }
+
+    /// Samples pushed so far.
     pub fn samples(&self) -> u64 {
         self.summary.samples
     }
 
-    /// Closes the open file and returns what was written.
-    pub fn finish(mut self) -> Result<WriteSummary, ArchiveError> {
-        self.close_file()?;
-        Ok(std::mem::take(&mut self.summary))
+    /// What has been done so far.
+    pub fn summary(&self) -> &WriteSummary {
+        &self.summary
     }
-}
 
-impl ArchiveWriter {
+    /// Writes what is held, closes the open file and returns what was written; an error
+    /// when writes fail (what was written stays, complete or sealed).
+    pub fn finish(self) -> Result<WriteSummary, ArchiveError> {
+        match self.finish_all() {
+            (summary, None) => Ok(summary),
+            (_, Some(e)) => Err(e),
+        }
+    }
+
+    /// Like `finish`, with the summary also when the last writes fail: the rows still held
+    /// then are counted lost.
+    pub fn finish_all(mut self) -> (WriteSummary, Option<ArchiveError>) {
+        self.cut_batch();
+        self.queue.push_back(Item::Close);
+        let result = if self.failure.is_some() {
+            self.retry()
+        } else {
+            self.drain()
+        };
+        let mut summary = std::mem::take(&mut self.summary);
+        let error = result.err();
+        if error.is_some() {
+            summary.lost += self.queued_rows();
+        }
+        (summary, error)
+    }
+
     /// Removes every file this writer made (the open one and the closed ones): for a
     /// command that failed, so that it leaves nothing behind.
     pub fn abandon(mut self) {
@@ -350,7 +530,7 @@ impl ArchiveWriter {
             drop(open.writer);
             let _ = std::fs::remove_file(&open.partial);
         }
-        for f in &self.summary.files {
+        for f in self.summary.files.iter().chain(&self.summary.unsealed) {
             let _ = std::fs::remove_file(f);
         }
     }
@@ -358,247 +538,10 @@ impl ArchiveWriter {
 
 impl Drop for ArchiveWriter {
     fn drop(&mut self) {
-        // Dropped after an error: what was written stays, under its `.partial` name.
+        // Dropped after an error: what was written stays, under its `.partial` name, and
+        // seals when a writer next starts in this folder.
         if let Some(open) = self.open.take() {
             drop(open.writer);
         }
-    }
-}
-
-/// Reads an archive file record batch by record batch.
-pub struct ArchiveReader {
-    path: PathBuf,
-    reader: FileReader<BufReader<File>>,
-    columns: [usize; 14],
-    batch: usize,
-}
-
-impl ArchiveReader {
-    /// Opens a file and checks its schema: every column by name, with its type.
-    pub fn open(path: &Path) -> Result<Self, ArchiveError> {
-        let file = File::open(path).map_err(|source| ArchiveError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
-        let reader = FileReader::try_new(BufReader::new(file), None).map_err(|e| {
-            ArchiveError::NotArrow {
-                path: path.to_owned(),
-                reason: e.to_string(),
-            }
-        })?;
-        let schema = reader.schema();
-        let mut wanted: Vec<(&str, DataType)> = vec![
-            ("channel", DataType::UInt32),
-            ("seq", DataType::UInt64),
-            ("t_s", DataType::Float64),
-            ("flags", DataType::UInt32),
-        ];
-        wanted.extend(F64_COLUMNS.iter().map(|n| (*n, DataType::Float64)));
-        let mut columns = [0; 14];
-        for (k, (name, ty)) in wanted.iter().enumerate() {
-            let column_error = |reason: String| ArchiveError::Column {
-                path: path.to_owned(),
-                column: name.to_string(),
-                reason,
-            };
-            let (i, field) = schema
-                .column_with_name(name)
-                .ok_or_else(|| column_error("missing".into()))?;
-            if field.data_type() != ty {
-                return Err(column_error(format!(
-                    "type {}, expected {ty}",
-                    field.data_type()
-                )));
-            }
-            columns[k] = i;
-        }
-        Ok(Self {
-            path: path.to_owned(),
-            reader,
-            columns,
-            batch: 0,
-        })
-    }
-
-    /// Appends the next record batch's samples to `out`; `false` at the end.
-    pub fn next_batch(&mut self, out: &mut Vec<RawSample>) -> Result<bool, ArchiveError> {
-        let Some(batch) = self.reader.next() else {
-            return Ok(false);
-        };
-        let index = self.batch;
-        self.batch += 1;
-        let batch_error = |reason: String| ArchiveError::Batch {
-            path: self.path.clone(),
-            batch: index,
-            reason,
-        };
-        let batch = batch.map_err(|e| batch_error(e.to_string()))?;
-        let c = &self.columns;
-        let u32s = |i: usize, name: &str| -> Result<&UInt32Array, ArchiveError> {
-            let a = batch.column(c[i]);
-            if a.null_count() > 0 {
-                return Err(batch_error(format!("column `{name}` has null values")));
-            }
-            a.as_any()
-                .downcast_ref::<UInt32Array>()
-                .ok_or_else(|| batch_error(format!("column `{name}` is not u32")))
-        };
-        let channel = u32s(0, "channel")?;
-        let flags = u32s(3, "flags")?;
-        let seq_col = batch.column(c[1]);
-        if seq_col.null_count() > 0 {
-            return Err(batch_error("column `seq` has null values".into()));
-        }
-        let seq = seq_col
-            .as_any()
-            .downcast_ref::<UInt64Array>()
-            .ok_or_else(|| batch_error("column `seq` is not u64".into()))?;
-        let f64s = |i: usize| -> Result<&Float64Array, ArchiveError> {
-            batch
-                .column(c[i])
-                .as_any()
-                .downcast_ref::<Float64Array>()
-                .ok_or_else(|| batch_error("a float column is not f64".into()))
-        };
-        let t_s = f64s(2)?;
-        if t_s.null_count() > 0 {
-            return Err(batch_error("column `t_s` has null values".into()));
-        }
-        let mut values = Vec::with_capacity(10);
-        for k in 0..10 {
-            values.push(f64s(4 + k)?);
-        }
-        // A null reading (a foreign writer's way to say absent) is NaN, as on the wire.
-        let v = |k: usize, row: usize| {
-            let a = values[k];
-            if a.is_null(row) {
-                f64::NAN
-            } else {
-                a.value(row)
-            }
-        };
-        out.reserve(batch.num_rows());
-        for row in 0..batch.num_rows() {
-            out.push(RawSample {
-                t_s: t_s.value(row),
-                seq: seq.value(row),
-                channel: channel.value(row),
-                flags: flags.value(row),
-                accel_raw: [v(0, row), v(1, row), v(2, row)],
-                mag_raw: [v(3, row), v(4, row), v(5, row)],
-                gyro_raw: [v(6, row), v(7, row), v(8, row)],
-                temp_c: v(9, row),
-            });
-        }
-        Ok(true)
-    }
-}
-
-/// Every sample of a file.
-pub fn read_all(path: &Path) -> Result<Vec<RawSample>, ArchiveError> {
-    let mut reader = ArchiveReader::open(path)?;
-    let mut out = Vec::new();
-    while reader.next_batch(&mut out)? {}
-    Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn sample(i: u64) -> RawSample {
-        RawSample {
-            t_s: 100.0 + i as f64 * 0.1,
-            seq: i / 3,
-            channel: (i % 3) as u32 + 1,
-            flags: if i.is_multiple_of(7) { 32 } else { 0 },
-            accel_raw: [i as f64 * 1e-3, f64::NAN, -0.5],
-            mag_raw: [0.1, 0.2, f64::from_bits(0x7ff8_0000_0000_1234)],
-            gyro_raw: [f64::NAN; 3],
-            temp_c: -3.25,
-        }
-    }
-
-    fn same(a: &RawSample, b: &RawSample) -> bool {
-        let bits = |s: &RawSample| {
-            let mut v = vec![s.t_s.to_bits(), s.seq, s.channel as u64, s.flags as u64];
-            v.extend(s.accel_raw.iter().map(|x| x.to_bits()));
-            v.extend(s.mag_raw.iter().map(|x| x.to_bits()));
-            v.extend(s.gyro_raw.iter().map(|x| x.to_bits()));
-            v.push(s.temp_c.to_bits());
-            v
-        };
-        bits(a) == bits(b)
-    }
-
-    #[test]
-    fn round_trip_is_lossless_and_rotates_by_size_and_time() {
-        let dir = tempfile::tempdir().unwrap();
-        let rotation = Rotation {
-            max_bytes: 64 * 1024,
-            max_span_s: None,
-        };
-        let mut w = ArchiveWriter::create(dir.path(), rotation).unwrap();
-        let all: Vec<RawSample> = (0..5000).map(sample).collect();
-        for s in &all {
-            w.push(s).unwrap();
-        }
-        let summary = w.finish().unwrap();
-        // 5000 rows of 104 bytes is about 520 kB: several files of about 64 kB.
-        assert!(summary.files.len() >= 5, "{:?}", summary.files);
-        let mut back = Vec::new();
-        for f in &summary.files {
-            assert!(f.extension().unwrap() == "arrow");
-            back.extend(read_all(f).unwrap());
-        }
-        assert_eq!(back.len(), all.len());
-        assert!(all.iter().zip(&back).all(|(a, b)| same(a, b)));
-
-        let dir2 = tempfile::tempdir().unwrap();
-        let rotation = Rotation {
-            max_bytes: u64::MAX,
-            max_span_s: Some(10.0),
-        };
-        let mut w = ArchiveWriter::create(dir2.path(), rotation).unwrap();
-        for s in &all {
-            w.push(s).unwrap();
-        }
-        let summary = w.finish().unwrap();
-        // 500 s of samples in files of 10 s each.
-        assert_eq!(summary.files.len(), 50);
-        let first = read_all(&summary.files[1]).unwrap();
-        assert_eq!(first.len(), 100);
-        assert!(
-            summary.files[1]
-                .to_string_lossy()
-                .ends_with("raw-000001-110.000.arrow")
-        );
-    }
-
-    #[test]
-    fn indices_continue_and_a_truncated_file_is_an_error() {
-        let dir = tempfile::tempdir().unwrap();
-        for _ in 0..2 {
-            let mut w = ArchiveWriter::create(dir.path(), Rotation::default()).unwrap();
-            for i in 0..10 {
-                w.push(&sample(i)).unwrap();
-            }
-            w.finish().unwrap();
-        }
-        let mut names: Vec<String> = std::fs::read_dir(dir.path())
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        names.sort();
-        assert_eq!(
-            names,
-            ["raw-000000-100.000.arrow", "raw-000001-100.000.arrow"]
-        );
-        let path = dir.path().join(&names[0]);
-        let bytes = std::fs::read(&path).unwrap();
-        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-        let e = read_all(&path).unwrap_err().to_string();
-        assert!(e.contains("raw-000000-100.000.arrow"), "{e}");
-        assert!(e.contains("not a complete Arrow IPC file"), "{e}");
     }
 }

@@ -2,13 +2,26 @@
 //! files (`crate::archive`). It subscribes with the service's largest buffer; the raw
 //! publishers wait for it before dropping, and any batch it still misses is counted from
 //! the batch sequence numbers and reported.
+//!
+//! Faults (README "Record and replay"): rows go to disk as a record batch at least every
+//! `--flush-s`, so a killed recorder loses at most that much, and its `.partial` file is
+//! sealed when a recorder next starts on the folder. When the disk fills (or any write
+//! fails) the recorder does not exit: it says so on stderr, seals the file up to its last
+//! complete batch, keeps receiving, holds up to `--backlog-mb` of samples in memory and
+//! counts the rest lost, retries every second, and continues in a new file once it can
+//! write. It ends with exit status 1 when any sample was not archived.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use inclino_ipc::{Limits, OpenError, RawTopic, ReceiveError, SiteServices};
 
-use crate::archive::{ArchiveError, ArchiveWriter, Rotation};
+use crate::archive::{ArchiveError, ArchiveWriter, ROW_BYTES, Rotation, WriteSummary};
+
+/// How often a failed write is tried again.
+const RETRY_EVERY: Duration = Duration::from_secs(1);
+/// How often, while writes fail, the recorder says it still cannot write.
+const STATUS_EVERY: Duration = Duration::from_secs(10);
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
@@ -20,6 +33,8 @@ pub enum RecordError {
     Archive(#[from] ArchiveError),
     #[error("{0}")]
     Option(String),
+    #[error("{lost} samples were not archived ({reason}); the summary above says what was")]
+    NotArchived { lost: u64, reason: String },
 }
 
 #[derive(Debug, Clone)]
@@ -31,6 +46,10 @@ pub struct RecordOptions {
     pub duration_s: Option<f64>,
     pub count: Option<u64>,
     pub ready_file: Option<PathBuf>,
+    /// Rows are written as a record batch at least this often, wall seconds.
+    pub flush_s: f64,
+    /// Samples held in memory at most while the archive cannot be written, MB.
+    pub backlog_mb: f64,
 }
 
 /// Checks the rotation options.
@@ -51,9 +70,43 @@ pub fn rotation(rotate_mb: f64, rotate_s: Option<f64>) -> Result<Rotation, Strin
     })
 }
 
+/// What a write error means for the operator.
+fn explain(e: &ArchiveError) -> String {
+    let full = e.io_error().is_some_and(|io| {
+        matches!(
+            io.kind(),
+            std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded
+        )
+    });
+    if full {
+        format!("{e} [ENOSPC: the disk is full]")
+    } else {
+        e.to_string()
+    }
+}
+
 pub fn record(o: &RecordOptions) -> Result<String, RecordError> {
     let rotation = rotation(o.rotate_mb, o.rotate_s).map_err(RecordError::Option)?;
-    let mut archive = ArchiveWriter::create(&o.output, rotation)?;
+    if !(o.flush_s.is_finite() && o.flush_s > 0.0) {
+        return Err(RecordError::Option(format!(
+            "--flush-s {}: give a time in seconds above 0",
+            o.flush_s
+        )));
+    }
+    if !(o.backlog_mb.is_finite() && o.backlog_mb >= 0.0) {
+        return Err(RecordError::Option(format!(
+            "--backlog-mb {}: give a size in MB, 0 or more",
+            o.backlog_mb
+        )));
+    }
+    let backlog_rows = (o.backlog_mb * 1024.0 * 1024.0 / ROW_BYTES as f64) as u64;
+    let mut archive = ArchiveWriter::create(&o.output, rotation)?.with_backlog_rows(backlog_rows);
+    for (path, outcome) in archive.recovered() {
+        eprintln!(
+            "inclino record: {} was left by a recorder that stopped without closing it: {outcome}",
+            path.display()
+        );
+    }
     let (node, _) = inclino_ipc::node(&format!("inclino-record-{}", std::process::id()))?;
     let names = SiteServices::for_site(&o.site);
     let topic = RawTopic::open(&node, &names.raw, Limits::RAW)?;
@@ -63,20 +116,59 @@ pub fn record(o: &RecordOptions) -> Result<String, RecordError> {
         let _ = std::fs::write(p, b"ready\n");
     }
     let started = Instant::now();
-    let mut failed = None;
+    let flush_every = Duration::from_secs_f64(o.flush_s);
+    let mut last_flush = Instant::now();
+    let mut last_retry = Instant::now();
+    let mut last_status = Instant::now();
+    let mut stopped: Option<ArchiveError> = None;
+    let mut failure_reason: Option<String> = None;
     loop {
         wakeups.wait(Duration::from_millis(100));
         sub.receive_all(|_, samples| {
             for s in samples {
-                if failed.is_none()
-                    && let Err(e) = archive.push(s)
-                {
-                    failed = Some(e);
+                if let Err(e) = archive.push(s) {
+                    stopped = Some(e);
                 }
             }
         })?;
-        if let Some(e) = failed.take() {
-            return Err(e.into());
+        if archive.failure().is_none() && last_flush.elapsed() >= flush_every {
+            last_flush = Instant::now();
+            if let Err(e) = archive.flush() {
+                stopped = Some(e);
+            }
+        }
+        if let Some(e) = stopped.take() {
+            let why = explain(&e);
+            eprintln!(
+                "inclino record: error: {why}; {}; recording goes on: up to {} MB of samples are held in memory (then counted lost) and the write is tried again every {} s",
+                archive.last_seal().unwrap_or("no file was open"),
+                o.backlog_mb,
+                RETRY_EVERY.as_secs()
+            );
+            failure_reason = Some(why);
+            last_retry = Instant::now();
+            last_status = Instant::now();
+        } else if archive.failure().is_some() && last_retry.elapsed() >= RETRY_EVERY {
+            last_retry = Instant::now();
+            match archive.retry() {
+                Ok(()) => {
+                    let s = archive.summary();
+                    eprintln!(
+                        "inclino record: writing again: the archive goes on in a new file; {} samples were lost while it could not be written",
+                        s.lost
+                    );
+                }
+                Err(e) if last_status.elapsed() >= STATUS_EVERY => {
+                    last_status = Instant::now();
+                    eprintln!(
+                        "inclino record: still cannot write ({}); {} samples held in memory, {} lost so far",
+                        explain(&e),
+                        archive.queued_rows(),
+                        archive.summary().lost
+                    );
+                }
+                Err(_) => {}
+            }
         }
         let done_count = o.count.is_some_and(|c| archive.samples() >= c);
         let out_of_time = o
@@ -86,23 +178,52 @@ pub fn record(o: &RecordOptions) -> Result<String, RecordError> {
             break;
         }
     }
-    let summary = archive.finish()?;
-    let mut text = format!(
-        "recorded {} samples in {} batches into {} file(s) in {}; missed {} batches\n",
-        summary.samples,
-        sub.batches,
-        summary.files.len(),
-        o.output.display(),
-        sub.batches_missed
-    );
-    for f in &summary.files {
-        text.push_str(&format!("  {}\n", f.display()));
-    }
+    let (summary, last_error) = archive.finish_all();
+    let text = report(o, &summary, sub.batches, sub.batches_missed);
     if sub.batches_missed > 0 {
         eprintln!(
             "inclino record: warning: {} raw batches were published but never reached the recorder (its buffer was full)",
             sub.batches_missed
         );
     }
+    if summary.lost > 0 || last_error.is_some() {
+        print!("{text}");
+        let reason = match (&last_error, failure_reason) {
+            (Some(e), _) => explain(e),
+            (None, Some(r)) => r,
+            (None, None) => "the archive could not be written".into(),
+        };
+        return Err(RecordError::NotArchived {
+            lost: summary.lost,
+            reason,
+        });
+    }
     Ok(text)
+}
+
+fn report(o: &RecordOptions, summary: &WriteSummary, batches: u64, missed: u64) -> String {
+    let mut text = format!(
+        "recorded {} samples in {} batches into {} file(s) in {}; missed {} batches; archived {} samples, not archived {}",
+        summary.samples,
+        batches,
+        summary.files.len(),
+        o.output.display(),
+        missed,
+        summary.archived,
+        summary.lost
+    );
+    if let Some((a, b)) = summary.lost_t_s {
+        text.push_str(&format!(" (t_s {a} to {b})"));
+    }
+    text.push('\n');
+    for f in &summary.files {
+        text.push_str(&format!("  {}\n", f.display()));
+    }
+    for f in &summary.unsealed {
+        text.push_str(&format!(
+            "  {} (not sealed: it seals when a recorder next starts on the folder)\n",
+            f.display()
+        ));
+    }
+    text
 }

@@ -9,6 +9,11 @@
 //! its shortest per-channel mean step, and `l * (last seq + 1)` to each channel's `seq`, so
 //! time and sequence numbers go on without a gap or a repeat.
 //!
+//! A truncated, damaged or unclosed (`.partial`) file is refused, naming the file, the
+//! byte and record batch where the damage starts and what is sound before it; with
+//! `--allow-damaged` that sound part is replayed, each such file warned about on stderr
+//! and counted in the summary.
+//!
 //! After the last batch it stays up for `inclino_ipc::PUBLISHER_LINGER`: iceoryx2 discards
 //! the samples of a publisher that left before its subscribers took them.
 
@@ -19,7 +24,7 @@ use std::time::{Duration, Instant};
 
 use inclino_ipc::{Delivery, Limits, OpenError, PublishError, RawSample, RawTopic, SiteServices};
 
-use crate::archive::{ArchiveError, read_all};
+use crate::archive::{ArchiveError, read_recover};
 use crate::live::{Pacer, RAW_GRACE, Speed};
 
 #[derive(Debug, thiserror::Error)]
@@ -43,6 +48,7 @@ pub struct ReplayOptions {
     pub loops: u64,
     pub wait_for_subscribers: usize,
     pub quiet: bool,
+    pub allow_damaged: bool,
 }
 
 /// `--speed`: a factor above 0, or `max`.
@@ -128,8 +134,26 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
         return Err(ReplayError::Option("--channels 0: give 1 or more".into()));
     }
     let mut samples = Vec::new();
+    let mut damaged_files = 0usize;
+    let mut damaged_samples = 0u64;
     for f in &o.recording {
-        samples.extend(read_all(f)?);
+        let recovered = read_recover(f)?;
+        if let Some(damage) = recovered.damage {
+            if !o.allow_damaged {
+                return Err(ReplayError::Option(format!(
+                    "{}: {damage}; nothing was replayed (`--allow-damaged` replays the sound part)",
+                    f.display()
+                )));
+            }
+            eprintln!(
+                "inclino replay: warning: {}: {damage}; replaying the {} samples before the damage",
+                f.display(),
+                recovered.samples.len()
+            );
+            damaged_files += 1;
+            damaged_samples += recovered.samples.len() as u64;
+        }
+        samples.extend(recovered.samples);
     }
     if samples.is_empty() {
         return Err(ReplayError::Option(format!(
@@ -252,13 +276,20 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
         );
     }
     Ok(format!(
-        "replayed {published} samples ({} file(s), {} channel(s), {} pass(es)) in {wall:.2} s, {:.0} samples/s{}; dropped for slow subscribers: {} batches ({} samples)\n",
+        "replayed {published} samples ({} file(s), {} channel(s), {} pass(es)) in {wall:.2} s, {:.0} samples/s{}; dropped for slow subscribers: {} batches ({} samples){}\n",
         o.recording.len(),
         plan.channels_out,
         o.loops,
         published as f64 / wall.max(1e-9),
         if stopped { "; stopped early" } else { "" },
         drops.batches,
-        drops.samples
+        drops.samples,
+        if damaged_files > 0 {
+            format!(
+                "; damaged: {damaged_files} file(s), replayed up to the damage ({damaged_samples} samples)"
+            )
+        } else {
+            String::new()
+        }
     ))
 }
