@@ -507,7 +507,11 @@ fn a_truncated_archive_file_is_reported_by_name_not_a_panic() {
             ],
         );
         let name = files[0].file_name().unwrap().to_string_lossy().into_owned();
-        assert_refused(&run, &[&name, "not a complete Arrow IPC file"], None);
+        assert_refused(
+            &run,
+            &[&name, "ends early at byte", "--allow-damaged"],
+            None,
+        );
     }
     // A file that is not there.
     let run = inclino(
