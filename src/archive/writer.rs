@@ -21,6 +21,21 @@ use inclino_ipc::RawSample;
 
 use super::{ArchiveError, ROW_BYTES, SealOutcome, schema, seal};
 
+/// An Arrow write error, as the I/O error it is when it is one (the disk full reads as
+/// `cannot write: No space left on device`).
+fn arrow_error(path: &Path, source: ArrowError) -> ArchiveError {
+    match source {
+        ArrowError::IoError(_, source) => ArchiveError::Write {
+            path: path.to_owned(),
+            source,
+        },
+        source => ArchiveError::Arrow {
+            path: path.to_owned(),
+            source,
+        },
+    }
+}
+
 /// When a file is closed and the next one begun.
 #[derive(Debug, Clone, Copy)]
 pub struct Rotation {
@@ -277,10 +292,7 @@ impl ArchiveWriter {
             },
         );
         let writer =
-            FileWriter::try_new(sink, &self.schema).map_err(|source| ArchiveError::Arrow {
-                path: partial.clone(),
-                source,
-            })?;
+            FileWriter::try_new(sink, &self.schema).map_err(|e| arrow_error(&partial, e))?;
         self.open = Some(OpenFile {
             partial,
             target,
@@ -350,10 +362,7 @@ impl ArchiveWriter {
         let Some(open) = self.open.as_mut() else {
             return Ok(());
         };
-        let arrow = |source| ArchiveError::Arrow {
-            path: open.partial.clone(),
-            source,
-        };
+        let arrow = |e| arrow_error(&open.partial, e);
         open.writer.write(batch).map_err(arrow)?;
         open.writer.flush().map_err(arrow)?;
         self.summary.archived += batch.num_rows() as u64;
@@ -366,10 +375,7 @@ impl ArchiveWriter {
             return Ok(());
         };
         let partial = open.partial.clone();
-        let arrow = |source| ArchiveError::Arrow {
-            path: partial.clone(),
-            source,
-        };
+        let arrow = |e| arrow_error(&partial, e);
         let io = |source| ArchiveError::Write {
             path: partial.clone(),
             source,

@@ -472,16 +472,25 @@ impl Drop for Watched {
     }
 }
 
-#[test]
-fn the_recorders_disk_full_is_reported_counted_and_survived_and_recording_resumes() {
-    let _serial = serial();
+/// What a recorder said and wrote through a disk-full outage of about a second.
+struct Outage {
+    code: Option<i32>,
+    stdout: String,
+    stderr: String,
+    archived: u64,
+    lost: u64,
+    /// Rows pyarrow reads from the archive files (checked against raw.csv).
+    rows_read: u64,
+}
+
+/// Records 2400 samples into a tmpfs that fills up after about two files, stays full
+/// about a second, then has space again; `None` when no tmpfs can be mounted.
+fn through_a_full_disk(backlog_mb: &str) -> Option<Outage> {
     let dir = scratch();
     let d = dir.path();
     let file = imported(d);
     // Declared first, dropped (unmounted) last, after the processes are gone.
-    let Some(disk) = Tmpfs::mount(d, "2m") else {
-        return;
-    };
+    let disk = Tmpfs::mount(d, "2m")?;
     // Fill the disk, then free 160 kB: room for about two files of 64 kB.
     let filler = disk.path.join("filler");
     {
@@ -495,7 +504,6 @@ fn the_recorders_disk_full_is_reported_counted_and_survived_and_recording_resume
     let out = disk.path.join("archive");
     let site = unique_site("disk-full");
     let ready = d.join("rec.ready");
-    // No backlog: every sample received while the disk is full is lost, and counted.
     let rec = Watched::spawn(
         bin()
             .args(["record", "--site", &site, "--output"])
@@ -506,7 +514,7 @@ fn the_recorders_disk_full_is_reported_counted_and_survived_and_recording_resume
                 "--flush-s",
                 "0.2",
                 "--backlog-mb",
-                "0",
+                backlog_mb,
                 "--count",
                 "2400",
                 "--duration",
@@ -552,11 +560,6 @@ fn the_recorders_disk_full_is_reported_counted_and_survived_and_recording_resume
     let (code, _, err) = replay.finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "replay: {err}");
     let (code, stdout, stderr) = rec.finish(Duration::from_secs(30));
-    // Samples were lost: the recorder ends with an error that says so.
-    assert_eq!(code, Some(1), "{stdout}\n{stderr}");
-    let last = stderr.trim_end().lines().last().unwrap();
-    assert!(last.starts_with("inclino: error: "), "{stderr}");
-    assert!(last.contains("samples were not archived"), "{last}");
     let number_after = |what: &str| -> u64 {
         stdout
             .split(what)
@@ -567,12 +570,7 @@ fn the_recorders_disk_full_is_reported_counted_and_survived_and_recording_resume
     };
     let (archived, lost) = (number_after("; archived "), number_after(", not archived "));
     assert!(stdout.starts_with("recorded 2400 samples"), "{stdout}");
-    assert!(lost > 0, "{stdout}");
     assert_eq!(archived + lost, 2400, "{stdout}");
-    assert!(
-        last.contains(&format!("{lost} samples were not archived")),
-        "{last}"
-    );
     // Every file complete; the ones after the outage are new files (new indices).
     let files = files_in(&out);
     assert!(
@@ -580,10 +578,47 @@ fn the_recorders_disk_full_is_reported_counted_and_survived_and_recording_resume
         "{files:?}"
     );
     assert!(files.len() >= 3, "{files:?}");
-    let said = python(&files, ROWS_OF_RAW_CSV);
+    let rows_read = python(&files, ROWS_OF_RAW_CSV).trim().parse().unwrap();
+    Some(Outage {
+        code,
+        stdout,
+        stderr,
+        archived,
+        lost,
+        rows_read,
+    })
+}
+
+#[test]
+fn the_recorders_disk_full_is_reported_and_the_samples_it_could_not_hold_are_counted() {
+    let _serial = serial();
+    // No backlog: every sample received while the disk is full is lost, and counted.
+    let Some(o) = through_a_full_disk("0") else {
+        return;
+    };
+    // Samples were lost: the recorder ends with an error that says so.
+    assert_eq!(o.code, Some(1), "{}\n{}", o.stdout, o.stderr);
+    let last = o.stderr.trim_end().lines().last().unwrap();
+    assert!(last.starts_with("inclino: error: "), "{}", o.stderr);
+    assert!(
+        last.contains(&format!("{} samples were not archived", o.lost)),
+        "{last}"
+    );
+    assert!(o.lost > 0, "{}", o.stdout);
     assert_eq!(
-        said.trim(),
-        archived.to_string(),
+        o.rows_read, o.archived,
         "pyarrow reads exactly what was archived"
     );
+}
+
+#[test]
+fn a_short_disk_full_loses_nothing_when_the_backlog_holds_it() {
+    let _serial = serial();
+    // The default backlog (64 MB) holds the second of samples until space is back.
+    let Some(o) = through_a_full_disk("64") else {
+        return;
+    };
+    assert_eq!(o.code, Some(0), "{}\n{}", o.stdout, o.stderr);
+    assert_eq!((o.archived, o.lost), (2400, 0), "{}", o.stdout);
+    assert_eq!(o.rows_read, 2400);
 }
