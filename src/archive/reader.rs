@@ -426,15 +426,15 @@ impl<R: Read> ArchiveReader<R> {
             }
             Err(b) => return Err(self.damaged(offset, b)),
         };
-        let decoded = self.decode(&message);
+        let block = (message.offset, 8 + message.meta_len, message.body_len);
+        let decoded = self.decode(message);
         let batch = decoded.map_err(|b| self.damaged(offset, b))?;
-        self.blocks
-            .push((message.offset, 8 + message.meta_len, message.body_len));
+        self.blocks.push(block);
         self.rows += batch.num_rows() as u64;
         Ok(Some(batch))
     }
 
-    fn decode(&self, message: &Message) -> Result<RecordBatch, Bad> {
+    fn decode(&self, message: Message) -> Result<RecordBatch, Bad> {
         let header = arrow_ipc::root_as_message(&message.bytes[8..8 + message.meta_len as usize])
             .map_err(|e| bad(format!("malformed metadata: {}", one_line(e))))?
             .header_type();
@@ -448,7 +448,7 @@ impl<R: Read> ArchiveReader<R> {
             (8 + message.meta_len) as i32,
             message.body_len as i64,
         );
-        let buffer = Buffer::from_vec(message.bytes.clone());
+        let buffer = Buffer::from_vec(message.bytes);
         let batch = self
             .decoder
             .read_record_batch(&block, &buffer)

@@ -263,3 +263,33 @@ fn a_writer_that_stopped_without_closing_is_sealed_by_the_next_and_indices_go_on
     let all: Vec<RawSample> = (0..300).map(sample).collect();
     assert!(same(&read_all(&sealed).unwrap(), &all));
 }
+
+#[test]
+fn a_huge_declared_length_is_reported_not_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = one_file(dir.path(), 1000);
+    let ends = batch_ends(&path);
+    let bytes = std::fs::read(&path).unwrap();
+    let second = ends[0].0 as usize;
+    let huge = dir.path().join("huge.arrow");
+    for (len, says) in [
+        (
+            0x7fff_fff0_i32,
+            "a message metadata length of 2147483632 bytes",
+        ),
+        (-8, "a message metadata length of -8 bytes"),
+        (
+            1 << 20,
+            "a message's metadata of 1048576 bytes, but the file has",
+        ),
+    ] {
+        let mut b = bytes.clone();
+        b[second + 4..second + 8].copy_from_slice(&len.to_le_bytes());
+        std::fs::write(&huge, &b).unwrap();
+        let got = read_recover(&huge).unwrap();
+        assert_eq!(got.samples.len(), 256);
+        let d = got.damage.unwrap();
+        assert_eq!((d.offset, d.batches), (second as u64, 1));
+        assert!(d.reason.contains(says), "{d}");
+    }
+}
