@@ -27,7 +27,7 @@ use arrow_schema::{ArrowError, DataType, Field, Schema};
 
 pub use reader::{ArchiveReader, Damage, Ending, Recovered, read_all, read_recover};
 pub use seal::{SealOutcome, seal};
-pub use writer::{ArchiveWriter, Rotation, WriteSummary};
+pub use writer::{ArchiveWriter, RESERVE_NAME, Rotation, WriteSummary};
 
 /// The schema's metadata key and value.
 pub const ARCHIVE_KEY: &str = "inclino.archive";

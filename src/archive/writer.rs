@@ -21,6 +21,21 @@ use inclino_ipc::RawSample;
 
 use super::{ArchiveError, ROW_BYTES, SealOutcome, schema, seal};
 
+/// The file kept in the folder to be deleted when the disk fills, so that the file then
+/// open can still be given its footer (24 bytes a batch: 256 kB seal a file of 10000).
+pub const RESERVE_NAME: &str = ".inclino-reserve";
+const RESERVE_BYTES: usize = 256 << 10;
+
+/// Writes the reserve (zeros, so the space is taken, not sparse); `false` if the disk
+/// cannot take it.
+fn make_reserve(path: &Path) -> bool {
+    let ok = std::fs::write(path, vec![0u8; RESERVE_BYTES]).is_ok();
+    if !ok {
+        let _ = std::fs::remove_file(path);
+    }
+    ok
+}
+
 /// An Arrow write error, as the I/O error it is when it is one (the disk full reads as
 /// `cannot write: No space left on device`).
 fn arrow_error(path: &Path, source: ArrowError) -> ArchiveError {
@@ -189,6 +204,8 @@ pub struct ArchiveWriter {
     /// What became of the file open when writing stopped.
     last_seal: Option<String>,
     summary: WriteSummary,
+    /// The reserve file, while it is there.
+    reserve: Option<PathBuf>,
     /// Held for the writer's life: one writer a folder.
     _lock: File,
 }
@@ -234,6 +251,8 @@ impl ArchiveWriter {
             let outcome = seal(&p)?;
             recovered.push((p, outcome));
         }
+        let reserve = dir.join(RESERVE_NAME);
+        let reserve = make_reserve(&reserve).then_some(reserve);
         // A record batch is at most an eighth of a file, so sizes land near the limit.
         let batch_rows = (rotation.max_bytes / ROW_BYTES / 8).clamp(256, 65_536) as usize;
         Ok(Self {
@@ -250,6 +269,7 @@ impl ArchiveWriter {
             backlog_rows: u64::MAX,
             failure: None,
             last_seal: None,
+            reserve,
             summary: WriteSummary {
                 recovered,
                 ..Default::default()
@@ -401,6 +421,10 @@ impl ArchiveWriter {
     fn fail(&mut self, e: &ArchiveError) {
         self.failure = Some(e.to_string());
         self.last_seal = None;
+        // Space for the footer.
+        if let Some(r) = self.reserve.take() {
+            let _ = std::fs::remove_file(r);
+        }
         if let Some(open) = self.open.take() {
             // The guard refuses the buffer's flush on drop: nothing is added after the
             // last complete batch.
@@ -452,7 +476,12 @@ impl ArchiveWriter {
             self.seal_or_keep(p);
         }
         self.failure = None;
-        self.drain()
+        self.drain()?;
+        if self.reserve.is_none() {
+            let r = self.dir.join(RESERVE_NAME);
+            self.reserve = make_reserve(&r).then_some(r);
+        }
+        Ok(())
     }
 
     /// Appends one sample, rotating first when it is due. An error means writing has just
@@ -521,6 +550,9 @@ impl ArchiveWriter {
         } else {
             self.drain()
         };
+        if let Some(r) = self.reserve.take() {
+            let _ = std::fs::remove_file(r);
+        }
         let mut summary = std::mem::take(&mut self.summary);
         let error = result.err();
         if error.is_some() {
@@ -532,6 +564,9 @@ impl ArchiveWriter {
     /// Removes every file this writer made (the open one and the closed ones): for a
     /// command that failed, so that it leaves nothing behind.
     pub fn abandon(mut self) {
+        if let Some(r) = self.reserve.take() {
+            let _ = std::fs::remove_file(r);
+        }
         if let Some(open) = self.open.take() {
             drop(open.writer);
             let _ = std::fs::remove_file(&open.partial);
@@ -544,6 +579,9 @@ impl ArchiveWriter {
 
 impl Drop for ArchiveWriter {
     fn drop(&mut self) {
+        if let Some(r) = self.reserve.take() {
+            let _ = std::fs::remove_file(r);
+        }
         // Dropped after an error: what was written stays, under its `.partial` name, and
         // seals when a writer next starts in this folder.
         if let Some(open) = self.open.take() {

@@ -40,10 +40,13 @@ fn imported(dir: &Path) -> PathBuf {
     files[0].clone()
 }
 
+/// The files in a folder, sorted, but the recorder's reserve (`.inclino-reserve`, the
+/// space it frees to seal a file when the disk fills).
 fn files_in(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
+        .filter(|p| name(p) != inclino::archive::RESERVE_NAME)
         .collect();
     files.sort();
     files
@@ -491,16 +494,6 @@ fn through_a_full_disk(backlog_mb: &str) -> Option<Outage> {
     let file = imported(d);
     // Declared first, dropped (unmounted) last, after the processes are gone.
     let disk = Tmpfs::mount(d, "2m")?;
-    // Fill the disk, then free 160 kB: room for about two files of 64 kB.
-    let filler = disk.path.join("filler");
-    {
-        use std::io::Write;
-        let mut f = std::fs::File::create(&filler).unwrap();
-        let chunk = vec![0u8; 16 * 1024];
-        while f.write_all(&chunk).is_ok() {}
-        let len = f.metadata().unwrap().len();
-        f.set_len(len - 160 * 1024).unwrap();
-    }
     let out = disk.path.join("archive");
     let site = unique_site("disk-full");
     let ready = d.join("rec.ready");
@@ -525,6 +518,18 @@ fn through_a_full_disk(backlog_mb: &str) -> Option<Outage> {
         d.join("rec.stderr"),
     );
     wait_for(&ready, Duration::from_secs(20));
+    assert!(out.join(inclino::archive::RESERVE_NAME).exists());
+    // Fill the disk (the recorder has taken its reserve), then free 160 kB: room for
+    // about two files of 64 kB.
+    let filler = disk.path.join("filler");
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&filler).unwrap();
+        let chunk = vec![0u8; 16 * 1024];
+        while f.write_all(&chunk).is_ok() {}
+        let len = f.metadata().unwrap().len();
+        f.set_len(len - 160 * 1024).unwrap();
+    }
     // 600 s of samples at 50 x: 12 s.
     let replay = Proc::spawn(
         "replay",
