@@ -394,7 +394,19 @@ pub fn site(bytes: &[u8]) {
             flags: 0,
         });
     }
-    let _ = pipeline.process(&mut batch);
+    match pipeline.process(&mut batch) {
+        Ok(()) => {
+            let r = &batch.results;
+            for (z, a) in r.zenith_deg.iter().zip(&r.azimuth_deg) {
+                assert!(z.is_nan() || (0.0..=180.0).contains(z), "zenith {z}");
+                assert!(a.is_nan() || (0.0..360.0).contains(a), "azimuth {a}");
+            }
+        }
+        Err(e) => {
+            let m = format!("{NAME}: {e}");
+            one_bounded_line(&m);
+        }
+    }
 }
 
 /// An archive error: one bounded line naming the file; a damage says where (byte and
