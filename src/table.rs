@@ -29,35 +29,48 @@ pub enum TableError {
 }
 
 /// Text from a file as a message shows it: control characters escaped, at most 60
-/// characters (a message stays one short line whatever the file holds).
+/// characters shown (a message stays one short line whatever the file holds).
 pub fn shown(text: &str) -> String {
     clipped(text, 60)
 }
 
-/// `text` with control characters escaped, cut after `max` characters.
+/// `text` with control characters escaped, cut once `max` characters are shown (the
+/// escapes counted).
 pub fn clipped(text: &str, max: usize) -> String {
     let mut out = String::new();
-    for (i, c) in text.chars().enumerate() {
-        if i == max {
+    let mut shown = 0;
+    for c in text.chars() {
+        let piece: String = if c.is_control() {
+            c.escape_default().collect()
+        } else {
+            c.to_string()
+        };
+        shown += piece.chars().count();
+        if shown > max {
             out.push_str("...");
             break;
         }
-        if c.is_control() {
-            out.extend(c.escape_default());
-        } else {
-            out.push(c);
-        }
+        out.push_str(&piece);
     }
     out
 }
 
-/// Names from a file's header as a message lists them: each `shown`, at most 20.
+/// Names from a file's header as a message lists them: each `shown`, as many as fit in
+/// about 300 characters, then how many more.
 pub fn listed(names: &[String]) -> String {
-    let mut out: Vec<String> = names.iter().take(20).map(|n| shown(n)).collect();
-    if names.len() > 20 {
-        out.push(format!("... ({} more)", names.len() - 20));
+    let mut out = String::new();
+    for (i, n) in names.iter().enumerate() {
+        let n = shown(n);
+        if i > 0 && out.len() + n.len() > 300 {
+            out.push_str(&format!(", ... ({} more)", names.len() - i));
+            break;
+        }
+        if i > 0 {
+            out.push_str(", ");
+        }
+        out.push_str(&n);
     }
-    out.join(", ")
+    out
 }
 
 /// Splits one line into fields, unquoting. `None` on an unterminated quote.
@@ -280,6 +293,20 @@ impl TableReader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn text_from_a_file_is_shown_short_and_escaped() {
+        assert_eq!(shown("a1"), "a1");
+        assert_eq!(shown("a\u{0}b"), "a\\u{0}b");
+        let long = "\u{0}".repeat(1000);
+        assert!(shown(&long).len() <= 63, "{}", shown(&long));
+        let names: Vec<String> = (0..500)
+            .map(|i| format!("{}{i}", "\u{1e}".repeat(50)))
+            .collect();
+        let list = listed(&names);
+        assert!(list.len() < 400, "{}", list.len());
+        assert!(list.ends_with(" more)"), "{list}");
+    }
 
     #[test]
     fn splits_quoted_fields() {

@@ -18,21 +18,21 @@ use proptest::test_runner::{Config, TestRunner};
 use crate::common::repo;
 
 /// The seeds (`tests/fuzz/seeds/<reader>`: the shipped examples and every input that
-/// once crashed) and the corpus fuzzing grew (`tests/fuzz/corpus/<reader>`).
-fn corpus(reader: &str) -> Vec<Vec<u8>> {
-    let mut files: Vec<PathBuf> = Vec::new();
-    for part in ["seeds", "corpus"] {
+/// once crashed) and the corpus fuzzing grew (`tests/fuzz/corpus/<reader>`), each sorted.
+fn corpus(reader: &str) -> (Vec<Vec<u8>>, Vec<Vec<u8>>) {
+    let read = |part: &str| -> Vec<Vec<u8>> {
         let dir = repo().join("tests/fuzz").join(part).join(reader);
         let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
+            return Vec::new();
         };
-        let mut these: Vec<PathBuf> = entries.map(|e| e.unwrap().path()).collect();
-        these.sort();
-        files.extend(these);
-    }
-    let seeds: Vec<Vec<u8>> = files.iter().map(|f| std::fs::read(f).unwrap()).collect();
-    assert!(seeds.len() >= 2, "{reader}: no seeds");
-    seeds
+        let mut files: Vec<PathBuf> = entries.map(|e| e.unwrap().path()).collect();
+        files.sort();
+        // A file that `scripts/fuzz` renames meanwhile is skipped.
+        files.iter().filter_map(|f| std::fs::read(f).ok()).collect()
+    };
+    let seeds = read("seeds");
+    assert!(!seeds.is_empty(), "{reader}: no seeds");
+    (seeds, read("corpus"))
 }
 
 /// Text that breaks readers.
@@ -201,11 +201,12 @@ fn apply(seeds: &[Vec<u8>], mut b: Vec<u8>, m: &Mutation) -> Vec<u8> {
 
 /// Mutants of the corpus of `reader`, each given to `check`.
 fn fuzz(reader: &str, cases: u32, check: fn(&[u8])) {
-    let seeds = corpus(reader);
-    // The seeds themselves, as they are.
+    let (seeds, grown) = corpus(reader);
+    // The seeds themselves, as they are (the crash inputs among them are regressions).
     for s in &seeds {
         check(s);
     }
+    let seeds: Vec<Vec<u8>> = seeds.into_iter().chain(grown).collect();
     let mut runner = TestRunner::new(Config {
         cases,
         failure_persistence: None,
@@ -303,7 +304,8 @@ fn generated_raw_tables_are_read_or_refused_properly() {
 #[test]
 fn what_the_archive_reader_recovers_writes_back_bit_for_bit() {
     use inclino::archive::{ArchiveWriter, Rotation, read_all, read_recover};
-    let seeds = corpus("archive");
+    let (seeds, grown) = corpus("archive");
+    let seeds: Vec<Vec<u8>> = seeds.into_iter().chain(grown).collect();
     let dir = crate::common::scratch();
     let mut runner = TestRunner::new(Config {
         cases: 200,
@@ -398,6 +400,24 @@ mod found {
         );
         assert!(e.contains("...` is not a number"), "{e}");
         assert!(e.len() < 500, "{e}");
+    }
+
+    /// libFuzzer (calibration_csv): a header of many names full of control characters
+    /// gave a 1.2 kB message: each escape grew a name past its 60 characters, and the
+    /// list had no bound. Now the escapes count, and the list stops at about 300.
+    #[test]
+    fn a_header_of_many_odd_names_gives_a_short_message() {
+        let bytes = input("calibration_csv", "crash-long-header-list");
+        checks::calibration_csv(&bytes);
+        let t =
+            TableReader::from_reader(Path::new("run.csv"), Box::new(std::io::Cursor::new(bytes)))
+                .unwrap();
+        let e = t.required_column("sighting_deg").unwrap_err().to_string();
+        assert!(
+            e.starts_with("run.csv: header: required column `sighting_deg` is missing (found: "),
+            "{e}"
+        );
+        assert!(e.len() < 500, "{} bytes: {e}", e.len());
     }
 
     /// proptest (toa5): an empty file was reported at line 0.
