@@ -555,11 +555,19 @@ fn through_a_full_disk(backlog_mb: &str) -> Option<Outage> {
     assert!(first.contains("recording goes on"), "{first}");
     // The disk stays full for a second (samples are lost), then space is freed.
     std::thread::sleep(Duration::from_secs(1));
+    // The file open when the disk filled is complete under its final name already; a
+    // `.partial` beside it can only be a retry's new file (a later index).
+    let sealed = first
+        .split(": sealed as ")
+        .nth(1)
+        .and_then(|r| r.split(" with ").next())
+        .map(PathBuf::from)
+        .unwrap();
     let during = files_in(&out);
-    assert!(
-        during.iter().all(|f| name(f).ends_with(".arrow")),
-        "while the disk is full every file is complete: {during:?}"
-    );
+    assert!(during.contains(&sealed), "{sealed:?} not in {during:?}");
+    for f in during.iter().filter(|f| name(f).ends_with(".partial")) {
+        assert!(name(f) > name(&sealed), "{during:?}");
+    }
     std::fs::remove_file(&filler).unwrap();
     rec.wait_for_stderr("inclino record: writing again", Duration::from_secs(20));
     let (code, _, err) = replay.finish(Duration::from_secs(60));
