@@ -113,6 +113,14 @@ pub enum Command {
         /// Create this file once subscribed.
         #[arg(long = "ready-file")]
         ready_file: Option<PathBuf>,
+        /// Write the samples received as a record batch at least this often (wall
+        /// seconds): what a killed recorder can lose.
+        #[arg(long = "flush-s", default_value_t = 1.0)]
+        flush_s: f64,
+        /// While the archive cannot be written (disk full), hold up to this many MB of
+        /// samples in memory, written once it can be; samples beyond are counted lost.
+        #[arg(long = "backlog-mb", default_value_t = 64.0)]
+        backlog_mb: f64,
     },
     /// Import a raw samples CSV or a Campbell Scientific TOA5 file into the archive format.
     Import {
@@ -162,6 +170,11 @@ pub enum Command {
         /// No progress lines.
         #[arg(long)]
         quiet: bool,
+        /// Replay what a truncated, damaged or unclosed (`.partial`) file holds before
+        /// the damage, with a warning for each such file (without it, such a file is an
+        /// error and nothing is replayed).
+        #[arg(long = "allow-damaged")]
+        allow_damaged: bool,
     },
     /// Samples per second end to end on this machine, beside numpy, JSON over sockets,
     /// the shared-memory ceiling and memcpy, all measured in the same run.
@@ -378,6 +391,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             duration,
             count,
             ready_file,
+            flush_s,
+            backlog_mb,
         } => crate::commands::record::record(&crate::commands::record::RecordOptions {
             site,
             output,
@@ -386,6 +401,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             duration_s: duration,
             count,
             ready_file,
+            flush_s,
+            backlog_mb,
         })
         .map_err(|e| e.to_string()),
         Command::Import {
@@ -416,6 +433,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             loops,
             wait_for_subscribers,
             quiet,
+            allow_damaged,
         } => crate::commands::replay::replay(&crate::commands::replay::ReplayOptions {
             recording,
             site,
@@ -424,6 +442,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             loops,
             wait_for_subscribers,
             quiet,
+            allow_damaged,
         })
         .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),

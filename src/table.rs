@@ -28,6 +28,51 @@ pub enum TableError {
     Header { path: PathBuf, message: String },
 }
 
+/// Text from a file as a message shows it: control characters escaped, at most 60
+/// characters shown (a message stays one short line whatever the file holds).
+pub fn shown(text: &str) -> String {
+    clipped(text, 60)
+}
+
+/// `text` with control characters escaped, cut once `max` characters are shown (the
+/// escapes counted).
+pub fn clipped(text: &str, max: usize) -> String {
+    let mut out = String::new();
+    let mut shown = 0;
+    for c in text.chars() {
+        let piece: String = if c.is_control() {
+            c.escape_default().collect()
+        } else {
+            c.to_string()
+        };
+        shown += piece.chars().count();
+        if shown > max {
+            out.push_str("...");
+            break;
+        }
+        out.push_str(&piece);
+    }
+    out
+}
+
+/// Names from a file's header as a message lists them: each `shown`, as many as fit in
+/// about 300 characters, then how many more.
+pub fn listed(names: &[String]) -> String {
+    let mut out = String::new();
+    for (i, n) in names.iter().enumerate() {
+        let n = shown(n);
+        if i > 0 && out.len() + n.len() > 300 {
+            out.push_str(&format!(", ... ({} more)", names.len() - i));
+            break;
+        }
+        if i > 0 {
+            out.push_str(", ");
+        }
+        out.push_str(&n);
+    }
+    out
+}
+
 /// Splits one line into fields, unquoting. `None` on an unterminated quote.
 pub fn split_fields(line: &str, out: &mut Vec<String>) -> Option<()> {
     out.clear();
@@ -75,7 +120,7 @@ pub fn split_fields(line: &str, out: &mut Vec<String>) -> Option<()> {
 /// A table being read row by row.
 pub struct TableReader {
     path: PathBuf,
-    lines: std::io::Lines<BufReader<File>>,
+    lines: std::io::Lines<Box<dyn BufRead + Send>>,
     line: usize,
     header: Vec<String>,
     fields: Vec<String>,
@@ -88,9 +133,14 @@ impl TableReader {
             path: path.to_owned(),
             source,
         })?;
+        Self::from_reader(path, Box::new(BufReader::new(file)))
+    }
+
+    /// Reads a table from `input`; `path` names it in messages.
+    pub fn from_reader(path: &Path, input: Box<dyn BufRead + Send>) -> Result<Self, TableError> {
         let mut reader = TableReader {
             path: path.to_owned(),
-            lines: BufReader::new(file).lines(),
+            lines: input.lines(),
             line: 0,
             header: Vec::new(),
             fields: Vec::new(),
@@ -173,7 +223,9 @@ impl TableReader {
         let mut found = self.header.iter().enumerate().filter(|(_, h)| *h == name);
         let first = found.next().map(|(i, _)| i);
         if found.next().is_some() {
-            return Err(self.header_error(format!("column `{name}` appears more than once")));
+            return Err(
+                self.header_error(format!("column `{}` appears more than once", shown(name)))
+            );
         }
         Ok(first)
     }
@@ -183,7 +235,7 @@ impl TableReader {
         self.column(name)?.ok_or_else(|| {
             self.header_error(format!(
                 "required column `{name}` is missing (found: {})",
-                self.header.join(", ")
+                listed(&self.header)
             ))
         })
     }
@@ -193,7 +245,8 @@ impl TableReader {
         for h in &self.header {
             if !h.starts_with("x_") && !known.contains(&h.as_str()) {
                 return Err(self.header_error(format!(
-                    "unknown column `{h}` (known: {}; prefix a column with `x_` to carry it along unread)",
+                    "unknown column `{}` (known: {}; prefix a column with `x_` to carry it along unread)",
+                    shown(h),
                     known.join(", ")
                 )));
             }
@@ -231,7 +284,8 @@ impl TableReader {
     pub fn cell_error(&self, col: usize, what: &str) -> TableError {
         self.line_error(format!(
             "column `{}`: `{}` {what}",
-            self.header[col], self.fields[col]
+            shown(&self.header[col]),
+            shown(&self.fields[col])
         ))
     }
 }
@@ -239,6 +293,20 @@ impl TableReader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn text_from_a_file_is_shown_short_and_escaped() {
+        assert_eq!(shown("a1"), "a1");
+        assert_eq!(shown("a\u{0}b"), "a\\u{0}b");
+        let long = "\u{0}".repeat(1000);
+        assert!(shown(&long).len() <= 63, "{}", shown(&long));
+        let names: Vec<String> = (0..500)
+            .map(|i| format!("{}{i}", "\u{1e}".repeat(50)))
+            .collect();
+        let list = listed(&names);
+        assert!(list.len() < 400, "{}", list.len());
+        assert!(list.ends_with(" more)"), "{list}");
+    }
 
     #[test]
     fn splits_quoted_fields() {

@@ -2,12 +2,14 @@
 
 mod access;
 mod anomaly;
+mod archive_faults;
 mod bad_input;
 mod bench;
 mod budget;
 mod common;
 mod examples;
 mod field;
+mod fuzz;
 mod golden;
 mod health;
 mod hot_path;

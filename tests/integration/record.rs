@@ -139,6 +139,12 @@ fn record_writes_rotating_arrow_files_that_pyarrow_reads_back_exactly() {
     assert!(out.contains("missed 0 batches"), "{out}");
     let files = archive_files(&archive);
     assert!(files.len() >= 3, "rotation by size: {files:?}");
+    // Owner-only: a plant's raw data is not for every user of the host.
+    for f in &files {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(f).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "{}: mode {mode:o}", f.display());
+    }
     let said = python(&files, &with_raw(SAME_AS_RAW_CSV));
     assert_eq!(said.trim(), format!("rows 2400 files {}", files.len()));
 }
@@ -507,7 +513,11 @@ fn a_truncated_archive_file_is_reported_by_name_not_a_panic() {
             ],
         );
         let name = files[0].file_name().unwrap().to_string_lossy().into_owned();
-        assert_refused(&run, &[&name, "not a complete Arrow IPC file"], None);
+        assert_refused(
+            &run,
+            &[&name, "ends early at byte", "--allow-damaged"],
+            None,
+        );
     }
     // A file that is not there.
     let run = inclino(
