@@ -73,7 +73,7 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind, in numeric order.
-    pub const ALL: [EventKind; 17] = [
+    pub const ALL: [EventKind; 18] = [
         EventKind::AnomalyOnset,
         EventKind::AnomalyEstimate,
         EventKind::AnomalyCleared,
@@ -81,6 +81,7 @@ impl EventKind {
         EventKind::SubscriberOverflow,
         EventKind::EventsDropped,
         EventKind::ExternalStageMissed,
+        EventKind::SourceRestart,
         EventKind::TiltRateAlarm,
         EventKind::TiltRateCleared,
         EventKind::InvalidInput,
