@@ -276,8 +276,16 @@ fn a_recorder_killed_with_sigkill_leaves_a_partial_that_replays_and_is_sealed_on
     rec.signal(SIGKILL);
     let (code, _, _) = rec.finish(Duration::from_secs(10));
     assert_eq!(code, None, "killed by a signal");
-    // The publisher is not what this test is about: a dead subscriber can hold it up.
-    drop(replay);
+    // The dead subscriber's full buffer costs the publisher one grace (0.5 s), then the
+    // batches for it are dropped at once and counted: the replay goes on to its end (a
+    // grace a batch would take hours here).
+    let (code, replayed, err) = replay.finish(Duration::from_secs(120));
+    assert_eq!(code, Some(0), "replay: {err}");
+    assert!(replayed.contains("replayed 2400 samples"), "{replayed}");
+    assert!(
+        err.contains("were dropped for subscribers that did not keep up"),
+        "{err}"
+    );
     assert_eq!(files_in(&out), std::slice::from_ref(&partial));
 
     // Refused as it is, naming what is missing; replayed up to its last batch when asked.

@@ -290,15 +290,30 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
             Delivery::DropForSlowSubscriber => {
                 builder.backpressure_strategy(BackpressureStrategy::DiscardData)
             }
-            Delivery::WaitForSlowSubscriber(grace) => builder
-                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-                .set_backpressure_handler(move |info: &BackpressureInfo| {
-                    if info.elapsed_time < grace {
-                        BackpressureAction::Retry
-                    } else {
-                        BackpressureAction::DiscardData
-                    }
-                }),
+            Delivery::WaitForSlowSubscriber(grace) => {
+                // A subscriber that let a grace run out is struck: while its buffer stays
+                // full (a process that died or hangs), each further batch is dropped for it
+                // at once instead of after another grace, so it cannot slow the publisher
+                // to one batch a grace. Once it takes batches again its buffer has room,
+                // no full buffer is reported, the strike ages out and it gets a grace again.
+                let strikes: std::sync::Mutex<HashMap<u128, std::time::Instant>> =
+                    std::sync::Mutex::new(HashMap::new());
+                builder
+                    .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                    .set_backpressure_handler(move |info: &BackpressureInfo| {
+                        let mut strikes = strikes.lock().unwrap_or_else(|e| e.into_inner());
+                        let now = std::time::Instant::now();
+                        let struck = strikes
+                            .get(&info.receiver_port_id)
+                            .is_some_and(|t| now.duration_since(*t) < 2 * grace);
+                        if struck || info.elapsed_time >= grace {
+                            strikes.insert(info.receiver_port_id, now);
+                            BackpressureAction::DiscardData
+                        } else {
+                            BackpressureAction::Retry
+                        }
+                    })
+            }
         };
         let publisher = builder
             .create()
