@@ -125,6 +125,21 @@ fn run_stages(sensor: SensorCalibration, stages: &[&str], samples: &[RawInput]) 
 const FIELD: f64 = 51060.0;
 const DIP: f64 = 66.36;
 
+/// The `[rerun]` table of the default site, with every option at its default.
+const DEFAULT_RERUN: &str = r#"
+# How `inclino run` and `inclino view` draw this site in Rerun (plugins/rerun_sink; README,
+# "Rerun"). Without --config, `inclino run` writes inclino-default-<UTC time>.rrd in the
+# current folder; --rrd FILE, --viewer or --connect URL choose, --no-rerun turns it off.
+[rerun]
+display_rate_hz = 10.0        # points per channel per second of sample time, each the last sample of its interval with the interval's min and max; 0 = every sample
+send_interval_s = 1.0         # wall seconds between sends: the live view's lag (longer: fewer, larger chunks)
+structure_rate_hz = 1.0       # updates of the 3D structure, tilt bar chart and flag counts per second of sample time
+tilt_color_full_deg = 0.01    # tilt change since the start drawn fully red (0 is green)
+detail_channels = []          # channels with a detail tab of their own; [] = the first channel
+queue_batches = 64            # result batches the sink holds unread before the pipeline drops them for it (1..64)
+timeline = "auto"             # "timestamp" (t_s is Unix time), "seconds" (any origin), or "auto"
+"#;
+
 /// The embedded default site of `inclino run`: a 40 m x 40 m foundation with 64
 /// inclinometers on an 8 x 8 grid, four sensor types with real errors, a temperature cycle
 /// and a crane that parks by the north-west corner for a while.
@@ -180,6 +195,7 @@ fn default_site(config: &Path) {
         "[[stages]]\ntype = \"temperature\"\n\n[[stages]]\ntype = \"misalignment\"\n\n\
          [[stages]]\ntype = \"orientation\"\n\n[[stages]]\ntype = \"deviation\"\n\n[[stages]]\ntype = \"anomaly\"\n",
     );
+    s.push_str(DEFAULT_RERUN);
     write(&config.join("default.toml"), &s);
 }
 

@@ -55,6 +55,31 @@ pub enum Command {
         /// Publisher role: wait until the raw service has this many subscribers.
         #[arg(long = "wait-for-subscribers", default_value_t = 0)]
         wait_for_subscribers: usize,
+        #[command(flatten)]
+        rerun: crate::commands::run::RerunArgs,
+        /// No Rerun recording (without --config, the embedded site writes one by default).
+        #[arg(long = "no-rerun", conflicts_with_all = ["rrd", "viewer", "connect"])]
+        no_rerun: bool,
+    },
+    /// Show a running site in Rerun: subscribe to its results and events from another
+    /// process and write a recording (a file by default) or stream it to a viewer.
+    View {
+        /// The site file: its channels, their positions and the [rerun] options (default:
+        /// the embedded default site).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Subscribe to this site name instead of the site file's (without --config:
+        /// channels are drawn as they appear, on a row, with the default options).
+        #[arg(long)]
+        site: Option<String>,
+        #[command(flatten)]
+        rerun: crate::commands::run::RerunArgs,
+        /// Stop after this many seconds (default: until SIGINT or SIGTERM).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Create this file once subscribed.
+        #[arg(long = "ready-file")]
+        ready_file: Option<PathBuf>,
     },
     /// Subscribe to a site's results and events and write them as CSV.
     Subscribe {
@@ -301,6 +326,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             quiet,
             ready_file,
             wait_for_subscribers,
+            rerun,
+            no_rerun,
         } => {
             let opts = crate::live::LiveOptions {
                 role,
@@ -308,11 +335,25 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 quiet,
                 ready_file,
                 wait_for_subscribers,
+                before_close: None,
             };
-            crate::commands::run::run(config.as_ref(), &opts)
-                .map(|s| s.to_string())
+            crate::commands::run::run(config.as_ref(), &opts, &rerun, no_rerun)
                 .map_err(|e| e.to_string())
         }
+        Command::View {
+            config,
+            site,
+            rerun,
+            duration,
+            ready_file,
+        } => crate::commands::view::view(&crate::commands::view::ViewOptions {
+            config,
+            site,
+            rerun,
+            duration_s: duration,
+            ready_file,
+        })
+        .map_err(|e| e.to_string()),
         Command::Subscribe {
             site,
             output,

@@ -21,6 +21,8 @@ struct SiteFile {
     stages: Vec<toml::Spanned<toml::Table>>,
     /// Where `inclino run` takes raw samples from (its keys are checked by the live runtime).
     source: Option<toml::Table>,
+    /// How the Rerun sink decimates and lays out a recording (plugins/rerun_sink).
+    rerun: Option<inclino_rerun::RerunConfig>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -90,6 +92,8 @@ pub struct Site {
     pub positions: Vec<Option<[f64; 3]>>,
     /// The `[source]` table for `inclino run`, when given.
     pub source: Option<toml::Table>,
+    /// The `[rerun]` table, when given (checked against the channels).
+    pub rerun: Option<inclino_rerun::RerunConfig>,
 }
 
 /// How a site's sensor files are read: from disk, or from texts built into the binary.
@@ -178,6 +182,7 @@ impl Site {
                 .collect(),
             gap_factor: 0.0,
             source: None,
+            rerun: None,
         }
     }
 
@@ -280,6 +285,10 @@ impl Site {
         if channels.is_empty() {
             return Err(invalid("no [[channels]] are configured".into()));
         }
+        if let Some(r) = &file.rerun {
+            let ids: Vec<u32> = channels.iter().map(|c| c.id).collect();
+            r.validate(&ids).map_err(|e| invalid(e.to_string()))?;
+        }
 
         let mut stages = Vec::with_capacity(file.stages.len());
         for (i, spanned) in file.stages.into_iter().enumerate() {
@@ -320,6 +329,7 @@ impl Site {
             gap_factor,
             positions: file.channels.iter().map(|c| c.position_m).collect(),
             source: file.source,
+            rerun: file.rerun,
         })
     }
 }

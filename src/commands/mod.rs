@@ -9,3 +9,4 @@ pub mod record;
 pub mod replay;
 pub mod run;
 pub mod subscribe;
+pub mod view;

@@ -2,8 +2,11 @@
 //! simulated foundation, so a new user sees it work with no files.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use crate::live::{self, LiveOptions, RunError, RunSummary};
+use inclino_rerun::{Channels, SinkOptions, SinkThread, Target};
+
+use crate::live::{self, BeforeClose, LiveOptions, Role, RunError, RunSummary};
 use crate::registry::Registry;
 use crate::site::{Site, SiteError};
 
@@ -53,13 +56,119 @@ pub enum RunCommandError {
     Site(#[from] SiteError),
     #[error(transparent)]
     Run(#[from] RunError),
+    #[error(transparent)]
+    Rerun(#[from] inclino_rerun::SinkError),
+    #[error(
+        "--role publisher has no results to record; give --rrd, --viewer or --connect to the pipeline (--role pipeline or all), or run `inclino view`"
+    )]
+    PublisherRecording,
 }
 
-/// Runs the live pipeline for `config` (or the default site).
-pub fn run(config: Option<&PathBuf>, opts: &LiveOptions) -> Result<RunSummary, RunCommandError> {
+/// Where `inclino run` (or `inclino view`) sends the Rerun recording.
+#[derive(Debug, Clone, Default, clap::Args)]
+#[group(multiple = false)]
+pub struct RerunArgs {
+    /// Write the Rerun recording to this .rrd file (as FILE.partial until it closes).
+    #[arg(long, value_name = "FILE")]
+    pub rrd: Option<PathBuf>,
+    /// Stream the recording to a Rerun viewer started here (`rerun` on the PATH).
+    #[arg(long)]
+    pub viewer: bool,
+    /// Stream the recording to a Rerun viewer at rerun+http://HOST:PORT/proxy.
+    #[arg(long, value_name = "URL")]
+    pub connect: Option<String>,
+}
+
+impl RerunArgs {
+    /// The target asked for, if any.
+    pub fn target(&self) -> Option<Target> {
+        if let Some(p) = &self.rrd {
+            Some(Target::Rrd(p.clone()))
+        } else if self.viewer {
+            Some(Target::Viewer)
+        } else {
+            self.connect.clone().map(Target::Connect)
+        }
+    }
+}
+
+/// `inclino-<site>-<UTC time>.rrd` in the current folder: a new name each run, so a
+/// recording is never overwritten.
+pub fn default_recording(site: &str) -> PathBuf {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs() as i64)
+        .unwrap_or(0);
+    let stamp = time::OffsetDateTime::from_unix_timestamp(now)
+        .map(|t| {
+            format!(
+                "{:04}{:02}{:02}T{:02}{:02}{:02}Z",
+                t.year(),
+                t.month() as u8,
+                t.day(),
+                t.hour(),
+                t.minute(),
+                t.second()
+            )
+        })
+        .unwrap_or_else(|_| now.to_string());
+    PathBuf::from(format!("inclino-{site}-{stamp}.rrd"))
+}
+
+/// The sink's options for a site.
+pub fn sink_options(site: &Site, target: Target) -> SinkOptions {
+    let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
+    SinkOptions {
+        site: site.context.name.clone(),
+        channels: Channels::new(&ids, &site.positions),
+        config: site.rerun.clone().unwrap_or_default(),
+        target,
+        duration_s: None,
+        ready_file: None,
+        stop_on_signal: false,
+    }
+}
+
+/// What to tell the user about where the recording goes.
+pub fn announce(target: &Target) -> String {
+    match target {
+        Target::Rrd(p) => format!(
+            "[inclino] rerun: recording to {} ({} until it closes); open it with `rerun {}` (pip install rerun-sdk==0.36.3)",
+            p.display(),
+            inclino_rerun::target::partial_path(p).display(),
+            p.display()
+        ),
+        other => format!("[inclino] rerun: streaming to {other}"),
+    }
+}
+
+/// Runs the live pipeline for `config` (or the default site), with the Rerun sink on its
+/// own thread when a target is given, or by default for the embedded site.
+pub fn run(
+    config: Option<&PathBuf>,
+    opts: &LiveOptions,
+    rerun: &RerunArgs,
+    no_rerun: bool,
+) -> Result<String, RunCommandError> {
     let site = match config {
         Some(p) => Site::load(p)?,
         None => default_site()?,
+    };
+    let target = match (rerun.target(), opts.role) {
+        (Some(_), Role::Publisher) => return Err(RunCommandError::PublisherRecording),
+        (Some(t), _) => Some(t),
+        // The embedded site is a demonstration: it leaves a recording to open. A site
+        // file records only when asked (a plant runs for months).
+        (None, Role::All | Role::Pipeline) if config.is_none() && !no_rerun => {
+            Some(Target::Rrd(default_recording(&site.context.name)))
+        }
+        (None, _) => None,
+    };
+    // The sink starts first, so a bad target is refused before anything runs, and so it
+    // is subscribed before the first results.
+    let sink = match &target {
+        Some(t) => Some(SinkThread::start(sink_options(&site, t.clone()))?),
+        None => None,
     };
     if !opts.quiet {
         eprintln!(
@@ -73,6 +182,24 @@ pub fn run(config: Option<&PathBuf>, opts: &LiveOptions) -> Result<RunSummary, R
                 .join(" -> "),
             site.context.name
         );
+        if let Some(t) = &target {
+            eprintln!("{}", announce(t));
+        }
     }
-    Ok(live::run(&site, &Registry::builtin(), opts)?)
+    let mut opts = opts.clone();
+    if let Some(s) = &sink {
+        let control = s.control();
+        opts.before_close = Some(BeforeClose(Arc::new(move || {
+            control.drain(std::time::Duration::from_secs(10))
+        })));
+    }
+    let result = live::run(&site, &Registry::builtin(), &opts);
+    // The sink closes its recording whatever happened to the pipeline.
+    let sink_summary = sink.map(|s| s.finish()).transpose();
+    let summary: RunSummary = result?;
+    let mut out = summary.to_string();
+    if let Some(s) = sink_summary? {
+        out.push_str(&s.to_string());
+    }
+    Ok(out)
 }

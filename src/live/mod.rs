@@ -56,6 +56,20 @@ pub struct LiveOptions {
     pub ready_file: Option<PathBuf>,
     /// The publisher waits until the raw service has this many subscribers.
     pub wait_for_subscribers: usize,
+    /// Called by the pipeline after it published its last results, before its ports close
+    /// (iceoryx2 discards a departed publisher's unread samples): an in-process consumer,
+    /// such as the Rerun sink thread, takes what it was sent.
+    pub before_close: Option<BeforeClose>,
+}
+
+/// A callback for `LiveOptions::before_close`.
+#[derive(Clone)]
+pub struct BeforeClose(pub Arc<dyn Fn() + Send + Sync>);
+
+impl std::fmt::Debug for BeforeClose {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("BeforeClose")
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -520,6 +534,9 @@ fn pipeline_loop(
     // Whatever arrived last is processed and published before stopping.
     drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
     worker.counters.raw_batches_missed = raw_in.batches_missed;
+    if let Some(hook) = &opts.before_close {
+        (hook.0)();
+    }
     if !opts.quiet && tty {
         eprintln!();
     }

@@ -10,4 +10,5 @@ mod golden;
 mod live;
 mod plugins;
 mod record;
+mod rerun;
 mod round_trip;

@@ -1,0 +1,40 @@
+//! inclino's Rerun sink: a site's results and events, as a Rerun recording for the viewer
+//! or an .rrd file.
+//!
+//! It is a subscriber like any other (`inclino subscribe`, a SCADA bridge): it runs on its
+//! own thread inside `inclino run`, or as its own process (`inclino view`), and never on
+//! the pipeline's path. The pipeline publishes results with drop-for-slow-subscriber
+//! delivery, so a slow sink loses batches at its own subscriber and nobody else does; it
+//! counts what it lost and writes that into the recording.
+//!
+//! What is in a recording (entity paths in `layout`):
+//! - `series/<quantity>/ch<id>`: per channel, zenith, azimuth, tilt 1 and 2, |g|, |T|, dip
+//!   and temperature, decimated to a display rate (`decimate`): each point the last sample
+//!   of its interval, with the interval's min and max as instances 1 and 2 where the
+//!   interval held more than one sample; `tilt_change_deg` (since the channel's first
+//!   sample) and `flags` (the OR of the interval's flag bits);
+//! - `events/ch<id>`: every event as a text line with its level;
+//! - `structure/...`: the sensors at their site positions with their body axes from the
+//!   measured angles (`structure`), coloured by tilt change; channels flagged `anomaly`
+//!   and the anomaly vectors the anomaly stage estimated;
+//! - `summary/...`: the tilt change of every channel as a bar chart, channels flagged per
+//!   flag word (from the sdk's flag list, so a new flag appears by itself);
+//! - `sink/...`: what the sink received, missed and decimated, and its log.
+//!
+//! Every row is on one timeline, `sample_time`, from the samples' own `t_s`; the blueprint
+//! (`blueprint`) puts an overview first.
+//!
+//! This is the only crate of the workspace that depends on `rerun`.
+
+pub mod blueprint;
+pub mod config;
+pub mod decimate;
+pub mod layout;
+pub mod sink;
+pub mod structure;
+pub mod target;
+
+pub use config::{ConfigError, RerunConfig, TimelineKind};
+pub use layout::Channels;
+pub use sink::{SinkControl, SinkCounters, SinkError, SinkOptions, SinkSummary, SinkThread, run};
+pub use target::{Target, TargetError};
