@@ -400,8 +400,7 @@ fn a_recording_holds_what_the_pipeline_published_and_the_rerun_tools_read_it_bac
     // The axes drawn at the end: axis 3 (2 m) at the channel's last zenith from the vertical.
     let axes = rows
         .iter()
-        .filter(|r| r.entity == "/structure/axes" && r.time_ns.is_some())
-        .next_back()
+        .rfind(|r| r.entity == "/structure/axes" && r.time_ns.is_some())
         .unwrap();
     let vectors = axes.components["Arrows3D:vectors"].as_array().unwrap();
     assert_eq!(vectors.len(), 3 * 64);

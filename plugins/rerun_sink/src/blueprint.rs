@@ -4,10 +4,12 @@
 //! Views hold many channels each, so the layout is the same size for 5 channels or 5000.
 
 use rerun::SeriesLines;
+use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
     BarChartView, Blueprint, ContainerLike, Grid, Horizontal, Spatial3DView, Tabs, TextLogView,
     TimeSeriesView, Vertical,
 };
+use rerun::blueprint::{SelectionPanel, TimePanel};
 
 use crate::layout::{self, QUANTITIES};
 
@@ -114,5 +116,9 @@ pub fn blueprint(site: &str, channels: &[u32], detail: &[u32]) -> Blueprint {
                 .into(),
         );
     }
-    Blueprint::new(Tabs::new(tabs)).with_auto_views(false)
+    // The selection panel opens when something is selected; closed, the views get its room.
+    Blueprint::new(Tabs::new(tabs))
+        .with_auto_views(false)
+        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+        .with_time_panel(TimePanel::new().with_timeline(crate::sink::TIMELINE))
 }

@@ -52,10 +52,10 @@ impl Point {
     fn add(&mut self, value: &[f64; Q], flags: u32) {
         self.count += 1;
         self.value = *value;
-        for k in 0..Q {
-            // f64::min and max return the other operand when one is NaN.
-            self.min[k] = self.min[k].min(value[k]);
-            self.max[k] = self.max[k].max(value[k]);
+        // f64::min and max return the other operand when one is NaN.
+        for ((lo, hi), v) in self.min.iter_mut().zip(&mut self.max).zip(value) {
+            *lo = lo.min(*v);
+            *hi = hi.max(*v);
         }
         self.flags |= flags;
     }
