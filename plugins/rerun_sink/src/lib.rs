@@ -8,11 +8,13 @@
 //! counts what it lost and writes that into the recording.
 //!
 //! What is in a recording (entity paths in `layout`):
-//! - `series/<quantity>/ch<id>`: per channel, zenith, azimuth, tilt 1 and 2, |g|, |T|, dip
-//!   and temperature, decimated to a display rate (`decimate`): each point the last sample
-//!   of its interval, with the interval's min and max as instances 1 and 2 where the
-//!   interval held more than one sample; `tilt_change_deg` (since the channel's first
-//!   sample) and `flags` (the OR of the interval's flag bits);
+//! - `series/<quantity>`: zenith, azimuth, tilt 1 and 2, |g|, |T|, dip and temperature,
+//!   one entity per quantity with the channels as its instances (one chunk per quantity
+//!   per send, whatever the number of channels), decimated to a display rate
+//!   (`decimate`): each point the last sample of its interval; `envelope/<quantity>/min`
+//!   and `/max` hold the interval's extremes where it held more than one sample;
+//!   `series/tilt_change_deg` (since the channel's first sample) and `series/flags` (the
+//!   OR of the interval's flag bits);
 //! - `events/ch<id>`: every event as a text line with its level;
 //! - `structure/...`: the sensors at their site positions with their body axes from the
 //!   measured angles (`structure`), coloured by tilt change; channels flagged `anomaly`

@@ -355,14 +355,16 @@ impl State {
             return Ok(());
         }
         let kind = EventKind::from_u32(e.kind);
-        let slot = self.slot(e.channel);
-        match kind {
-            Some(EventKind::AnomalyEstimate) => {
-                let v = [e.values[0], e.values[1], e.values[2]];
-                self.ch[slot].anomaly_nt = v.iter().all(|x| x.is_finite()).then_some(v);
+        // An event names a channel but does not add one (its samples do).
+        if let Some(&slot) = self.slot_of.get(&e.channel) {
+            match kind {
+                Some(EventKind::AnomalyEstimate) => {
+                    let v = [e.values[0], e.values[1], e.values[2]];
+                    self.ch[slot].anomaly_nt = v.iter().all(|x| x.is_finite()).then_some(v);
+                }
+                Some(EventKind::AnomalyCleared) => self.ch[slot].anomaly_nt = None,
+                _ => {}
             }
-            Some(EventKind::AnomalyCleared) => self.ch[slot].anomaly_nt = None,
-            _ => {}
         }
         let name = kind.map_or_else(
             || format!("event kind {}", e.kind),
@@ -882,7 +884,7 @@ fn describe(opts: &SinkOptions) -> String {
     let c = &opts.config;
     let decimation = if c.display_rate_hz > 0.0 {
         format!(
-            "decimated to {} points per channel per second of sample time, each the last sample of its interval with the interval's min and max (instances 1 and 2 of a series) and the OR of its flags",
+            "decimated to {} points per channel per second of sample time, each the last sample of its interval with the interval's min and max (envelope/<quantity>/min and max) and the OR of its flags",
             c.display_rate_hz
         )
     } else {
