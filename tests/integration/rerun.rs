@@ -17,7 +17,35 @@ use serde_json::Value;
 use crate::common::{assert_refused, inclino, put, repo, scratch};
 use crate::live::{Proc, SIGTERM, bin, column, results, serial, unique_site, wait_for};
 
-const SIGINT: i32 = 2;
+/// A child process: stopped with SIGINT, then killed if it is still there.
+struct Server(std::process::Child);
+
+impl Server {
+    fn stop(&mut self, limit: Duration) {
+        let start = std::time::Instant::now();
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { kill(self.0.id() as i32, 2) };
+        while start.elapsed() < limit {
+            if self.0.try_wait().unwrap().is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+unsafe extern "C" {
+    fn kill(pid: i32, sig: i32) -> i32;
+}
 
 /// The rerun CLI binary of the rerun-sdk package (not its Python wrapper, which does not
 /// pass signals on).
@@ -576,10 +604,14 @@ fn a_view_process_streams_to_a_rerun_server_over_grpc() {
         .unwrap()
         .port()
         .to_string();
-    // A headless Rerun that saves what it receives.
-    let server = Proc::spawn(
-        "rerun server",
-        rerun(&["--port", &port, "--save"]).arg(d.join("grpc.rrd")),
+    // A headless Rerun that saves what it receives (killed on drop, like a Proc).
+    let mut server = Server(
+        rerun(&["--port", &port, "--save"])
+            .arg(d.join("grpc.rrd"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
     );
     std::thread::sleep(Duration::from_secs(2));
     // A view without a site file: channels are drawn as they appear.
@@ -624,11 +656,10 @@ fn a_view_process_streams_to_a_rerun_server_over_grpc() {
     };
     let received = field("rerun: samples received");
     let points = field("rerun: points written");
-    // The server saves as it receives; it writes no footer when stopped, so the file is
-    // read as a stream rather than verified.
-    std::thread::sleep(Duration::from_millis(500));
-    server.signal(SIGINT);
-    let _ = server.finish(Duration::from_secs(10));
+    // The server saves as it receives. It writes no footer when stopped (and does not
+    // always stop at SIGINT), so the file is read as a stream rather than verified.
+    std::thread::sleep(Duration::from_secs(1));
+    server.stop(Duration::from_secs(10));
     let rows = read_rrd(&d.join("grpc.rrd"), &[]);
     let zenith = scalars(&rows, "/series/zenith_deg");
     let present: usize = zenith
