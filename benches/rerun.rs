@@ -5,7 +5,8 @@
 //! and for the sink: what it missed (0 = sustained), its CPU (every thread of the process
 //! but the pipeline's), the file's size per channel-hour.
 //!
-//! `cargo bench --bench rerun` (1000 channels x 10 Hz, display 10 Hz, 60 s each run).
+//! `cargo bench --bench rerun` (1000 channels x 10 Hz, display 10 Hz, 60 s each run; the
+//! raw signals carry sensor noise, so the file is as hard to compress as real data).
 //! Environment: INCLINO_BENCH_CHANNELS, INCLINO_BENCH_RATE_HZ (sample rate),
 //! INCLINO_BENCH_DISPLAY_HZ (the sink's display rate, 0 = every sample),
 //! INCLINO_BENCH_SECONDS.
@@ -160,6 +161,7 @@ fn run_once(channels: u32, rate_hz: f64, display_hz: f64, seconds: f64, sink: bo
                 }
             })
             .collect();
+        let mut noise = Rng::new(11);
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let start = Instant::now();
         let mut k: u64 = 0;
@@ -174,12 +176,18 @@ fn run_once(channels: u32, rate_hz: f64, display_hz: f64, seconds: f64, sink: bo
             let t_s = epoch.elapsed().as_secs_f64();
             first_t.get_or_insert(t_s);
             last_t = t_s;
-            p.publish_with(scan.len(), |i| RawSample {
-                t_s,
-                seq: k,
-                ..scan[i]
-            })
-            .unwrap();
+            // Sensor noise (1e-5 g, 1 nT): real data, which the file compresses as little.
+            let noisy: Vec<RawSample> = scan
+                .iter()
+                .map(|s| RawSample {
+                    t_s,
+                    seq: k,
+                    accel_raw: s.accel_raw.map(|x| x + 1e-5 * noise.normal()),
+                    mag_raw: s.mag_raw.map(|x| x + noise.normal()),
+                    ..*s
+                })
+                .collect();
+            p.publish(&noisy).unwrap();
             k += 1;
         }
         last_t - first_t.unwrap_or(last_t)
