@@ -16,4 +16,5 @@ mod hot_path;
 mod live;
 mod plugins;
 mod record;
+mod rerun;
 mod round_trip;
