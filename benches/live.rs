@@ -13,6 +13,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use inclino::bench::end_to_end::cpu_seconds;
 use inclino::sim::{self, ErrorRanges, Rng};
 use inclino_ipc::{Delivery, Limits, OrientationTopic, RawSample, RawTopic, SiteServices};
 use inclino_sdk::model::{self, Orientation};
@@ -45,16 +46,6 @@ fn write_site(dir: &Path, name: &str) -> std::path::PathBuf {
     let path = dir.join("site.toml");
     std::fs::write(&path, s).unwrap();
     path
-}
-
-fn cpu_ticks(pid: u32) -> u64 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    // Fields after the `(comm)`: state is 3rd; utime and stime are the 14th and 15th.
-    let after = stat.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let ut: u64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0);
-    let st: u64 = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0);
-    ut + st
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -191,11 +182,11 @@ fn main() {
             })
             .unwrap();
         if cpu_start.is_none() && run.elapsed().as_secs_f64() >= warmup {
-            cpu_start = Some(cpu_ticks(pid));
+            cpu_start = Some(cpu_seconds(&pid.to_string()).unwrap_or(0.0));
             window_start = Some(Instant::now());
         }
     }
-    let cpu_end = cpu_ticks(pid);
+    let cpu_end = cpu_seconds(&pid.to_string()).unwrap_or(0.0);
     let window = window_start
         .map(|w| w.elapsed().as_secs_f64())
         .unwrap_or(f64::NAN);
@@ -207,8 +198,7 @@ fn main() {
     let out = pipeline.wait_with_output().unwrap();
     let summary = String::from_utf8_lossy(&out.stdout);
 
-    let ticks_per_s = 100.0; // Linux USER_HZ
-    let cpu_pct = (cpu_end - cpu_start.unwrap_or(cpu_end)) as f64 / ticks_per_s / window * 100.0;
+    let cpu_pct = (cpu_end - cpu_start.unwrap_or(cpu_end)) / window * 100.0;
     latencies_us.sort_by(|a, b| a.total_cmp(b));
     let (p50, p99, max) = (
         percentile(&latencies_us, 0.5),

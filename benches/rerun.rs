@@ -17,6 +17,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use inclino::bench::end_to_end::cpu_seconds_at;
 use inclino::sim::{self, ErrorRanges, Rng};
 use inclino_ipc::{Delivery, Limits, OrientationTopic, RawSample, RawTopic, SiteServices};
 use inclino_sdk::model::{self, Orientation};
@@ -60,16 +61,6 @@ fn write_site(dir: &Path, name: &str, channels: u32, display_hz: f64) -> std::pa
     let path = dir.join("site.toml");
     std::fs::write(&path, s).unwrap();
     path
-}
-
-/// utime + stime of a process or one of its threads, in clock ticks.
-fn cpu_ticks(stat_path: &str) -> u64 {
-    let stat = std::fs::read_to_string(stat_path).unwrap_or_default();
-    let after = stat.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let ut: u64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0);
-    let st: u64 = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0);
-    ut + st
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -199,6 +190,7 @@ fn run_once(channels: u32, rate_hz: f64, display_hz: f64, seconds: f64, sink: bo
     let mut start_ticks = None;
     let mut window_start = None;
     let run = Instant::now();
+    let cpu = |path: &str| cpu_seconds_at(path).unwrap_or(0.0);
     let task = format!("/proc/{pid}/task/{pid}/stat");
     let process = format!("/proc/{pid}/stat");
     while run.elapsed().as_secs_f64() < seconds + warmup {
@@ -213,19 +205,20 @@ fn run_once(channels: u32, rate_hz: f64, display_hz: f64, seconds: f64, sink: bo
             })
             .unwrap();
         if start_ticks.is_none() && run.elapsed().as_secs_f64() >= warmup {
-            start_ticks = Some((cpu_ticks(&task), cpu_ticks(&process)));
+            start_ticks = Some((cpu(&task), cpu(&process)));
             window_start = Some(Instant::now());
         }
     }
-    let (task_end, process_end) = (cpu_ticks(&task), cpu_ticks(&process));
+    let (task_end, process_end) = (cpu(&task), cpu(&process));
     let window = window_start.map_or(f64::NAN, |w| w.elapsed().as_secs_f64());
     stop.store(true, Ordering::Relaxed);
     let data_s = publisher.join().unwrap();
-    // SAFETY: kill(2) on our own child.
-    unsafe { kill(pid as i32, 15) };
+    let _ = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
     let out = pipeline.wait_with_output().unwrap();
     let (task_start, process_start) = start_ticks.unwrap_or((task_end, process_end));
-    let pct = |ticks: u64| ticks as f64 / 100.0 / window * 100.0; // USER_HZ 100
+    let pct = |cpu_s: f64| cpu_s / window * 100.0;
     latencies_us.sort_by(|a, b| a.total_cmp(b));
     Outcome {
         latency_p50_us: percentile(&latencies_us, 0.5),
@@ -284,8 +277,4 @@ fn main() {
         with.rrd_bytes,
         per_channel_hour
     );
-}
-
-unsafe extern "C" {
-    fn kill(pid: i32, sig: i32) -> i32;
 }

@@ -129,9 +129,16 @@ impl Drop for Proc {
     }
 }
 
-/// User + system CPU seconds of a process, from /proc (`None` once it is gone).
+/// User + system CPU seconds of a process (`pid`, or `self`), from /proc (`None` once
+/// it is gone).
 pub fn cpu_seconds(pid: &str) -> Option<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    cpu_seconds_at(&format!("/proc/{pid}/stat"))
+}
+
+/// User + system CPU seconds from a `stat` file of /proc: a process's
+/// (`/proc/PID/stat`) or one thread's (`/proc/PID/task/TID/stat`).
+pub fn cpu_seconds_at(stat_path: &str) -> Option<f64> {
+    let stat = std::fs::read_to_string(stat_path).ok()?;
     // Fields after the command name (which may hold spaces) in parentheses.
     let rest = &stat[stat.rfind(')')? + 2..];
     let fields: Vec<&str> = rest.split_whitespace().collect();
