@@ -23,8 +23,10 @@ struct Server(std::process::Child);
 impl Server {
     fn stop(&mut self, limit: Duration) {
         let start = std::time::Instant::now();
-        // SAFETY: kill(2) on our own child's pid.
-        unsafe { kill(self.0.id() as i32, 2) };
+        // kill(1), not libc: no `unsafe` outside iceoryx2's payloads.
+        let _ = std::process::Command::new("kill")
+            .args(["-INT", &self.0.id().to_string()])
+            .status();
         while start.elapsed() < limit {
             if self.0.try_wait().unwrap().is_some() {
                 return;
@@ -41,10 +43,6 @@ impl Drop for Server {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-unsafe extern "C" {
-    fn kill(pid: i32, sig: i32) -> i32;
 }
 
 /// The rerun CLI binary of the rerun-sdk package (not its Python wrapper, which does not
