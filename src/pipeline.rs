@@ -5,8 +5,8 @@
 
 use inclino_sdk::model::wrap_360;
 use inclino_sdk::{
-    Batch, Event, EventKind, EventLevel, Flag, InputColumns, RawInput, SiteContext, Stage,
-    StageError,
+    Batch, ChannelShare, Event, EventKind, EventLevel, Flag, InputColumns, RawInput, SiteContext,
+    Stage, StageError,
 };
 
 use crate::registry::{Registry, StageBuildError};
@@ -24,8 +24,19 @@ impl Pipeline {
         inputs: InputColumns,
         registry: &Registry,
     ) -> Result<Pipeline, StageBuildError> {
+        Self::build_for_share(site, inputs, ChannelShare::default(), registry)
+    }
+
+    /// Builds the stages of a pipeline that takes the `share` of the site's channels.
+    pub fn build_for_share(
+        site: &Site,
+        inputs: InputColumns,
+        share: ChannelShare,
+        registry: &Registry,
+    ) -> Result<Pipeline, StageBuildError> {
         let context = SiteContext {
             inputs,
+            share,
             ..site.context.clone()
         };
         check_health_first(site)?;
@@ -263,6 +274,17 @@ pub struct Intake {
 /// Samples without a time-only gap before another raises an event.
 pub const TIME_GAP_QUIET_SAMPLES: u32 = 100;
 
+/// A sample at `seq`, `t_s` of a channel whose newest is `position` (seq, time) was
+/// taken before: its seq is not newer, and its time does not go on (a seq stepping back
+/// while time goes on is a restarted source, a new stream). The rule `Intake::admit`
+/// applies, and the one a subscriber de-duplicates results by.
+#[inline]
+pub fn already_taken(position: (u64, f64), seq: u64, t_s: f64) -> bool {
+    // "Time does not go on", so that a NaN time counts as not going on, as in
+    // `Intake::admit`.
+    seq <= position.0 && t_s.partial_cmp(&position.1) != Some(std::cmp::Ordering::Greater)
+}
+
 /// What `Intake::admit` decided.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Admission {
@@ -298,6 +320,22 @@ impl Intake {
                 .collect(),
             since_time_gap: vec![u32::MAX; n],
         }
+    }
+
+    /// Where `slot` stands: its newest sequence number and newest time (`None` before
+    /// its first sample). What a checkpoint keeps.
+    pub fn position(&self, slot: usize) -> Option<(u64, f64)> {
+        let t_s = self.gaps.last_t_s(slot);
+        let next = self.sequence.next[slot]?;
+        (!t_s.is_nan()).then(|| (next - 1, t_s))
+    }
+
+    /// Continues `slot` after `seq` at `t_s` (a checkpoint's position): what comes next
+    /// is judged against it, so a restart's missed samples are a counted gap and the
+    /// ones already taken are repeats.
+    pub fn resume_at(&mut self, slot: usize, seq: u64, t_s: f64) {
+        self.sequence.next[slot] = Some(seq.saturating_add(1));
+        self.gaps.last_t_s[slot] = t_s;
     }
 
     /// Checks one sample of a known slot, setting its flags; a gap's event goes into

@@ -170,6 +170,7 @@ impl Site {
                 reference,
                 channels,
                 inputs: Default::default(),
+                share: Default::default(),
             },
             stages: stages
                 .iter()
@@ -325,6 +326,7 @@ impl Site {
                 reference,
                 channels,
                 inputs: Default::default(),
+                share: Default::default(),
             },
             stages,
             gap_factor,

@@ -26,6 +26,8 @@
 enum Status {
     /// Not heard from yet, not yet overdue.
     Expected,
+    /// Another pipeline's (worker's) channel: never missing here.
+    Elsewhere,
     Present,
     /// Vanished (or never heard from and overdue).
     Absent,
@@ -85,20 +87,24 @@ pub struct Presence {
 }
 
 impl Presence {
-    pub fn new(slots: usize, periods: f64) -> Self {
+    /// Every slot of `slots` this pipeline takes (`takes`) is watched.
+    pub fn new(slots: usize, periods: f64, takes: impl Fn(usize) -> bool) -> Self {
         Self {
             periods,
-            channels: vec![
-                Channel {
-                    status: Status::Expected,
+            channels: (0..slots)
+                .map(|slot| Channel {
+                    status: if takes(slot) {
+                        Status::Expected
+                    } else {
+                        Status::Elsewhere
+                    },
                     last_t_s: f64::NAN,
                     last_seq: 0,
                     nominal_s: f64::INFINITY,
                     times: [f64::NAN; STEPS],
                     count: 0,
-                };
-                slots
-            ],
+                })
+                .collect(),
             first_t_s: f64::NAN,
             newest_t_s: f64::NAN,
             earliest_deadline_s: f64::INFINITY,
@@ -136,7 +142,7 @@ impl Presence {
         let mut earliest = f64::INFINITY;
         for slot in 0..self.channels.len() {
             let c = self.channels[slot];
-            if c.status == Status::Absent {
+            if matches!(c.status, Status::Absent | Status::Elsewhere) {
                 continue;
             }
             let deadline = self.deadline(&c);
@@ -179,7 +185,7 @@ impl Presence {
         let first = self.first_t_s;
         let c = &mut self.channels[slot];
         let appeared = match c.status {
-            Status::Expected | Status::Present => None,
+            Status::Expected | Status::Present | Status::Elsewhere => None,
             Status::Absent => Some(Appeared {
                 previous_t_s: c.last_t_s,
                 silent_s: t_s
@@ -229,7 +235,7 @@ mod tests {
     /// Feeds `(slot, t_s)` in order; the vanishings and appearances, as (sample index,
     /// what).
     fn run(slots: usize, periods: f64, samples: &[(usize, f64)]) -> Vec<(usize, String)> {
-        let mut p = Presence::new(slots, periods);
+        let mut p = Presence::new(slots, periods, |_| true);
         let mut out = Vec::new();
         for (k, (slot, t)) in samples.iter().enumerate() {
             let mut v = Vec::new();
@@ -275,6 +281,18 @@ mod tests {
 
     /// A silence of exactly K periods is not a vanishing; one sample of another channel
     /// beyond it is. Off (K = 0): nothing ever.
+    /// A worker of a live pipeline with two takes every other slot: the other worker's
+    /// channels, which it never sees, are not missing; its own silent one is.
+    #[test]
+    fn another_workers_channels_never_vanish() {
+        let mut p = Presence::new(4, 5.0, |slot| slot % 2 == 0);
+        let mut vanished = Vec::new();
+        for t in 0..60 {
+            p.observe(0, t as f64, t, &mut |v| vanished.push(v.slot));
+        }
+        assert_eq!(vanished, [2]);
+    }
+
     #[test]
     fn horizon_is_strict_and_zero_is_off() {
         let with_last = |t_last: f64| {

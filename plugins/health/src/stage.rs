@@ -248,7 +248,9 @@ impl StagePlugin for HealthStage {
             }),
             clear_samples,
             vanish_periods,
-            presence: Presence::new(site.channels.len(), vanish_periods),
+            presence: Presence::new(site.channels.len(), vanish_periods, |slot| {
+                site.share.takes(slot as u32)
+            }),
             channels,
         }))
     }

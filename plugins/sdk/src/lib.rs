@@ -29,7 +29,7 @@ pub use event::{Event, EventKind, EventLevel};
 pub use flags::{FLAG_WORDS, Flag, flag_words};
 pub use model::{Angles, Mat3, Orientation, Vec3};
 pub use stage::{
-    BuildError, ChannelContext, InputColumns, ReferenceSource, SiteContext, SiteReference, Stage,
-    StageError, StagePlugin,
+    BuildError, ChannelContext, ChannelShare, InputColumns, ReferenceSource, SiteContext,
+    SiteReference, Stage, StageError, StagePlugin,
 };
 pub use uncertainty::{CalibrationUncertainty, TriadUncertainty};

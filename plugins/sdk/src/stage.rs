@@ -116,4 +116,28 @@ pub struct SiteContext {
     /// The channel table; `Batch::slot` indexes it.
     pub channels: Vec<ChannelContext>,
     pub inputs: InputColumns,
+    /// The channels this pipeline takes (a live pipeline's workers share them out): a
+    /// stage that watches for channels missing ignores the others.
+    pub share: ChannelShare,
+}
+
+/// The slots `slot % of == index` of a site's channel table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChannelShare {
+    pub index: u32,
+    pub of: u32,
+}
+
+impl Default for ChannelShare {
+    /// Every channel.
+    fn default() -> Self {
+        Self { index: 0, of: 1 }
+    }
+}
+
+impl ChannelShare {
+    #[inline]
+    pub fn takes(&self, slot: u32) -> bool {
+        self.of <= 1 || slot % self.of == self.index
+    }
 }
