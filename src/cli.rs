@@ -63,6 +63,8 @@ pub enum Command {
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=16))]
         workers: u16,
         #[command(flatten)]
+        resume: crate::commands::run::ResumeArgs,
+        #[command(flatten)]
         rerun: crate::commands::run::RerunArgs,
         /// No Rerun recording (without --config, the embedded site writes one by default).
         #[arg(long = "no-rerun", conflicts_with_all = ["rrd", "viewer", "connect"])]
@@ -368,6 +370,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             ready_file,
             wait_for_subscribers,
             workers,
+            resume,
             rerun,
             no_rerun,
         } => {
@@ -379,6 +382,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 wait_for_subscribers,
                 workers: usize::from(workers),
                 before_close: None,
+                resume: resume.options(role).map_err(|e| e.to_string())?,
             };
             crate::commands::run::run(config.as_ref(), &opts, &rerun, no_rerun)
                 .map_err(|e| e.to_string())

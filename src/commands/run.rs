@@ -64,6 +64,68 @@ pub enum RunCommandError {
     PublisherRecording,
 }
 
+/// How a pipeline survives its own restart (`crate::live::resume`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ResumeArgs {
+    /// Keep this checkpoint (the newest published sample of each channel, written about
+    /// every second and at exit) and start from it: a restart continues where the
+    /// results stopped, what came meanwhile a counted gap unless --resume-from has it.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// On start, publish what `inclino record` archived in this folder after the
+    /// checkpoint, then the live samples: every sample's result exactly once (a
+    /// subscriber drops the few repeats by sequence number, as `inclino subscribe` does).
+    #[arg(
+        long = "resume-from",
+        value_name = "ARCHIVE_DIR",
+        requires = "checkpoint"
+    )]
+    pub resume_from: Option<PathBuf>,
+    /// Archive seconds before each channel's checkpoint run through the stages again,
+    /// unpublished, so their memory (spike medians, stuck runs, rate windows) is restored.
+    #[arg(
+        long = "warmup-s",
+        value_name = "S",
+        default_value_t = 60.0,
+        requires = "resume_from"
+    )]
+    pub warmup_s: f64,
+    /// How long the catch-up waits for the recorder to archive up to the live stream.
+    #[arg(
+        long = "resume-wait-s",
+        value_name = "S",
+        default_value_t = 5.0,
+        requires = "resume_from"
+    )]
+    pub resume_wait_s: f64,
+}
+
+impl ResumeArgs {
+    /// The options, checked for the role.
+    pub fn options(&self, role: Role) -> Result<Option<crate::live::ResumeOptions>, String> {
+        let Some(checkpoint) = &self.checkpoint else {
+            return Ok(None);
+        };
+        if role == Role::Publisher {
+            return Err("--checkpoint: the publisher role keeps no checkpoint; give it to the pipeline (--role pipeline or all)".into());
+        }
+        for (key, v) in [
+            ("--warmup-s", self.warmup_s),
+            ("--resume-wait-s", self.resume_wait_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{key} {v}: give seconds, 0 or more"));
+            }
+        }
+        Ok(Some(crate::live::ResumeOptions {
+            checkpoint: checkpoint.clone(),
+            archive: self.resume_from.clone(),
+            warmup_s: self.warmup_s,
+            wait_s: self.resume_wait_s,
+        }))
+    }
+}
+
 /// Where `inclino run` (or `inclino view`) sends the Rerun recording.
 #[derive(Debug, Clone, Default, clap::Args)]
 #[group(multiple = false)]

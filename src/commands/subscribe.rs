@@ -10,6 +10,7 @@ use inclino_sdk::Batch;
 
 use crate::atomic::AtomicFile;
 use crate::live::convert::push_orientation;
+use crate::pipeline::already_taken;
 use crate::results_csv::{ResultColumns, ResultsWriter};
 
 #[derive(Debug, thiserror::Error)]
@@ -70,13 +71,16 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
     let started = Instant::now();
     let mut batch = Batch::with_capacity(4096);
     let mut received: u64 = 0;
+    let mut repeats = Repeats::default();
     let mut failed = None;
     loop {
         wakeups.wait(Duration::from_millis(100));
         sub.receive_all(|_, samples| {
             batch.clear();
             for s in samples {
-                push_orientation(&mut batch, s);
+                if repeats.is_new(s.channel, s.seq, s.t_s) {
+                    push_orientation(&mut batch, s);
+                }
             }
             received += samples.len() as u64;
             if failed.is_none()
@@ -119,7 +123,40 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
         crate::atomic::write_atomic(p, event_lines.as_bytes()).map_err(out_error(p))?;
     }
     Ok(format!(
-        "received {received} samples in {} batches; missed {} batches\n",
-        sub.batches, sub.batches_missed
+        "received {received} samples in {} batches; missed {} batches; repeats dropped {}\n",
+        sub.batches, sub.batches_missed, repeats.dropped
     ))
+}
+
+/// Results seen again (a restarted pipeline publishes again up to a checkpoint interval
+/// of them): dropped by `pipeline::already_taken`, the rule the pipeline takes samples
+/// by, so each sample's result is written once.
+#[derive(Debug, Default)]
+pub struct Repeats {
+    /// Per channel: (newest seq, newest t_s).
+    positions: std::collections::HashMap<u32, (u64, f64)>,
+    pub dropped: u64,
+}
+
+impl Repeats {
+    /// Whether this result is new (and note it); a repeat is counted.
+    pub fn is_new(&mut self, channel: u32, seq: u64, t_s: f64) -> bool {
+        match self.positions.entry(channel) {
+            std::collections::hash_map::Entry::Vacant(v) => {
+                v.insert((seq, t_s));
+                true
+            }
+            std::collections::hash_map::Entry::Occupied(mut o) => {
+                let p = o.get_mut();
+                if already_taken(*p, seq, t_s) {
+                    self.dropped += 1;
+                    return false;
+                }
+                // Newest time kept, as the intake does (a step back in time is flagged,
+                // not a new position).
+                *p = (seq, if t_s > p.1 { t_s } else { p.1 });
+                true
+            }
+        }
+    }
 }

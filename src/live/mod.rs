@@ -7,6 +7,7 @@
 //! samples; the wall clock only paces sources, prints status and ends a `--duration`.
 
 pub mod convert;
+pub mod resume;
 pub mod source;
 pub mod status;
 
@@ -25,11 +26,12 @@ use inclino_ipc::{
 };
 use inclino_sdk::{Batch, Event, EventKind, EventLevel, InputColumns, RawInput, StageError};
 
-use crate::pipeline::{Admission, Intake, Pipeline};
+use crate::pipeline::{Admission, Intake, Pipeline, already_taken};
 use crate::registry::{Registry, StageBuildError};
 use crate::site::Site;
 use crate::table::TableError;
 
+pub use resume::{Checkpoint, CheckpointError};
 pub use source::{CsvReplay, Pacer, Simulator, Source, SourceConfig, Speed};
 pub use status::{Counters, HealthBoard};
 
@@ -62,6 +64,21 @@ pub struct LiveOptions {
     /// (iceoryx2 discards a departed publisher's unread samples): an in-process consumer,
     /// such as the Rerun sink thread, takes what it was sent.
     pub before_close: Option<BeforeClose>,
+    /// Pipeline roles: keep a checkpoint, and resume from it (and an archive) on start.
+    pub resume: Option<ResumeOptions>,
+}
+
+/// `run --checkpoint FILE [--resume-from ARCHIVE] [--warmup-s S] [--resume-wait-s S]`
+/// (`resume` says what each does).
+#[derive(Debug, Clone)]
+pub struct ResumeOptions {
+    pub checkpoint: PathBuf,
+    pub archive: Option<PathBuf>,
+    /// Archive seconds before each channel's checkpoint taken through the stages again,
+    /// unpublished.
+    pub warmup_s: f64,
+    /// How long the catch-up waits for the archive to reach the live stream, s.
+    pub wait_s: f64,
 }
 
 /// A callback for `LiveOptions::before_close`.
@@ -99,6 +116,10 @@ pub enum RunError {
     SourceThread,
     #[error("a pipeline worker thread stopped unexpectedly")]
     WorkerThread,
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error("resuming from the archive: {0}")]
+    Archive(#[from] crate::archive::ArchiveError),
 }
 
 /// What a run did.
@@ -357,6 +378,14 @@ struct Worker {
     intake: Intake,
     counters: Counters,
     health: HealthBoard,
+    /// While resuming: per slot, the checkpoint's position (seq, t_s); results at or
+    /// before it were published by the pipeline before this one and are not again.
+    marks: Option<Positions>,
+    /// While resuming, the repeats the intake drops are the overlap of the archive and
+    /// the live stream, not the source's.
+    resuming: bool,
+    /// Scratch: the rows of a batch to publish while resuming.
+    publish_rows: Vec<u32>,
 }
 
 impl Worker {
@@ -373,14 +402,55 @@ impl Worker {
             return;
         }
         self.counters.received += 1;
+        self.admit(s, slot);
+    }
+
+    /// A sample from the archive while resuming: those older than the warm-up before
+    /// their channel's mark are passed over.
+    fn take_archived(&mut self, s: &inclino_ipc::RawSample, warmup_s: f64) {
+        let Some(slot) = self.slots.get(s.channel) else {
+            return;
+        };
+        if !self.partition.takes(slot) {
+            return;
+        }
+        let mark = self.marks.as_ref().and_then(|m| m[slot as usize]);
+        if mark.is_some_and(|m| s.t_s < m.1 - warmup_s) {
+            return;
+        }
+        self.counters.from_archive += 1;
+        self.admit(s, slot);
+    }
+
+    /// Checks a sample of this worker's `slot` and adds it to the batch.
+    fn admit(&mut self, s: &inclino_ipc::RawSample, slot: u32) {
+        let mark = self.marks.as_ref().and_then(|m| m[slot as usize]);
+        // A warm-up sample: the pipeline before this one counted what it says.
+        let warm = mark.is_some_and(|m| already_taken(m, s.seq, s.t_s));
+        if let Some(mark) = mark {
+            // A sample after the checkpoint on a channel the archive did not bring up to
+            // it: continue from the checkpoint, so what is missing between is a gap.
+            let behind = self
+                .intake
+                .position(slot as usize)
+                .is_none_or(|p| p.1 < mark.1);
+            if behind && !already_taken(mark, s.seq, s.t_s) {
+                self.intake.resume_at(slot as usize, mark.0, mark.1);
+            }
+        }
         let mut input = convert::raw_input(s, slot);
         match self.intake.admit(&mut input, &mut self.batch) {
+            Admission::Duplicate if self.resuming => {
+                self.counters.resume_overlap += 1;
+                return;
+            }
             Admission::Duplicate => {
                 self.counters.duplicates += 1;
                 return;
             }
             // Time that does not advance is flagged `time_backwards` and kept: a live
             // pipeline never stops for a logger's clock.
+            Admission::Take { .. } if warm => {}
             Admission::Take {
                 missing, restarted, ..
             } => {
@@ -403,12 +473,40 @@ impl Worker {
             return Ok(());
         }
         self.pipeline.process(&mut self.batch)?;
+        // Resuming: the warm-up's results (at or before a channel's mark) were published
+        // by the pipeline before this one; only the rest go out.
+        let marks = self.marks.as_deref();
+        let slots = &self.slots;
+        let mark_of =
+            |channel: u32| marks.and_then(|m| slots.get(channel).and_then(|s| m[s as usize]));
         let b = &self.batch;
-        out.publish_with(b.len(), |i| convert::orientation_sample(b, i))?;
-        self.counters.processed += b.len() as u64;
-        self.counters.count_flags(&b.flags);
+        let rows = &mut self.publish_rows;
+        rows.clear();
+        if marks.is_some() {
+            rows.extend((0..b.len() as u32).filter(|&i| {
+                let i = i as usize;
+                mark_of(b.channel[i]).is_none_or(|m| !already_taken(m, b.seq[i], b.t_s[i]))
+            }));
+        }
+        let published = if marks.is_some() { rows.len() } else { b.len() };
+        if published > 0 {
+            if marks.is_some() {
+                out.publish_with(published, |k| {
+                    convert::orientation_sample(b, rows[k] as usize)
+                })?;
+                for &i in rows.iter() {
+                    self.counters
+                        .count_flags(&b.flags[i as usize..i as usize + 1]);
+                }
+            } else {
+                out.publish_with(published, |i| convert::orientation_sample(b, i))?;
+                self.counters.count_flags(&b.flags);
+            }
+        }
+        self.counters.processed += published as u64;
+        self.counters.warmed_up += (b.len() - published) as u64;
         let drops = out.drops();
-        if drops.batches > self.counters.subscriber_batches_dropped {
+        if drops.batches > self.counters.subscriber_batches_dropped && published > 0 {
             // A subscriber lost results: said on the events service, not only counted.
             let (t_s, seq, channel) = (b.t_s[0], b.seq[0], b.channel[0]);
             self.batch.push_event(
@@ -425,15 +523,24 @@ impl Worker {
         self.counters.subscriber_batches_dropped = drops.batches;
         self.counters.subscriber_samples_dropped = drops.samples;
         let b = &self.batch;
-        if !b.events.is_empty() {
-            for e in &b.events {
-                self.counters.count_event(e);
-                if let Some(slot) = self.slots.get(e.channel) {
-                    self.health.observe(slot as usize, e);
-                }
+        // An event dated at or before its channel's mark was published before.
+        let new_event = |e: &Event| mark_of(e.channel).is_none_or(|m| e.t_s > m.1);
+        let mut n = 0;
+        for e in &b.events {
+            if let Some(slot) = slots.get(e.channel) {
+                self.health.observe(slot as usize, e);
             }
-            events.publish_with(b.events.len(), |i| convert::event_sample(&b.events[i]))?;
-            self.counters.events += b.events.len() as u64;
+            if new_event(e) {
+                self.counters.count_event(e);
+                n += 1;
+            }
+        }
+        if n > 0 {
+            let mut kept = b.events.iter().filter(|e| new_event(e));
+            events.publish_with(n, |_| {
+                convert::event_sample(kept.next().expect("as many events as counted"))
+            })?;
+            self.counters.events += n as u64;
         }
         self.counters.events_dropped += b.events_dropped;
         self.batch.clear();
@@ -476,9 +583,16 @@ fn pipeline_loop(
     source_done: Option<&AtomicBool>,
 ) -> Result<(Counters, HealthBoard, usize), RunError> {
     let of = opts.workers.max(1) as u32;
+    let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
+    let marks = match &opts.resume {
+        Some(r) => load_marks(&r.checkpoint, &site.context.name, &ids, opts.quiet)?,
+        None => None,
+    };
     let shared = Shared {
         snapshots: std::sync::Mutex::new(vec![Default::default(); of as usize]),
         ready: std::sync::Barrier::new(of as usize),
+        positions: std::sync::Mutex::new(marks.clone().unwrap_or_else(|| vec![None; ids.len()])),
+        marks,
     };
     type WorkerResult = Result<(Counters, HealthBoard, usize), RunError>;
     let results: Vec<WorkerResult> = std::thread::scope(|scope| {
@@ -499,6 +613,10 @@ fn pipeline_loop(
             .map(|h| h.join().unwrap_or(Err(RunError::WorkerThread)))
             .collect()
     });
+    if let Some(r) = &opts.resume {
+        // After every worker published its last results: the checkpoint they cover.
+        save_checkpoint(&shared, &r.checkpoint, &site.context.name, &ids)?;
+    }
     let mut total = Counters::default();
     let mut health = HealthBoard::default();
     let mut cleaned = 0;
@@ -512,10 +630,88 @@ fn pipeline_loop(
 }
 
 /// What pipeline workers share: their latest counters and health boards (for one status
-/// line) and the barrier they meet at once their ports are up.
+/// line), the barrier they meet at once their ports are up, and, with a checkpoint, the
+/// marks it gave and each slot's newest published position.
 struct Shared {
     snapshots: std::sync::Mutex<Vec<(Counters, HealthBoard)>>,
     ready: std::sync::Barrier,
+    marks: Option<Positions>,
+    positions: std::sync::Mutex<Positions>,
+}
+
+/// Per slot, a channel's newest sample (seq, t_s), `None` before its first.
+pub(crate) type Positions = Vec<Option<(u64, f64)>>;
+
+/// How often the checkpoint is written: what a SIGKILL can make a restart publish again.
+const CHECKPOINT_EVERY: Duration = Duration::from_secs(1);
+
+/// The checkpoint's positions by slot (`None` on a first start, without a file).
+fn load_marks(
+    path: &std::path::Path,
+    site: &str,
+    ids: &[u32],
+    quiet: bool,
+) -> Result<Option<Positions>, RunError> {
+    let Some(checkpoint) = Checkpoint::load(path, site)? else {
+        if !quiet {
+            eprintln!(
+                "[inclino] no checkpoint at {} yet: starting from the live stream",
+                path.display()
+            );
+        }
+        return Ok(None);
+    };
+    let slots = SlotTable::new(ids.iter().copied());
+    let mut marks = vec![None; ids.len()];
+    let mut unknown = 0;
+    for (channel, seq, t_s) in checkpoint.positions {
+        match slots.get(channel) {
+            Some(slot) => marks[slot as usize] = Some((seq, t_s)),
+            None => unknown += 1,
+        }
+    }
+    if unknown > 0 && !quiet {
+        eprintln!(
+            "[inclino] {}: {unknown} channel(s) the site no longer has are left out",
+            path.display()
+        );
+    }
+    Ok(Some(marks))
+}
+
+/// Writes the positions the workers last published through.
+fn save_checkpoint(
+    shared: &Shared,
+    path: &std::path::Path,
+    site: &str,
+    ids: &[u32],
+) -> Result<(), CheckpointError> {
+    let positions = shared
+        .positions
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .clone();
+    Checkpoint {
+        site: site.to_string(),
+        positions: ids
+            .iter()
+            .zip(positions)
+            .filter_map(|(id, p)| p.map(|(seq, t_s)| (*id, seq, t_s)))
+            .collect(),
+    }
+    .save(path)
+}
+
+/// Copies a worker's positions (all its results published) for the checkpoint.
+fn publish_positions(shared: &Shared, worker: &Worker) {
+    let mut positions = shared.positions.lock().unwrap_or_else(|e| e.into_inner());
+    for (slot, p) in positions.iter_mut().enumerate() {
+        if worker.partition.takes(slot as u32)
+            && let Some(now) = worker.intake.position(slot)
+        {
+            *p = Some(now);
+        }
+    }
 }
 
 /// One pipeline worker: subscribes to raw samples, takes its share of the channels and
@@ -555,9 +751,15 @@ fn worker_loop(
         gyro: true,
         temperature: true,
     };
-    let pipeline = Pipeline::build(site, inputs, registry).map_err(|source| RunError::Build {
-        path: site.path.clone(),
-        source,
+    let share = inclino_sdk::ChannelShare {
+        index: partition.index,
+        of: partition.of,
+    };
+    let pipeline = Pipeline::build_for_share(site, inputs, share, registry).map_err(|source| {
+        RunError::Build {
+            path: site.path.clone(),
+            source,
+        }
     })?;
     let mut worker = Worker {
         partition,
@@ -567,7 +769,26 @@ fn worker_loop(
         intake: Intake::new(&site.context, site.gap_factor, inputs),
         counters: Counters::default(),
         health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect()),
+        marks: None,
+        resuming: false,
+        publish_rows: Vec::with_capacity(crate::commands::process::BATCH_SAMPLES),
     };
+    let resume_from = opts
+        .resume
+        .as_ref()
+        .and_then(|r| r.archive.clone().map(|a| (a, r)));
+    match (&shared.marks, resume_from) {
+        (Some(marks), Some(_)) => worker.marks = Some(marks.clone()),
+        // A checkpoint alone: what came while no pipeline ran is a counted gap.
+        (Some(marks), None) => {
+            for (slot, m) in marks.iter().enumerate() {
+                if let Some((seq, t_s)) = m {
+                    worker.intake.resume_at(slot, *seq, *t_s);
+                }
+            }
+        }
+        (None, _) => {}
+    }
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| RunError::Wait(format!("{e:?}")))?;
@@ -581,6 +802,44 @@ fn worker_loop(
     if shared.ready.wait().is_leader() {
         touch(&opts.ready_file);
     }
+    if worker.marks.is_some()
+        && let Some(r) = &opts.resume
+        && let Some(archive) = &r.archive
+    {
+        let done = resume::catch_up(
+            &mut worker,
+            &mut raw_in,
+            &mut out,
+            &mut events,
+            archive,
+            r,
+            stop,
+        )?;
+        if !opts.quiet {
+            eprintln!(
+                "[inclino] worker {}: resumed from {} in {:.1} s: {} archived samples taken ({} of them warm-up, unpublished), {} live ones it had given dropped{}",
+                partition.index,
+                archive.display(),
+                done.seconds,
+                worker.counters.from_archive,
+                worker.counters.warmed_up,
+                worker.counters.resume_overlap,
+                if done.not_reached > 0 {
+                    format!(
+                        "; on {} channel(s) the archive did not reach the live stream within {} s: the samples between are counted missing",
+                        done.not_reached, r.wait_s
+                    )
+                } else {
+                    String::new()
+                }
+            );
+            for d in &done.damaged {
+                eprintln!("[inclino] resume: warning: {d}; read up to the damage");
+            }
+        }
+    }
+    let mut last_checkpoint = Instant::now();
+    let mut checkpoint_failed = false;
 
     let started = Instant::now();
     let tty = std::io::stderr().is_terminal();
@@ -602,6 +861,24 @@ fn worker_loop(
         drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
         worker.counters.raw_batches_missed = raw_in.batches_missed;
         let idle = worker.counters.received == before;
+        if let Some(r) = &opts.resume
+            && last_checkpoint.elapsed() >= CHECKPOINT_EVERY
+        {
+            last_checkpoint = Instant::now();
+            publish_positions(shared, &worker);
+            if partition.index == 0 {
+                let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
+                match save_checkpoint(shared, &r.checkpoint, &site.context.name, &ids) {
+                    Ok(()) => checkpoint_failed = false,
+                    // Monitoring goes on; a restart would publish more again (repeats).
+                    Err(e) if !checkpoint_failed => {
+                        checkpoint_failed = true;
+                        eprintln!("[inclino] warning: {e}; retrying every second");
+                    }
+                    Err(_) => {}
+                }
+            }
+        }
 
         if last_status.elapsed() >= status_every {
             let mut snapshots = shared.snapshots.lock().unwrap_or_else(|e| e.into_inner());
@@ -641,6 +918,9 @@ fn worker_loop(
     // Whatever arrived last is processed and published before stopping.
     drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
     worker.counters.raw_batches_missed = raw_in.batches_missed;
+    if opts.resume.is_some() {
+        publish_positions(shared, &worker);
+    }
     if let Some(hook) = &opts.before_close {
         (hook.0)();
     }

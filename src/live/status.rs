@@ -76,6 +76,13 @@ pub struct Counters {
     /// `channel_vanished` and `channel_appeared` events.
     pub vanished: u64,
     pub appeared: u64,
+    /// Resuming (`run --resume-from`): samples taken from the archive (then published
+    /// unless before the checkpoint); of them, those taken through the stages again
+    /// before the checkpoint, unpublished (the warm-up); and the live samples the archive
+    /// had given already (dropped).
+    pub from_archive: u64,
+    pub warmed_up: u64,
+    pub resume_overlap: u64,
 }
 
 impl Counters {
@@ -101,6 +108,9 @@ impl Counters {
             episodes,
             vanished,
             appeared,
+            from_archive,
+            warmed_up,
+            resume_overlap,
         } = *o;
         self.received += received;
         self.processed += processed;
@@ -125,6 +135,9 @@ impl Counters {
         }
         self.vanished += vanished;
         self.appeared += appeared;
+        self.from_archive += from_archive;
+        self.warmed_up += warmed_up;
+        self.resume_overlap += resume_overlap;
     }
 
     /// Counts the health flags of processed samples.
@@ -192,6 +205,13 @@ impl fmt::Display for Counters {
             self.gaps, self.missing
         )?;
         writeln!(f, "  duplicates dropped         {}", self.duplicates)?;
+        if self.from_archive > 0 || self.resume_overlap > 0 {
+            writeln!(
+                f,
+                "  resumed from the archive   {} samples ({} of them warm-up, unpublished); {} live samples it had given dropped",
+                self.from_archive, self.warmed_up, self.resume_overlap
+            )?;
+        }
         writeln!(f, "  source restarts (channels) {}", self.source_restarts)?;
         writeln!(f, "  unknown-channel dropped    {}", self.unknown_channel)?;
         writeln!(

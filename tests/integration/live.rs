@@ -78,7 +78,7 @@ impl Drop for Proc {
 }
 
 pub(crate) const SIGTERM: i32 = 15;
-const SIGKILL: i32 = 9;
+pub(crate) const SIGKILL: i32 = 9;
 
 /// The live tests start several processes each; run one at a time so they do not starve
 /// each other on a 2-core machine (their timing assertions are about the pipeline, not the

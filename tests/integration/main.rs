@@ -17,4 +17,5 @@ mod live;
 mod plugins;
 mod record;
 mod rerun;
+mod resume;
 mod round_trip;
