@@ -51,6 +51,39 @@ impl Pipeline {
         })
     }
 
+    /// What the stages learned (`Stage::learned`): (stage index, stage type, slot, line).
+    pub fn learned(&self) -> Vec<(usize, &'static str, u32, String)> {
+        let mut out = Vec::new();
+        let mut lines = Vec::new();
+        for (index, stage) in self.stages.iter().enumerate() {
+            lines.clear();
+            stage.learned(&mut lines);
+            out.extend(
+                lines
+                    .drain(..)
+                    .map(|(slot, line)| (index, stage.type_name(), slot, line)),
+            );
+        }
+        out
+    }
+
+    /// Gives stage `index` back what it learned for `slot`; `Ok(false)` when that stage
+    /// is not of `type_name` (the site changed: it learns afresh).
+    pub fn restore(
+        &mut self,
+        index: usize,
+        type_name: &str,
+        slot: u32,
+        line: &str,
+    ) -> Result<bool, String> {
+        match self.stages.get_mut(index) {
+            Some(stage) if stage.type_name() == type_name => {
+                stage.restore(slot, line).map(|()| true)
+            }
+            _ => Ok(false),
+        }
+    }
+
     /// The stage type names in order.
     pub fn stage_names(&self) -> Vec<&'static str> {
         self.stages.iter().map(|s| s.type_name()).collect()

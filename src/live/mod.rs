@@ -584,15 +584,14 @@ fn pipeline_loop(
 ) -> Result<(Counters, HealthBoard, usize), RunError> {
     let of = opts.workers.max(1) as u32;
     let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
-    let marks = match &opts.resume {
-        Some(r) => load_marks(&r.checkpoint, &site.context.name, &ids, opts.quiet)?,
-        None => None,
+    let progress = match &opts.resume {
+        Some(r) => resume::Progress::load(&r.checkpoint, &site.context.name, &ids, opts.quiet)?,
+        None => resume::Progress::none(ids.len()),
     };
     let shared = Shared {
         snapshots: std::sync::Mutex::new(vec![Default::default(); of as usize]),
         ready: std::sync::Barrier::new(of as usize),
-        positions: std::sync::Mutex::new(marks.clone().unwrap_or_else(|| vec![None; ids.len()])),
-        marks,
+        progress,
     };
     type WorkerResult = Result<(Counters, HealthBoard, usize), RunError>;
     let results: Vec<WorkerResult> = std::thread::scope(|scope| {
@@ -615,7 +614,9 @@ fn pipeline_loop(
     });
     if let Some(r) = &opts.resume {
         // After every worker published its last results: the checkpoint they cover.
-        save_checkpoint(&shared, &r.checkpoint, &site.context.name, &ids)?;
+        shared
+            .progress
+            .save(&r.checkpoint, &site.context.name, &ids)?;
     }
     let mut total = Counters::default();
     let mut health = HealthBoard::default();
@@ -630,13 +631,12 @@ fn pipeline_loop(
 }
 
 /// What pipeline workers share: their latest counters and health boards (for one status
-/// line), the barrier they meet at once their ports are up, and, with a checkpoint, the
-/// marks it gave and each slot's newest published position.
+/// line), the barrier they meet at once their ports are up, and what the checkpoint
+/// gave and will keep.
 struct Shared {
     snapshots: std::sync::Mutex<Vec<(Counters, HealthBoard)>>,
     ready: std::sync::Barrier,
-    marks: Option<Positions>,
-    positions: std::sync::Mutex<Positions>,
+    progress: resume::Progress,
 }
 
 /// Per slot, a channel's newest sample (seq, t_s), `None` before its first.
@@ -644,75 +644,6 @@ pub(crate) type Positions = Vec<Option<(u64, f64)>>;
 
 /// How often the checkpoint is written: what a SIGKILL can make a restart publish again.
 const CHECKPOINT_EVERY: Duration = Duration::from_secs(1);
-
-/// The checkpoint's positions by slot (`None` on a first start, without a file).
-fn load_marks(
-    path: &std::path::Path,
-    site: &str,
-    ids: &[u32],
-    quiet: bool,
-) -> Result<Option<Positions>, RunError> {
-    let Some(checkpoint) = Checkpoint::load(path, site)? else {
-        if !quiet {
-            eprintln!(
-                "[inclino] no checkpoint at {} yet: starting from the live stream",
-                path.display()
-            );
-        }
-        return Ok(None);
-    };
-    let slots = SlotTable::new(ids.iter().copied());
-    let mut marks = vec![None; ids.len()];
-    let mut unknown = 0;
-    for (channel, seq, t_s) in checkpoint.positions {
-        match slots.get(channel) {
-            Some(slot) => marks[slot as usize] = Some((seq, t_s)),
-            None => unknown += 1,
-        }
-    }
-    if unknown > 0 && !quiet {
-        eprintln!(
-            "[inclino] {}: {unknown} channel(s) the site no longer has are left out",
-            path.display()
-        );
-    }
-    Ok(Some(marks))
-}
-
-/// Writes the positions the workers last published through.
-fn save_checkpoint(
-    shared: &Shared,
-    path: &std::path::Path,
-    site: &str,
-    ids: &[u32],
-) -> Result<(), CheckpointError> {
-    let positions = shared
-        .positions
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .clone();
-    Checkpoint {
-        site: site.to_string(),
-        positions: ids
-            .iter()
-            .zip(positions)
-            .filter_map(|(id, p)| p.map(|(seq, t_s)| (*id, seq, t_s)))
-            .collect(),
-    }
-    .save(path)
-}
-
-/// Copies a worker's positions (all its results published) for the checkpoint.
-fn publish_positions(shared: &Shared, worker: &Worker) {
-    let mut positions = shared.positions.lock().unwrap_or_else(|e| e.into_inner());
-    for (slot, p) in positions.iter_mut().enumerate() {
-        if worker.partition.takes(slot as u32)
-            && let Some(now) = worker.intake.position(slot)
-        {
-            *p = Some(now);
-        }
-    }
-}
 
 /// One pipeline worker: subscribes to raw samples, takes its share of the channels and
 /// publishes their results until stopped.
@@ -777,7 +708,12 @@ fn worker_loop(
         .resume
         .as_ref()
         .and_then(|r| r.archive.clone().map(|a| (a, r)));
-    match (&shared.marks, resume_from) {
+    if let Some(r) = &opts.resume {
+        shared
+            .progress
+            .restore_learned(&mut worker, &r.checkpoint, opts.quiet)?;
+    }
+    match (&shared.progress.marks, resume_from) {
         (Some(marks), Some(_)) => worker.marks = Some(marks.clone()),
         // A checkpoint alone: what came while no pipeline ran is a counted gap.
         (Some(marks), None) => {
@@ -865,10 +801,13 @@ fn worker_loop(
             && last_checkpoint.elapsed() >= CHECKPOINT_EVERY
         {
             last_checkpoint = Instant::now();
-            publish_positions(shared, &worker);
+            shared.progress.note(&worker);
             if partition.index == 0 {
                 let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
-                match save_checkpoint(shared, &r.checkpoint, &site.context.name, &ids) {
+                match shared
+                    .progress
+                    .save(&r.checkpoint, &site.context.name, &ids)
+                {
                     Ok(()) => checkpoint_failed = false,
                     // Monitoring goes on; a restart would publish more again (repeats).
                     Err(e) if !checkpoint_failed => {
@@ -919,7 +858,7 @@ fn worker_loop(
     drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
     worker.counters.raw_batches_missed = raw_in.batches_missed;
     if opts.resume.is_some() {
-        publish_positions(shared, &worker);
+        shared.progress.note(&worker);
     }
     if let Some(hook) = &opts.before_close {
         (hook.0)();

@@ -19,8 +19,10 @@
 //! Results published again after a SIGKILL (up to a second's) are repeats a subscriber
 //! drops by `pipeline::already_taken`, as `inclino subscribe` does.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -34,6 +36,7 @@ use crate::pipeline::already_taken;
 const HEADER: &str =
     "# inclino checkpoint: per channel, the newest sample whose result was published";
 const COLUMNS: &str = "channel,seq,t_s";
+const LEARNED_COLUMNS: &str = "stage,type,channel,learned";
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -61,11 +64,24 @@ pub enum CheckpointError {
     },
 }
 
-/// Per channel id, the newest sample published: (seq, t_s).
+/// Per channel id, the newest sample published: (seq, t_s); and what stages learned.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Checkpoint {
     pub site: String,
     pub positions: Vec<(u32, u64, f64)>,
+    pub learned: Vec<Learned>,
+}
+
+/// What stage `stage` (its index in the site's `[[stages]]`, of type `type_name`) learned
+/// for `channel` (`Stage::learned`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Learned {
+    pub stage: usize,
+    pub type_name: String,
+    pub channel: u32,
+    pub text: String,
+    /// Its line in the file (0 when not read from one).
+    pub line: usize,
 }
 
 impl Checkpoint {
@@ -75,6 +91,12 @@ impl Checkpoint {
         let mut out = format!("{HEADER}\n# site = {}\n{COLUMNS}\n", self.site);
         for (channel, seq, t_s) in &self.positions {
             let _ = writeln!(out, "{channel},{seq},{t_s:?}");
+        }
+        if !self.learned.is_empty() {
+            let _ = writeln!(out, "{LEARNED_COLUMNS}");
+            for l in &self.learned {
+                let _ = writeln!(out, "{},{},{},{}", l.stage, l.type_name, l.channel, l.text);
+            }
         }
         out
     }
@@ -120,7 +142,9 @@ impl Checkpoint {
         };
         let mut site = None;
         let mut columns_seen = false;
+        let mut learned_seen = false;
         let mut positions = Vec::new();
+        let mut learned = Vec::new();
         for (i, raw) in text.lines().enumerate() {
             let line = i + 1;
             let row = raw.trim();
@@ -138,6 +162,33 @@ impl Checkpoint {
                     return Err(bad(line, format!("expected the header `{COLUMNS}`")));
                 }
                 columns_seen = true;
+                continue;
+            }
+            if row == LEARNED_COLUMNS {
+                learned_seen = true;
+                continue;
+            }
+            if learned_seen {
+                let cells: Vec<&str> = row.splitn(4, ',').collect();
+                let [stage, type_name, channel, text] = cells[..] else {
+                    return Err(bad(
+                        line,
+                        format!("{} cells; expected 4 ({LEARNED_COLUMNS})", cells.len()),
+                    ));
+                };
+                let stage: usize = stage
+                    .parse()
+                    .map_err(|_| bad(line, format!("stage `{stage}` is not a stage index")))?;
+                let channel: u32 = channel
+                    .parse()
+                    .map_err(|_| bad(line, format!("channel `{channel}` is not a channel id")))?;
+                learned.push(Learned {
+                    stage,
+                    type_name: type_name.to_string(),
+                    channel,
+                    text: text.to_string(),
+                    line,
+                });
                 continue;
             }
             let cells: Vec<&str> = row.split(',').collect();
@@ -170,7 +221,11 @@ impl Checkpoint {
             ));
         }
         let site = site.ok_or_else(|| bad(1, "no `# site = NAME` line".into()))?;
-        Ok(Checkpoint { site, positions })
+        Ok(Checkpoint {
+            site,
+            positions,
+            learned,
+        })
     }
 }
 
@@ -297,6 +352,166 @@ impl ArchiveCursor {
             }
         }
         Ok(given)
+    }
+}
+
+/// What the pipeline's workers share of the checkpoint: what it gave on start (the
+/// marks, what stages learned) and what the next one will keep.
+pub(super) struct Progress {
+    /// The checkpoint's positions by slot; `None` without one (a first start).
+    pub marks: Option<Positions>,
+    /// What stages learned, by (stage index, slot): (stage type, text, line in the file).
+    learned: Mutex<BTreeMap<(usize, u32), (String, String, usize)>>,
+    /// Each slot's newest published position.
+    positions: Mutex<Positions>,
+}
+
+impl Progress {
+    /// No checkpoint.
+    pub fn none(slots: usize) -> Self {
+        Self {
+            marks: None,
+            learned: Mutex::new(BTreeMap::new()),
+            positions: Mutex::new(vec![None; slots]),
+        }
+    }
+
+    /// The checkpoint at `path` for the site's channels `ids` (the channels it has that
+    /// the site no longer has are left out, said once).
+    pub fn load(path: &Path, site: &str, ids: &[u32], quiet: bool) -> Result<Self, RunError> {
+        let Some(checkpoint) = Checkpoint::load(path, site)? else {
+            if !quiet {
+                eprintln!(
+                    "[inclino] no checkpoint at {} yet: starting from the live stream",
+                    path.display()
+                );
+            }
+            return Ok(Self::none(ids.len()));
+        };
+        let slot_of = |channel: u32| ids.iter().position(|id| *id == channel);
+        let mut marks = vec![None; ids.len()];
+        let mut unknown = 0;
+        for (channel, seq, t_s) in checkpoint.positions {
+            match slot_of(channel) {
+                Some(slot) => marks[slot] = Some((seq, t_s)),
+                None => unknown += 1,
+            }
+        }
+        let mut learned = BTreeMap::new();
+        for l in checkpoint.learned {
+            match slot_of(l.channel) {
+                Some(slot) => {
+                    learned.insert((l.stage, slot as u32), (l.type_name, l.text, l.line));
+                }
+                None => unknown += 1,
+            }
+        }
+        if unknown > 0 && !quiet {
+            eprintln!(
+                "[inclino] {}: {unknown} row(s) of channels the site no longer has are left out",
+                path.display()
+            );
+        }
+        Ok(Self {
+            positions: Mutex::new(marks.clone()),
+            marks: Some(marks),
+            learned: Mutex::new(learned),
+        })
+    }
+
+    /// Gives the worker's stages back what they learned before (its channels').
+    pub fn restore_learned(
+        &self,
+        worker: &mut Worker,
+        path: &Path,
+        quiet: bool,
+    ) -> Result<(), RunError> {
+        let learned = self.learned.lock().unwrap_or_else(|e| e.into_inner());
+        let mut other_stage = BTreeSet::new();
+        for ((stage, slot), (type_name, text, line)) in learned.iter() {
+            if !worker.partition.takes(*slot) {
+                continue;
+            }
+            match worker.pipeline.restore(*stage, type_name, *slot, text) {
+                Ok(true) => {}
+                Ok(false) => {
+                    other_stage.insert((*stage, type_name.clone()));
+                }
+                Err(reason) => {
+                    return Err(CheckpointError::Parse {
+                        path: path.to_owned(),
+                        line: *line,
+                        reason: format!("stage {stage} `{type_name}`: {reason}"),
+                    }
+                    .into());
+                }
+            }
+        }
+        if worker.partition.index == 0 && !quiet {
+            for (stage, type_name) in other_stage {
+                eprintln!(
+                    "[inclino] {}: stage {stage} is `{type_name}` there, not in this site: what it learned is not restored (the site's stage {stage} learns afresh)",
+                    path.display()
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Notes the worker's positions (every result before them published) and what its
+    /// stages learned.
+    pub fn note(&self, worker: &Worker) {
+        {
+            let mut positions = self.positions.lock().unwrap_or_else(|e| e.into_inner());
+            for (slot, p) in positions.iter_mut().enumerate() {
+                if worker.partition.takes(slot as u32)
+                    && let Some(now) = worker.intake.position(slot)
+                {
+                    *p = Some(now);
+                }
+            }
+        }
+        let now = worker.pipeline.learned();
+        let mut learned = self.learned.lock().unwrap_or_else(|e| e.into_inner());
+        for (stage, type_name, slot, text) in now {
+            if worker.partition.takes(slot) {
+                learned.insert((stage, slot), (type_name.to_string(), text, 0));
+            }
+        }
+    }
+
+    /// Writes the checkpoint: what was noted.
+    pub fn save(&self, path: &Path, site: &str, ids: &[u32]) -> Result<(), CheckpointError> {
+        let positions = self
+            .positions
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        let learned = self
+            .learned
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .filter_map(|((stage, slot), (type_name, text, _))| {
+                Some(Learned {
+                    stage: *stage,
+                    type_name: type_name.clone(),
+                    channel: *ids.get(*slot as usize)?,
+                    text: text.clone(),
+                    line: 0,
+                })
+            })
+            .collect();
+        Checkpoint {
+            site: site.to_string(),
+            positions: ids
+                .iter()
+                .zip(positions)
+                .filter_map(|(id, p)| p.map(|(seq, t_s)| (*id, seq, t_s)))
+                .collect(),
+            learned,
+        }
+        .save(path)
     }
 }
 
@@ -460,6 +675,13 @@ mod tests {
                 (7, u64::MAX - 1, -3.25),
                 (4_000_000_000, 12, 1_765_000_000.123_456_7),
             ],
+            learned: vec![Learned {
+                stage: 5,
+                type_name: "anomaly".into(),
+                channel: 7,
+                text: "50123.25 1.1573 2.5, with a comma".into(),
+                line: 8,
+            }],
         };
         let back = Checkpoint::parse(Path::new("c"), &c.to_text()).unwrap();
         assert_eq!(back, c);
@@ -490,6 +712,14 @@ mod tests {
                 format!("{COLUMNS}\n1,2,3\n"),
                 "ck line 1: no `# site = NAME`",
             ),
+            (
+                format!("{head}1,2,3\n{LEARNED_COLUMNS}\n5,anomaly\n"),
+                "ck line 6: 2 cells; expected 4",
+            ),
+            (
+                format!("{head}{LEARNED_COLUMNS}\nfive,anomaly,1,2 3\n"),
+                "ck line 5: stage `five`",
+            ),
         ];
         for (text, wanted) in cases {
             let e = Checkpoint::parse(p, &text).unwrap_err().to_string();
@@ -505,6 +735,7 @@ mod tests {
         let c = Checkpoint {
             site: "a".into(),
             positions: vec![(1, 5, 2.0)],
+            learned: Vec::new(),
         };
         c.save(&path).unwrap();
         assert_eq!(Checkpoint::load(&path, "a").unwrap(), Some(c));

@@ -33,7 +33,18 @@ fn rows_by_sample(path: &Path) -> (Vec<String>, RowsBySample) {
     (h, by)
 }
 
-fn pipeline(site: &Path, d: &Path, tag: &str, resume: bool, workers: u32) -> Proc {
+/// How the killed pipeline restarts.
+#[derive(Clone, Copy)]
+struct Case {
+    workers: u32,
+    /// `--warmup-s` (the default when `None`).
+    warmup_s: Option<f64>,
+    /// The anomaly stage's `reference_samples` (its default, 600, when `None`).
+    reference_samples: Option<u32>,
+}
+
+fn pipeline(site: &Path, d: &Path, tag: &str, resume: bool, case: Case) -> Proc {
+    let workers = case.workers;
     let mut cmd = bin();
     cmd.args(["run", "--role", "pipeline", "--config"])
         .arg(site)
@@ -45,6 +56,9 @@ fn pipeline(site: &Path, d: &Path, tag: &str, resume: bool, workers: u32) -> Pro
             .arg(d.join("pipeline.checkpoint"))
             .arg("--resume-from")
             .arg(d.join("archive"));
+        if let Some(w) = case.warmup_s {
+            cmd.args(["--warmup-s", &w.to_string()]);
+        }
     }
     let p = Proc::spawn("pipeline", &mut cmd);
     wait_for(&d.join(format!("{tag}.ready")), Duration::from_secs(20));
@@ -76,22 +90,47 @@ fn stop(p: Proc, what: &str) -> String {
 
 #[test]
 fn a_pipeline_killed_and_restarted_resumes_from_the_archive_every_sample_once() {
-    killed_and_resumed(1);
+    // The anomaly detector has learned each channel's reference (100 samples, 10 s) well
+    // before the kill (at about 25 s of sample time), and the warm-up (5 s) is shorter
+    // than its learning: the results equal the uninterrupted ones only because the
+    // checkpoint kept what it learned.
+    killed_and_resumed(Case {
+        workers: 1,
+        warmup_s: Some(5.0),
+        reference_samples: Some(100),
+    });
 }
 
 /// Two workers: each catches up on its own channels; the checkpoint holds both.
 #[test]
 fn two_workers_killed_and_restarted_resume_every_sample_once() {
-    killed_and_resumed(2);
+    killed_and_resumed(Case {
+        workers: 2,
+        warmup_s: None,
+        reference_samples: None,
+    });
 }
 
-fn killed_and_resumed(workers: u32) {
+/// The default site, with the anomaly stage's `reference_samples` set.
+fn site_for(dir: &Path, name: &str, case: Case) -> std::path::PathBuf {
+    let site = simulator_site(dir, name, 10.0);
+    if let Some(n) = case.reference_samples {
+        let text = std::fs::read_to_string(&site).unwrap();
+        let anomaly = "type = \"anomaly\"\n";
+        assert!(text.contains(anomaly));
+        let text = text.replace(anomaly, &format!("{anomaly}reference_samples = {n}\n"));
+        std::fs::write(&site, text).unwrap();
+    }
+    site
+}
+
+fn killed_and_resumed(case: Case) {
     let _serial = serial();
     let dir = crate::common::scratch();
     let d = dir.path();
     let name = unique_site("resume");
     // The default site (64 channels at 10 Hz, every stage) at 10 times real time.
-    let site = simulator_site(d, &name, 10.0);
+    let site = site_for(d, &name, case);
     let recorder = Proc::spawn(
         "recorder",
         bin()
@@ -102,7 +141,7 @@ fn killed_and_resumed(workers: u32) {
     );
     wait_for(&d.join("record.ready"), Duration::from_secs(20));
     let sub = subscriber(&name, d, "results");
-    let first = pipeline(&site, d, "first", true, workers);
+    let first = pipeline(&site, d, "first", true, case);
     let publisher = Proc::spawn(
         "publisher",
         bin()
@@ -113,13 +152,23 @@ fn killed_and_resumed(workers: u32) {
     std::thread::sleep(Duration::from_millis(2500));
     first.signal(SIGKILL);
     let _ = first.finish(Duration::from_secs(10));
-    assert!(
-        d.join("pipeline.checkpoint").exists(),
-        "written while running"
-    );
+    let checkpoint = std::fs::read_to_string(d.join("pipeline.checkpoint")).unwrap();
+    if case.reference_samples.is_some() {
+        // Every channel's learned reference is kept: 64 rows of the anomaly stage (5).
+        assert_eq!(
+            checkpoint.matches("\n5,anomaly,").count(),
+            64,
+            "{checkpoint}"
+        );
+        if std::env::var_os("INCLINO_TEST_FORGET_LEARNED").is_some() {
+            // To see the test fail as it should when nothing learned is restored.
+            let (positions, _) = checkpoint.split_once("stage,type,channel").unwrap();
+            std::fs::write(d.join("pipeline.checkpoint"), positions).unwrap();
+        }
+    }
     // Samples go on into the archive only, then a new pipeline takes over.
     std::thread::sleep(Duration::from_millis(1500));
-    let second = pipeline(&site, d, "second", true, workers);
+    let second = pipeline(&site, d, "second", true, case);
     let (code, published, err) = publisher.finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "publisher: {err}");
     let published = summary_number(&published, "raw samples published");
@@ -135,9 +184,15 @@ fn killed_and_resumed(workers: u32) {
     let reference = d.join("reference");
     std::fs::create_dir(&reference).unwrap();
     let ref_name = unique_site("resume-ref");
-    let ref_site = simulator_site(&reference, &ref_name, 10.0);
+    let ref_site = site_for(&reference, &ref_name, case);
     let ref_sub = subscriber(&ref_name, &reference, "results");
-    let ref_pipeline = pipeline(&ref_site, &reference, "pipeline", false, 1);
+    let ref_pipeline = pipeline(
+        &ref_site,
+        &reference,
+        "pipeline",
+        false,
+        Case { workers: 1, ..case },
+    );
     let mut files: Vec<_> = std::fs::read_dir(d.join("archive"))
         .unwrap()
         .map(|e| e.unwrap().path())

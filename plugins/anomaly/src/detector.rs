@@ -161,6 +161,73 @@ pub struct VectorReference {
     pub sigma: [f64; 3],
 }
 
+impl Reference {
+    /// As a checkpoint keeps it: `field_nt dip_rad sigma_field_nt sigma_dip_rad`, then,
+    /// with a vector reference, its mean (north, east, down, nT) and sigmas; each number
+    /// in the shortest form that reads back to the same bits.
+    pub fn to_line(&self) -> String {
+        let mut numbers = vec![
+            self.field_nt,
+            self.dip_rad,
+            self.sigma_field_nt,
+            self.sigma_dip_rad,
+        ];
+        if let Some(v) = &self.vector {
+            numbers.extend(v.mean);
+            numbers.extend(v.sigma);
+        }
+        numbers
+            .iter()
+            .map(|x| format!("{x:?}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
+    /// Reads `to_line`'s text back.
+    pub fn from_line(line: &str) -> Result<Reference, String> {
+        let numbers: Vec<f64> = line
+            .split_whitespace()
+            .map(|w| {
+                w.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| format!("`{w}` is not a finite number"))
+            })
+            .collect::<Result<_, _>>()?;
+        if numbers.len() != 4 && numbers.len() != 10 {
+            return Err(format!(
+                "{} numbers; a reference has 4 (field_nt dip_rad sigma_field_nt sigma_dip_rad), 10 with its vector",
+                numbers.len()
+            ));
+        }
+        let sigmas = [numbers[2], numbers[3]]
+            .into_iter()
+            .chain(numbers.get(7..).into_iter().flatten().copied());
+        if sigmas.into_iter().any(|s| s <= 0.0) {
+            return Err("a sigma is not above 0".into());
+        }
+        let vector = (numbers.len() == 10).then(|| {
+            let mut v = VectorReference {
+                mean: [numbers[4], numbers[5], numbers[6]],
+                sin_eps: 0.0,
+                cos_eps: 1.0,
+                t_ref: [0.0; 3],
+                sigma: [numbers[7], numbers[8], numbers[9]],
+            };
+            v.set_turn();
+            v.set_t_ref(numbers[0], numbers[1]);
+            v
+        });
+        Ok(Reference {
+            field_nt: numbers[0],
+            dip_rad: numbers[1],
+            sigma_field_nt: numbers[2],
+            sigma_dip_rad: numbers[3],
+            vector,
+        })
+    }
+}
+
 impl VectorReference {
     fn set_turn(&mut self) {
         let r = self.mean[0].hypot(self.mean[1]);
@@ -346,6 +413,13 @@ impl ChannelDetector {
             sigma_dip_rad: p.min_sigma_dip_rad,
             vector,
         }
+    }
+
+    /// A reference learned before (kept by a checkpoint): learning is over, the CUSUMs
+    /// start from zero.
+    pub fn restore_reference(&mut self, reference: Reference) {
+        self.reference = Some(reference);
+        self.last_t_s = f64::NAN;
     }
 
     /// The reference, once learned (or given).

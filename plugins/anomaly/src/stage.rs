@@ -12,7 +12,7 @@ use inclino_sdk::{
 };
 use serde::Deserialize;
 
-use crate::detector::{ChannelDetector, Observation, Params, VectorObservation};
+use crate::detector::{ChannelDetector, Observation, Params, Reference, VectorObservation};
 use crate::vector::Level;
 
 /// `[[stages]] type = "anomaly"`. Every key has a default; see the crate documentation for
@@ -342,6 +342,31 @@ impl Stage for AnomalyStage {
         Self::TYPE
     }
 
+    /// The reference of each channel that learned one (`reference = "learn"`; a site
+    /// reference is not learned, it comes from the configuration again).
+    fn learned(&self, out: &mut Vec<(u32, String)>) {
+        let Some(d) = self.detection.as_ref().filter(|d| d.params.learn) else {
+            return;
+        };
+        for (slot, channel) in d.channels.iter().enumerate() {
+            if let Some(r) = channel.reference() {
+                out.push((slot as u32, r.to_line()));
+            }
+        }
+    }
+
+    fn restore(&mut self, slot: u32, line: &str) -> Result<(), String> {
+        let Some(d) = self.detection.as_mut().filter(|d| d.params.learn) else {
+            return Err("this anomaly stage learns no reference (detector = \"none\" or reference = \"site\")".into());
+        };
+        let channel = d
+            .channels
+            .get_mut(slot as usize)
+            .ok_or_else(|| format!("slot {slot} is outside the site's channel table"))?;
+        channel.restore_reference(Reference::from_line(line)?);
+        Ok(())
+    }
+
     fn process(&mut self, batch: &mut Batch) -> Result<(), StageError> {
         let c = &self.config;
         for i in 0..batch.flags.len() {
@@ -556,5 +581,70 @@ mod tests {
                 slot: 5
             })
         );
+    }
+
+    /// Samples of one channel, |T| and dip with noise, and from `anomaly_from` on a
+    /// disturbance of 300 nT: (batch of them, with the orientation's results set).
+    fn field_batch(from: u64, n: u64, anomaly_from: u64) -> Batch {
+        let mut rng = inclino_sdk::rng::Rng::new(from + 1);
+        let mut batch = Batch::with_capacity(n as usize);
+        for k in from..from + n {
+            batch.push(&RawInput {
+                slot: 0,
+                channel: 1,
+                seq: k,
+                t_s: k as f64,
+                temp_c: f64::NAN,
+                accel: [0.0, 0.0, 1.0],
+                mag: [20_000.0, 0.0, 45_000.0],
+                gyro: [f64::NAN; 3],
+                flags: 0,
+            });
+            let i = batch.len() - 1;
+            let disturbed = if k >= anomaly_from { 300.0 } else { 0.0 };
+            batch.results.gravity[i] = 1.0;
+            batch.results.field_nt[i] = 50_000.0 + disturbed + 2.0 * rng.normal();
+            batch.results.dip_deg[i] = 66.0 + 0.001 * rng.normal();
+        }
+        batch
+    }
+
+    /// A stage built again with what the first one learned carries on as the first one
+    /// would: the disturbance present when it starts is an anomaly, not its reference; a
+    /// stage that learns afresh at that point takes the disturbance for normal.
+    #[test]
+    fn a_restored_reference_is_not_learned_again() {
+        let config = || AnomalyConfig {
+            reference_samples: 100,
+            ..AnomalyConfig::default()
+        };
+        let mut first = AnomalyStage::build(config(), &site(1)).unwrap();
+        first.process(&mut field_batch(0, 300, 250)).unwrap();
+        let mut learned = Vec::new();
+        first.learned(&mut learned);
+        assert_eq!(learned.len(), 1);
+        let line = &learned[0].1;
+        let r = Reference::from_line(line).unwrap();
+        assert!((r.field_nt - 50_000.0).abs() < 1.0, "{line}");
+        assert_eq!(r.to_line(), *line, "the line reads back to the same bits");
+
+        let mut restored = AnomalyStage::build(config(), &site(1)).unwrap();
+        restored.restore(0, line).unwrap();
+        let mut afresh = AnomalyStage::build(config(), &site(1)).unwrap();
+        let anomalous = |stage: &mut Box<dyn Stage>| {
+            let mut b = field_batch(300, 300, 250);
+            stage.process(&mut b).unwrap();
+            b.events
+                .iter()
+                .filter(|e| e.kind == inclino_sdk::EventKind::AnomalyOnset)
+                .count()
+        };
+        assert_eq!(anomalous(&mut restored), 1, "the disturbance is found");
+        assert_eq!(anomalous(&mut afresh), 0, "learned as normal");
+
+        for bad in ["1 2 3", "1 2 3 0", "1 2 x 4", "1 2 3 4 5 6 7 8 9 NaN"] {
+            assert!(restored.restore(0, bad).is_err(), "{bad}");
+        }
+        assert!(restored.restore(3, line).is_err());
     }
 }

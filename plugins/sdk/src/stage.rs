@@ -16,6 +16,25 @@ pub trait Stage {
     fn type_name(&self) -> &'static str;
     /// Works on every sample of the batch in place.
     fn process(&mut self, batch: &mut Batch) -> Result<(), StageError>;
+
+    /// What the stage learned from the data that a restarted pipeline must not learn
+    /// again from newer data (the anomaly detector's reference field of each channel: a
+    /// disturbance present at the restart would be learned as normal): per channel slot
+    /// one line of text, pushed to `out`. Kept in the pipeline's checkpoint. Not on the
+    /// hot path (about once a second). Most stages learn nothing.
+    fn learned(&self, out: &mut Vec<(u32, String)>) {
+        let _ = out;
+    }
+
+    /// Takes back a line `learned` gave for `slot`; a line it cannot read is an error
+    /// (said in words).
+    fn restore(&mut self, slot: u32, line: &str) -> Result<(), String> {
+        let _ = (slot, line);
+        Err(format!(
+            "stage `{}` keeps nothing to restore",
+            self.type_name()
+        ))
+    }
 }
 
 /// A failure inside `process` that stops the pipeline (data problems are flags, not errors).
