@@ -355,13 +355,15 @@ impl ArchiveCursor {
     }
 }
 
+/// What stages learned, by (stage index, slot): (stage type, text, its line in the file).
+type LearnedBySlot = BTreeMap<(usize, u32), (String, String, usize)>;
+
 /// What the pipeline's workers share of the checkpoint: what it gave on start (the
 /// marks, what stages learned) and what the next one will keep.
 pub(super) struct Progress {
     /// The checkpoint's positions by slot; `None` without one (a first start).
     pub marks: Option<Positions>,
-    /// What stages learned, by (stage index, slot): (stage type, text, line in the file).
-    learned: Mutex<BTreeMap<(usize, u32), (String, String, usize)>>,
+    learned: Mutex<LearnedBySlot>,
     /// Each slot's newest published position.
     positions: Mutex<Positions>,
 }
