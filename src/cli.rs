@@ -511,12 +511,18 @@ pub fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
             // One line, like every other error: what clap found wrong, and where to look.
+            // Its first paragraph: the complaint, with the arguments it names (a missing
+            // argument is on the lines after it).
             let text = e.to_string();
-            let first = text
+            let first: Vec<&str> = text
                 .lines()
-                .next()
-                .unwrap_or("bad arguments")
-                .trim_start_matches("error: ");
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
+            let first = match first.join(" ") {
+                t if t.is_empty() => "bad arguments".to_string(),
+                t => t.trim_start_matches("error: ").to_string(),
+            };
             eprintln!("inclino: error: {first} (see `inclino --help`)");
             return ExitCode::from(2);
         }

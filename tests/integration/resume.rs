@@ -292,3 +292,104 @@ fn killed_and_resumed(case: Case) {
     let want_set: HashSet<&String> = want_events.iter().collect();
     assert_eq!(got_set, want_set, "the same events");
 }
+
+/// A checkpoint that cannot be read, or options that cannot work, stop the pipeline
+/// before it starts, in one line naming the file and line or the option.
+#[test]
+fn bad_checkpoints_and_resume_options_are_refused_in_one_line() {
+    use crate::common::{assert_refused, inclino, put};
+    let dir = crate::common::scratch();
+    let d = dir.path();
+    let name = unique_site("resume-bad");
+    simulator_site(d, &name, 1.0);
+    let archive = d.join("archive");
+    std::fs::create_dir(&archive).unwrap();
+    let pipeline_with = |checkpoint: &str| {
+        inclino(
+            d,
+            &[
+                "run",
+                "--role",
+                "pipeline",
+                "--quiet",
+                "--config",
+                "site.toml",
+                "--checkpoint",
+                checkpoint,
+                "--resume-from",
+                "archive",
+            ],
+        )
+    };
+    let head = format!(
+        "# inclino checkpoint: per channel, the newest sample whose result was published\n# site = {name}\nchannel,seq,t_s\n"
+    );
+    put(d, "short.ckpt", &format!("{head}1,5\n"));
+    assert_refused(
+        &pipeline_with("short.ckpt"),
+        &["short.ckpt line 4", "2 cells"],
+        None,
+    );
+    put(d, "time.ckpt", &format!("{head}1,5,inf\n"));
+    assert_refused(
+        &pipeline_with("time.ckpt"),
+        &["time.ckpt line 4", "t_s `inf`"],
+        None,
+    );
+    put(
+        d,
+        "other.ckpt",
+        &head.replace(&format!("site = {name}"), "site = elsewhere"),
+    );
+    assert_refused(
+        &pipeline_with("other.ckpt"),
+        &["other.ckpt", "of site `elsewhere`"],
+        None,
+    );
+    put(
+        d,
+        "learned.ckpt",
+        &format!("{head}1,5,2.5\nstage,type,channel,learned\n5,anomaly,1,50000 1.1 2.0\n"),
+    );
+    assert_refused(
+        &pipeline_with("learned.ckpt"),
+        &["learned.ckpt line 6", "stage 5 `anomaly`", "3 numbers"],
+        None,
+    );
+    let publisher = inclino(
+        d,
+        &[
+            "run",
+            "--role",
+            "publisher",
+            "--config",
+            "site.toml",
+            "--checkpoint",
+            "p.ckpt",
+        ],
+    );
+    assert_refused(&publisher, &["--checkpoint", "publisher role"], None);
+    let warmup = inclino(
+        d,
+        &[
+            "run",
+            "--role",
+            "pipeline",
+            "--config",
+            "site.toml",
+            "--checkpoint",
+            "w.ckpt",
+            "--resume-from",
+            "archive",
+            "--warmup-s=-1",
+        ],
+    );
+    assert_refused(&warmup, &["--warmup-s -1"], None);
+    // --resume-from needs a checkpoint to know where the results stopped.
+    let alone = inclino(
+        d,
+        &["run", "--role", "pipeline", "--resume-from", "archive"],
+    );
+    assert!(!alone.ok());
+    assert!(alone.stderr.contains("--checkpoint"), "{}", alone.stderr);
+}
