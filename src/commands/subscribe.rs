@@ -72,6 +72,7 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
     let mut batch = Batch::with_capacity(4096);
     let mut received: u64 = 0;
     let mut repeats = Repeats::default();
+    let mut event_repeats = EventRepeats::default();
     let mut failed = None;
     loop {
         wakeups.wait(Duration::from_millis(100));
@@ -97,6 +98,9 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
         }
         event_sub.receive_all(|_, events| {
             for e in events {
+                if !event_repeats.is_new(e) {
+                    continue;
+                }
                 crate::events_csv::push_row(
                     &mut event_lines,
                     e.t_s,
@@ -108,7 +112,7 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
                 );
             }
         })?;
-        let done_count = o.count.is_some_and(|c| received >= c);
+        let done_count = o.count.is_some_and(|c| received - repeats.dropped >= c);
         let out_of_time = o
             .duration_s
             .is_some_and(|d| started.elapsed().as_secs_f64() >= d);
@@ -123,8 +127,8 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
         crate::atomic::write_atomic(p, event_lines.as_bytes()).map_err(out_error(p))?;
     }
     Ok(format!(
-        "received {received} samples in {} batches; missed {} batches; repeats dropped {}\n",
-        sub.batches, sub.batches_missed, repeats.dropped
+        "received {received} samples in {} batches; missed {} batches; repeats dropped {}; events repeated dropped {}\n",
+        sub.batches, sub.batches_missed, repeats.dropped, event_repeats.dropped
     ))
 }
 
@@ -158,5 +162,91 @@ impl Repeats {
                 true
             }
         }
+    }
+}
+
+/// Events seen again: a restarted pipeline raises again, identically, the events of the
+/// samples it publishes again. The same event (every field to the bit) among the last
+/// `EVENT_WINDOW` is dropped and counted.
+#[derive(Debug, Default)]
+pub struct EventRepeats {
+    seen: std::collections::HashSet<[u64; 10]>,
+    order: std::collections::VecDeque<[u64; 10]>,
+    pub dropped: u64,
+}
+
+/// Events remembered (far more than a checkpoint interval raises).
+const EVENT_WINDOW: usize = 1 << 16;
+
+impl EventRepeats {
+    pub fn is_new(&mut self, e: &inclino_ipc::EventSample) -> bool {
+        let mut key = [0u64; 10];
+        key[0] = e.t_s.to_bits();
+        key[1] = e.seq;
+        key[2] = (u64::from(e.channel) << 32) | u64::from(e.kind);
+        key[3] = u64::from(e.level);
+        for (k, v) in key[4..].iter_mut().zip(&e.values) {
+            *k = v.to_bits();
+        }
+        if !self.seen.insert(key) {
+            self.dropped += 1;
+            return false;
+        }
+        self.order.push_back(key);
+        if self.order.len() > EVENT_WINDOW
+            && let Some(old) = self.order.pop_front()
+        {
+            self.seen.remove(&old);
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn repeated_results_are_dropped_and_a_restarted_source_is_not() {
+        let mut r = Repeats::default();
+        assert!(r.is_new(1, 10, 100.0));
+        assert!(r.is_new(1, 11, 100.1));
+        assert!(r.is_new(2, 11, 100.1), "another channel");
+        assert!(!r.is_new(1, 10, 100.0), "published again after a restart");
+        assert!(!r.is_new(1, 11, 100.1));
+        assert!(
+            r.is_new(1, 12, 100.05),
+            "time backwards: flagged upstream, kept"
+        );
+        assert!(!r.is_new(1, 12, 100.05));
+        assert!(
+            r.is_new(1, 0, 200.0),
+            "a restarted source: seq again from 0"
+        );
+        assert!(r.is_new(1, 1, 200.1));
+        assert_eq!(r.dropped, 3);
+    }
+
+    #[test]
+    fn an_event_raised_again_is_dropped_and_a_different_one_kept() {
+        let e = |t_s: f64, value: f64| inclino_ipc::EventSample {
+            t_s,
+            seq: 7,
+            channel: 3,
+            kind: 1,
+            level: 2,
+            reserved: 0,
+            values: [value, 0.0, 0.0, 0.0, 0.0, f64::NAN],
+        };
+        let mut r = EventRepeats::default();
+        assert!(r.is_new(&e(1.0, 5.0)));
+        assert!(!r.is_new(&e(1.0, 5.0)));
+        assert!(r.is_new(&e(1.0, 5.5)), "another value: another event");
+        assert!(r.is_new(&e(2.0, 5.0)));
+        for k in 0..EVENT_WINDOW {
+            assert!(r.is_new(&e(10.0 + k as f64, 0.0)));
+        }
+        assert!(r.is_new(&e(1.0, 5.0)), "forgotten beyond the window");
+        assert_eq!(r.dropped, 1);
     }
 }

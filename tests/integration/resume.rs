@@ -263,12 +263,23 @@ fn killed_and_resumed(case: Case) {
     );
     // What the first pipeline published after its last checkpoint came again; the
     // subscriber dropped those repeats.
-    let repeats: u64 = sub_summary
-        .trim()
-        .rsplit("repeats dropped ")
-        .next()
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("{sub_summary}"));
+    let number_after = |label: &str| -> u64 {
+        sub_summary
+            .split(label)
+            .nth(1)
+            .map(|rest| {
+                rest.chars()
+                    .take_while(char::is_ascii_digit)
+                    .collect::<String>()
+            })
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no `{label}` in {sub_summary}"))
+    };
+    let repeats = number_after("; repeats dropped ");
+    eprintln!(
+        "results repeated {repeats}, events repeated {}",
+        number_after("events repeated dropped ")
+    );
     let received: u64 = sub_summary
         .split_whitespace()
         .nth(1)
@@ -276,8 +287,8 @@ fn killed_and_resumed(case: Case) {
         .unwrap();
     assert_eq!(received - repeats, archived, "{sub_summary}");
 
-    // Events: the same as the reference's; those between the last checkpoint and the
-    // kill may come twice (a subscriber of events sees them again), no other.
+    // Events: the same as the reference's, each once: those raised again for the samples
+    // published again are repeats the subscriber dropped.
     let events = |p: &Path| -> Vec<String> {
         std::fs::read_to_string(p)
             .unwrap()
@@ -288,9 +299,11 @@ fn killed_and_resumed(case: Case) {
     };
     let got_events = events(&d.join("results-events.csv"));
     let want_events = events(&reference.join("results-events.csv"));
-    let got_set: HashSet<&String> = got_events.iter().collect();
-    let want_set: HashSet<&String> = want_events.iter().collect();
-    assert_eq!(got_set, want_set, "the same events");
+    let mut got_sorted = got_events.clone();
+    let mut want_sorted = want_events.clone();
+    got_sorted.sort();
+    want_sorted.sort();
+    assert_eq!(got_sorted, want_sorted, "the same events, each once");
 }
 
 /// A checkpoint that cannot be read, or options that cannot work, stop the pipeline
