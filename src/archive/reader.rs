@@ -528,6 +528,11 @@ impl<R: Read> ArchiveReader<R> {
         append_samples(&batch, &self.columns, out);
         Ok(true)
     }
+
+    /// Appends the samples of a record batch this reader gave to `out`.
+    pub fn append_samples(&self, batch: &RecordBatch, out: &mut Vec<RawSample>) {
+        append_samples(batch, &self.columns, out);
+    }
 }
 
 /// An error of a library (a flatbuffer verifier's spans several lines) as one short line.

@@ -326,10 +326,11 @@ impl ArchiveCursor {
             };
             let mut k = 0;
             loop {
-                batch.clear();
-                match reader.next_batch(&mut batch) {
-                    Ok(true) => {}
-                    Ok(false) => break,
+                // Batches given before are read again (the file has no index while it is
+                // written) but not turned into samples.
+                let record_batch = match reader.next_record_batch() {
+                    Ok(Some(b)) => b,
+                    Ok(None) => break,
                     // A `.partial` ends where the recorder is writing: the rest next time.
                     // A closed file damaged in the middle: its sound part is given.
                     Err(ArchiveError::Damaged { damage, .. }) => {
@@ -342,8 +343,10 @@ impl ArchiveCursor {
                         break;
                     }
                     Err(e) => return Err(e.into()),
-                }
+                };
                 if k >= self.batches_done {
+                    batch.clear();
+                    reader.append_samples(&record_batch, &mut batch);
                     take(&batch)?;
                     given += batch.len() as u64;
                     self.batches_done = k + 1;
