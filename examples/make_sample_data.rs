@@ -215,7 +215,8 @@ fn default_site(config: &Path) {
          vanish_periods = 20.0               # no sample for this many of its steps: vanished (0: off)\n\
          clear_samples = 100                 # samples without a fault that end its episode\n\n\
          [[stages]]\ntype = \"temperature\"\n\n[[stages]]\ntype = \"misalignment\"\n\n\
-         [[stages]]\ntype = \"orientation\"\n\n[[stages]]\ntype = \"deviation\"\n\n[[stages]]\ntype = \"anomaly\"\n",
+         [[stages]]\ntype = \"orientation\"\n\n[[stages]]\ntype = \"deviation\"\n\n[[stages]]\ntype = \"anomaly\"\n\
+         reference_samples = 200             # each channel's reference from its first 20 s (at 10 Hz), before the crane comes at 30 s\n",
     );
     s.push_str(DEFAULT_RERUN);
     write(&config.join("default.toml"), &s);

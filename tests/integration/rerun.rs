@@ -175,10 +175,7 @@ fn default_site(dir: &Path, file: &str, name: &str, rerun_table: &str) -> PathBu
             "sensor = \"default/",
             &format!("sensor = \"{}/config/default/", repo().display()),
         )
-        .replace(
-            "type = \"anomaly\"",
-            "type = \"anomaly\"\nreference_samples = 100",
-        );
+        .replace("reference_samples = 200", "reference_samples = 100");
     let text = match text.find("\n[rerun]") {
         // Replace the shipped table with the test's.
         Some(at) => {

@@ -116,9 +116,9 @@ fn site_for(dir: &Path, name: &str, case: Case) -> std::path::PathBuf {
     let site = simulator_site(dir, name, 10.0);
     if let Some(n) = case.reference_samples {
         let text = std::fs::read_to_string(&site).unwrap();
-        let anomaly = "type = \"anomaly\"\n";
-        assert!(text.contains(anomaly));
-        let text = text.replace(anomaly, &format!("{anomaly}reference_samples = {n}\n"));
+        let shipped = "reference_samples = 200";
+        assert!(text.contains(shipped));
+        let text = text.replace(shipped, &format!("reference_samples = {n}"));
         std::fs::write(&site, text).unwrap();
     }
     site
