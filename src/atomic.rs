@@ -14,12 +14,27 @@ pub struct AtomicFile {
 impl AtomicFile {
     /// Creates the temporary file for `target`.
     pub fn create(target: &Path) -> std::io::Result<Self> {
+        Self::create_with(target, None)
+    }
+
+    /// Creates the temporary file for `target` readable and writable by its owner only.
+    pub fn create_private(target: &Path) -> std::io::Result<Self> {
+        Self::create_with(target, Some(0o600))
+    }
+
+    fn create_with(target: &Path, mode: Option<u32>) -> std::io::Result<Self> {
+        use std::os::unix::fs::OpenOptionsExt;
         let name = target
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "output".into());
         let temp = target.with_file_name(format!(".{name}.partial-{}", std::process::id()));
-        let file = File::create(&temp)?;
+        let mut options = std::fs::OpenOptions::new();
+        options.write(true).create(true).truncate(true);
+        if let Some(mode) = mode {
+            options.mode(mode);
+        }
+        let file = options.open(&temp)?;
         Ok(Self {
             target: target.to_owned(),
             temp,
@@ -61,6 +76,13 @@ impl Drop for AtomicFile {
 /// Writes `contents` to `target` atomically.
 pub fn write_atomic(target: &Path, contents: &[u8]) -> std::io::Result<()> {
     let mut f = AtomicFile::create(target)?;
+    f.write_all(contents)?;
+    f.commit()
+}
+
+/// Writes `contents` to `target` atomically, readable and writable by its owner only.
+pub fn write_atomic_private(target: &Path, contents: &[u8]) -> std::io::Result<()> {
+    let mut f = AtomicFile::create_private(target)?;
     f.write_all(contents)?;
     f.commit()
 }

@@ -57,6 +57,8 @@ pub enum CheckpointError {
         found: String,
         expected: String,
     },
+    #[error("{path}: {reason}")]
+    Unsafe { path: PathBuf, reason: String },
     #[error("{path}: cannot write the checkpoint: {source}")]
     Write {
         path: PathBuf,
@@ -101,9 +103,10 @@ impl Checkpoint {
         out
     }
 
-    /// Writes the file atomically (a reader sees the old one or the new one, whole).
+    /// Writes the file atomically (a reader sees the old one or the new one, whole),
+    /// owner-only: it decides what a restarted pipeline publishes.
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
-        crate::atomic::write_atomic(path, self.to_text().as_bytes()).map_err(|source| {
+        crate::atomic::write_atomic_private(path, self.to_text().as_bytes()).map_err(|source| {
             CheckpointError::Write {
                 path: path.to_owned(),
                 source,
@@ -111,8 +114,29 @@ impl Checkpoint {
         })
     }
 
-    /// Reads `path`; `None` when there is none yet (a first start).
+    /// Reads `path`; `None` when there is none yet (a first start). A checkpoint decides
+    /// which results a restarted pipeline publishes (one claiming a channel's samples up
+    /// to a far `seq` would hide them), so one that another user owns or could have
+    /// written is refused, as ssh refuses such a key.
     pub fn load(path: &Path, site: &str) -> Result<Option<Checkpoint>, CheckpointError> {
+        use std::os::unix::fs::PermissionsExt;
+        if let Ok(meta) = std::fs::metadata(path) {
+            let unsafe_file = |reason: String| CheckpointError::Unsafe {
+                path: path.to_owned(),
+                reason,
+            };
+            if let Some(owner) = inclino_ipc::access::foreign_owner(path) {
+                return Err(unsafe_file(format!(
+                    "the checkpoint belongs to user id {owner}, not to the user that runs the pipeline; refused"
+                )));
+            }
+            let mode = meta.permissions().mode() & 0o777;
+            if mode & 0o022 != 0 {
+                return Err(unsafe_file(format!(
+                    "the checkpoint is writable by others (mode {mode:03o}), so it cannot be trusted; check it and `chmod 600` it"
+                )));
+            }
+        }
         let text = match std::fs::read_to_string(path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),

@@ -153,6 +153,11 @@ fn killed_and_resumed(case: Case) {
     first.signal(SIGKILL);
     let _ = first.finish(Duration::from_secs(10));
     let checkpoint = std::fs::read_to_string(d.join("pipeline.checkpoint")).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let meta = std::fs::metadata(d.join("pipeline.checkpoint")).unwrap();
+        assert_eq!(meta.permissions().mode() & 0o777, 0o600, "owner-only");
+    }
     if case.reference_samples.is_some() {
         // Every channel's learned reference is kept: 64 rows of the anomaly stage (5).
         assert_eq!(
@@ -369,6 +374,38 @@ fn bad_checkpoints_and_resume_options_are_refused_in_one_line() {
         &["learned.ckpt line 6", "stage 5 `anomaly`", "3 numbers"],
         None,
     );
+    let good = format!("{head}1,5,2.5\n");
+    put(d, "shared.ckpt", &good);
+    let chmod = |mode: &str, file: &str| {
+        let ok = std::process::Command::new("chmod")
+            .args([mode, &d.join(file).display().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok);
+    };
+    chmod("666", "shared.ckpt");
+    assert_refused(
+        &pipeline_with("shared.ckpt"),
+        &["shared.ckpt", "writable by others (mode 666)"],
+        None,
+    );
+    put(d, "foreign.ckpt", &good);
+    // Another user's checkpoint (chown needs root; without it, said and skipped).
+    let chowned = std::process::Command::new("chown")
+        .args(["65534", &d.join("foreign.ckpt").display().to_string()])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if chowned {
+        assert_refused(
+            &pipeline_with("foreign.ckpt"),
+            &["foreign.ckpt", "belongs to user id 65534"],
+            None,
+        );
+    } else {
+        eprintln!("not root: the foreign-owner case is not checked");
+    }
     let publisher = inclino(
         d,
         &[
