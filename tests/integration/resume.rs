@@ -39,8 +39,10 @@ struct Case {
     workers: u32,
     /// `--warmup-s` (the default when `None`).
     warmup_s: Option<f64>,
-    /// The anomaly stage's `reference_samples` (its default, 600, when `None`).
+    /// The anomaly stage's `reference_samples` (the default site's when `None`).
     reference_samples: Option<u32>,
+    /// `--resume-from` the archive (else the checkpoint alone).
+    from_archive: bool,
 }
 
 fn pipeline(site: &Path, d: &Path, tag: &str, resume: bool, case: Case) -> Proc {
@@ -52,12 +54,12 @@ fn pipeline(site: &Path, d: &Path, tag: &str, resume: bool, case: Case) -> Proc 
         .arg("--ready-file")
         .arg(d.join(format!("{tag}.ready")));
     if resume {
-        cmd.arg("--checkpoint")
-            .arg(d.join("pipeline.checkpoint"))
-            .arg("--resume-from")
-            .arg(d.join("archive"));
-        if let Some(w) = case.warmup_s {
-            cmd.args(["--warmup-s", &w.to_string()]);
+        cmd.arg("--checkpoint").arg(d.join("pipeline.checkpoint"));
+        if case.from_archive {
+            cmd.arg("--resume-from").arg(d.join("archive"));
+            if let Some(w) = case.warmup_s {
+                cmd.args(["--warmup-s", &w.to_string()]);
+            }
         }
     }
     let p = Proc::spawn("pipeline", &mut cmd);
@@ -98,6 +100,7 @@ fn a_pipeline_killed_and_restarted_resumes_from_the_archive_every_sample_once() 
         workers: 1,
         warmup_s: Some(5.0),
         reference_samples: Some(100),
+        from_archive: true,
     });
 }
 
@@ -108,6 +111,19 @@ fn two_workers_killed_and_restarted_resume_every_sample_once() {
         workers: 2,
         warmup_s: None,
         reference_samples: None,
+        from_archive: true,
+    });
+}
+
+/// The checkpoint alone (no archive to resume from): nothing is published twice, and
+/// what came while no pipeline ran is a gap, counted and flagged on each channel.
+#[test]
+fn a_pipeline_restarted_from_its_checkpoint_alone_counts_what_it_missed() {
+    killed_and_resumed(Case {
+        workers: 1,
+        warmup_s: None,
+        reference_samples: None,
+        from_archive: false,
     });
 }
 
@@ -235,6 +251,35 @@ fn killed_and_resumed(case: Case) {
     let want_keys: HashSet<_> = want.keys().collect();
     let lost = want_keys.difference(&got_keys).count();
     let extra = got_keys.difference(&want_keys).count();
+    if !case.from_archive {
+        assert_eq!(extra, 0, "nothing but the archived samples");
+        assert!(lost > 0, "a pause without the archive loses results");
+        assert_eq!(
+            summary_number(&summary, "gaps (samples missing)"),
+            64,
+            "one gap a channel: {summary}"
+        );
+        let missing: u64 = summary
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("gaps (samples missing)"))
+            .and_then(|rest| rest.split(['(', ')']).nth(1))
+            .and_then(|n| n.trim().parse().ok())
+            .unwrap_or_else(|| panic!("{summary}"));
+        // Counted from the checkpoint, which is up to a second behind what the killed
+        // pipeline published: at least every result lost, never fewer.
+        assert!(missing >= lost as u64, "missing {missing}, lost {lost}");
+        let flags = column(&h, "flags");
+        let gaps = |rows: &RowsBySample| {
+            rows.values()
+                .filter(|r| r[flags].split('|').any(|w| w == "gap"))
+                .count()
+        };
+        assert!(
+            gaps(&got) >= gaps(&want) + 64,
+            "the pause is flagged on every channel"
+        );
+        return;
+    }
     assert_eq!(
         (lost, extra),
         (0, 0),
