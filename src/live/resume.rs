@@ -200,12 +200,8 @@ impl Checkpoint {
                         format!("{} cells; expected 4 ({LEARNED_COLUMNS})", cells.len()),
                     ));
                 };
-                let stage: usize = stage
-                    .parse()
-                    .map_err(|_| bad(line, format!("stage `{stage}` is not a stage index")))?;
-                let channel: u32 = channel
-                    .parse()
-                    .map_err(|_| bad(line, format!("channel `{channel}` is not a channel id")))?;
+                let stage: usize = cell(path, line, "stage", stage, "a stage index")?;
+                let channel: u32 = cell(path, line, "channel", channel, "a channel id")?;
                 learned.push(Learned {
                     stage,
                     type_name: type_name.to_string(),
@@ -222,12 +218,8 @@ impl Checkpoint {
                     format!("{} cells; expected 3 ({COLUMNS})", cells.len()),
                 ));
             };
-            let channel: u32 = channel
-                .parse()
-                .map_err(|_| bad(line, format!("channel `{channel}` is not a channel id")))?;
-            let seq: u64 = seq
-                .parse()
-                .map_err(|_| bad(line, format!("seq `{seq}` is not a sequence number")))?;
+            let channel: u32 = cell(path, line, "channel", channel, "a channel id")?;
+            let seq: u64 = cell(path, line, "seq", seq, "a sequence number")?;
             let t_s: f64 = t_s
                 .parse()
                 .ok()
@@ -251,6 +243,22 @@ impl Checkpoint {
             learned,
         })
     }
+}
+
+/// A number in a checkpoint's cell, or an error naming the line, the column and what the
+/// text is not.
+fn cell<T: std::str::FromStr>(
+    path: &Path,
+    line: usize,
+    column: &str,
+    text: &str,
+    what: &str,
+) -> Result<T, CheckpointError> {
+    text.parse().map_err(|_| CheckpointError::Parse {
+        path: path.to_owned(),
+        line,
+        reason: format!("{column} `{text}` is not {what}"),
+    })
 }
 
 /// The archive's files in order (`raw-<index>-<first t_s>.arrow[.partial]`): (index,
