@@ -556,6 +556,10 @@ impl Progress {
 /// the recorder archives them too, so the catch-up reads them from the archive instead.
 const HOLD_SAMPLES: usize = 1 << 20;
 
+/// Marks older than the newest by more than this are a dead channel's (or one whose clock
+/// is off): the catch-up does not read the archive from them, s.
+const STALE_MARK_S: f64 = 60.0;
+
 /// How often the catch-up looks at the archive again while waiting for the recorder.
 const POLL: Duration = Duration::from_millis(100);
 
@@ -584,14 +588,14 @@ pub(super) fn catch_up(
 ) -> Result<CatchUp, RunError> {
     let started = Instant::now();
     let slots = worker.marks.as_ref().map_or(0, |m| m.len());
-    let from_t_s = worker
-        .marks
-        .iter()
-        .flatten()
-        .flatten()
-        .map(|m| m.1)
-        .fold(f64::INFINITY, f64::min)
-        - o.warmup_s;
+    let mark_times = || worker.marks.iter().flatten().flatten().map(|m| m.1);
+    let oldest = mark_times().fold(f64::INFINITY, f64::min);
+    let newest = mark_times().fold(f64::NEG_INFINITY, f64::max);
+    // A channel dead for a week has a week-old mark: the archive is not read from there.
+    // Its samples after the mark, if any came, are in the part read (they came while no
+    // pipeline ran); a channel whose clock is off by more than the lookback shows what
+    // the part read does not hold as a counted gap.
+    let from_t_s = oldest.max(newest - STALE_MARK_S) - o.warmup_s;
     let mut cursor = ArchiveCursor::new(archive, from_t_s);
     let mut held: Vec<RawSample> = Vec::new();
     // Per slot, its first live sample held: the archive has to reach it.
