@@ -11,7 +11,10 @@
 //! began (or heard from once, so with no step of its own) vanishes the same way, from the
 //! site's first `t_s` (or its one sample) and the longest nominal step any channel has had.
 //! Its next sample *appears*. A channel heard from
-//! within the horizon of the start is simply present: a run's start is not a fault.
+//! within the horizon of the start is simply present: a run's start is not a fault. Nor
+//! is a pause of the whole site (its source stopped or restarted: the data time jumps by
+//! more than any channel's horizon): every channel was silent, none is singled out, and
+//! each has its horizon again from the data time the site came back.
 //!
 //! Checking every channel at every sample would cost the channel count a sample. Instead
 //! the earliest deadline of all channels is kept; only when the data time passes it are
@@ -84,6 +87,9 @@ pub struct Presence {
     /// The longest nominal step any channel has had (NaN until one has two samples): the
     /// step of a channel whose own is not known.
     longest_nominal_s: f64,
+    /// The data time the whole site came back after a silence longer than every horizon
+    /// (NaN: none): each channel's horizon counts from it, as from a start.
+    resumed_t_s: f64,
 }
 
 impl Presence {
@@ -109,6 +115,7 @@ impl Presence {
             newest_t_s: f64::NAN,
             earliest_deadline_s: f64::INFINITY,
             longest_nominal_s: f64::NAN,
+            resumed_t_s: f64::NAN,
         }
     }
 
@@ -135,7 +142,8 @@ impl Presence {
         } else {
             c.last_t_s
         };
-        since + self.periods * step
+        // `max` passes over a NaN: no resumption yet.
+        since.max(self.resumed_t_s) + self.periods * step
     }
 
     fn sweep(&mut self, vanished: &mut dyn FnMut(Vanished)) {
@@ -175,6 +183,12 @@ impl Presence {
     ) -> Option<Appeared> {
         if self.first_t_s.is_nan() {
             self.first_t_s = t_s;
+        }
+        // The whole site silent for longer than any channel's horizon (its source paused,
+        // or was restarted): every channel was, none is singled out as vanished; as at a
+        // start, each has its horizon from now. The pause itself is the runtime's `gap`.
+        if self.periods > 0.0 && t_s - self.newest_t_s > self.periods * self.longest_nominal_s {
+            self.resumed_t_s = t_s;
         }
         if self.newest_t_s.is_nan() || t_s > self.newest_t_s {
             self.newest_t_s = t_s;
@@ -279,8 +293,27 @@ mod tests {
         );
     }
 
-    /// A silence of exactly K periods is not a vanishing; one sample of another channel
-    /// beyond it is. Off (K = 0): nothing ever.
+    /// The whole site silent from t = 30 to t = 40 (its source restarted): no channel is
+    /// singled out, although each sample after the pause is far beyond the others'
+    /// horizons. Channel 2 does not come back: vanished 5 s after the site did.
+    #[test]
+    fn a_pause_of_the_whole_site_is_not_every_channel_vanishing() {
+        let mut samples = Vec::new();
+        for t in (0..30).chain(40..60) {
+            for slot in 0..3 {
+                if slot != 2 || t < 30 {
+                    samples.push((slot, t as f64));
+                }
+            }
+        }
+        let got = run(3, 5.0, &samples);
+        let index = |slot: usize, t: f64| samples.iter().position(|s| *s == (slot, t)).unwrap();
+        assert_eq!(
+            got,
+            vec![(index(0, 46.0), "vanished 2 at 45 (last 29)".to_string())]
+        );
+    }
+
     /// A worker of a live pipeline with two takes every other slot: the other worker's
     /// channels, which it never sees, are not missing; its own silent one is.
     #[test]
@@ -293,25 +326,30 @@ mod tests {
         assert_eq!(vanished, [2]);
     }
 
+    /// A silence of exactly K periods is not a vanishing; one sample of another channel
+    /// beyond it is. Off (K = 0): nothing ever.
     #[test]
     fn horizon_is_strict_and_zero_is_off() {
-        let with_last = |t_last: f64| {
+        // Both channels at 1 s up to t = 19, then channel 0 alone at `tail`.
+        let with = |tail: &[f64]| {
             let mut samples: Vec<(usize, f64)> = Vec::new();
             for t in 0..20 {
                 samples.extend([(0, t as f64), (1, t as f64)]);
             }
-            samples.extend([(0, t_last), (1, t_last)]);
+            samples.extend(tail.iter().map(|t| (0, *t)));
             samples
         };
-        assert!(run(2, 3.0, &with_last(22.0)).is_empty());
-        // Both overdue at the first sample past the horizon (channel 0's own), then both
-        // appear.
-        let got = run(2, 3.0, &with_last(22.5));
-        assert_eq!(got.len(), 4, "{got:?}");
-        assert!(
-            got[0].1.starts_with("vanished 0 at 22") && got[1].1.starts_with("vanished 1 at 22")
-        );
-        assert!(run(2, 0.0, &with_last(22.5)).is_empty());
+        // Channel 1's horizon ends at 19 + 3 x 1 s = 22: a sample at 22 is within it.
+        assert!(run(2, 3.0, &with(&[20.0, 21.0, 22.0])).is_empty());
+        let got = run(2, 3.0, &with(&[20.0, 21.0, 22.5]));
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].1.starts_with("vanished 1 at 22"), "{got:?}");
+        // The whole site silent beyond the horizon (19 to 22.5): nobody is singled out;
+        // channel 1, not back, is vanished a horizon after the site came back.
+        let got = run(2, 3.0, &with(&[22.5, 23.5, 24.5, 25.5, 26.0]));
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].1.starts_with("vanished 1 at 25.5"), "{got:?}");
+        assert!(run(2, 0.0, &with(&[20.0, 21.0, 22.5])).is_empty());
     }
 
     /// Stamps that come in bursts: pairs of scans 1 ms apart every 2 s (a mean step of
