@@ -251,7 +251,7 @@ pub fn process_site(
             });
         }
         batch.push(&sample);
-        if batch.len() == BATCH_SAMPLES {
+        if batch.len() == BATCH_SAMPLES || batch.events_half_full() {
             flush(&mut batch, &mut writer, &mut events_file, &mut summary)?;
         }
     }

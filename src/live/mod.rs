@@ -386,7 +386,12 @@ struct Worker {
     resuming: bool,
     /// Scratch: the rows of a batch to publish while resuming.
     publish_rows: Vec<u32>,
+    /// Data time of the last `subscriber_overflow` event (NaN before one).
+    overflow_said_t_s: f64,
 }
+
+/// A subscriber that keeps losing results is said to every this many seconds of data time.
+const OVERFLOW_EVENT_EVERY_S: f64 = 10.0;
 
 impl Worker {
     fn take(&mut self, s: &inclino_ipc::RawSample) {
@@ -403,6 +408,11 @@ impl Worker {
         }
         self.counters.received += 1;
         self.admit(s, slot);
+    }
+
+    /// The batch should be processed now: full, or half its events' room taken.
+    fn full(&self) -> bool {
+        self.batch.len() >= crate::commands::process::BATCH_SAMPLES || self.batch.events_half_full()
     }
 
     /// A sample from the archive while resuming: those older than the warm-up before
@@ -506,9 +516,15 @@ impl Worker {
         self.counters.processed += published as u64;
         self.counters.warmed_up += (b.len() - published) as u64;
         let drops = out.drops();
-        if drops.batches > self.counters.subscriber_batches_dropped && published > 0 {
-            // A subscriber lost results: said on the events service, not only counted.
-            let (t_s, seq, channel) = (b.t_s[0], b.seq[0], b.channel[0]);
+        let t_s = b.t_s[0];
+        let said = self.overflow_said_t_s;
+        let due = said.is_nan() || t_s < said || t_s - said >= OVERFLOW_EVENT_EVERY_S;
+        if drops.batches > self.counters.subscriber_batches_dropped && published > 0 && due {
+            // A subscriber lost results: said on the events service, not only counted; a
+            // subscriber that stays slow is said again every 10 s of data time (the
+            // counts are totals), not at every batch, which would crowd out the rest.
+            self.overflow_said_t_s = t_s;
+            let (seq, channel) = (b.seq[0], b.channel[0]);
             self.batch.push_event(
                 Event::new(
                     EventKind::SubscriberOverflow,
@@ -559,7 +575,7 @@ fn drain(
     raw_in.receive_all(|_, samples| {
         for s in samples {
             worker.take(s);
-            if worker.batch.len() >= crate::commands::process::BATCH_SAMPLES
+            if worker.full()
                 && failed.is_none()
                 && let Err(e) = worker.flush(out, events)
             {
@@ -703,6 +719,7 @@ fn worker_loop(
         marks: None,
         resuming: false,
         publish_rows: Vec::with_capacity(crate::commands::process::BATCH_SAMPLES),
+        overflow_said_t_s: f64::NAN,
     };
     let resume_from = opts
         .resume
@@ -753,9 +770,14 @@ fn worker_loop(
         )?;
         if !opts.quiet {
             eprintln!(
-                "[inclino] worker {}: resumed from {} in {:.1} s: {} archived samples taken ({} of them warm-up, unpublished), {} live ones it had given dropped{}",
+                "[inclino] worker {}: resumed from {}{} in {:.1} s: {} archived samples taken ({} of them warm-up, unpublished), {} live ones it had given dropped{}",
                 partition.index,
                 archive.display(),
+                if archive.is_dir() {
+                    ""
+                } else {
+                    " (no such folder: nothing archived)"
+                },
                 done.seconds,
                 worker.counters.from_archive,
                 worker.counters.warmed_up,

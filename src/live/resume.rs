@@ -269,7 +269,12 @@ fn archive_files(dir: &Path) -> Result<Vec<(u64, f64, PathBuf)>, ArchiveError> {
         reason,
     };
     let mut files = Vec::new();
-    let entries = std::fs::read_dir(dir).map_err(|e| dir_error(format!("cannot list: {e}")))?;
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        // Not made yet (the recorder starts after the pipeline): nothing archived yet.
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(files),
+        Err(e) => return Err(dir_error(format!("cannot list: {e}"))),
+    };
     for entry in entries {
         let entry = entry.map_err(|e| dir_error(format!("cannot list: {e}")))?;
         let name = entry.file_name().to_string_lossy().into_owned();
@@ -628,7 +633,7 @@ pub(super) fn catch_up(
         let given = cursor.read_new(|samples| {
             for s in samples {
                 worker.take_archived(s, o.warmup_s);
-                if worker.batch.len() >= crate::commands::process::BATCH_SAMPLES {
+                if worker.full() {
                     worker.flush(out, events)?;
                 }
             }
@@ -680,7 +685,7 @@ pub(super) fn catch_up(
         .count();
     for s in &held {
         worker.take(s);
-        if worker.batch.len() >= crate::commands::process::BATCH_SAMPLES {
+        if worker.full() {
             worker.flush(out, events)?;
         }
     }

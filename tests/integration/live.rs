@@ -390,6 +390,18 @@ fn a_slow_or_dying_subscriber_disturbs_nobody_and_every_drop_is_counted() {
     assert!(events.contains("subscriber_overflow"), "{events}");
     let (rows_header, rows) = results(&d.join("fast.csv"));
     assert_eq!(rows.len() as u64, published);
+    // Said once when it began and again every 10 s of data time, not at every batch (a
+    // flood of those once crowded the other events out): nothing else was dropped.
+    let t_col = column(&rows_header, "t_s");
+    let times: Vec<f64> = rows.iter().map(|r| r[t_col].parse().unwrap()).collect();
+    let span_s = times.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        - times.iter().copied().fold(f64::INFINITY, f64::min);
+    let overflow_events = events.matches("subscriber_overflow").count();
+    assert!(
+        (overflow_events as f64) <= span_s / 10.0 + 1.0,
+        "{overflow_events} overflow events over {span_s} s of data"
+    );
+    assert!(out.contains("(dropped 0)"), "no event dropped: {out}");
     // In order: per channel the sequence numbers rise by one (t_s rises with them).
     let t = column(&rows_header, "t_s");
     let mut last: std::collections::HashMap<&str, f64> = Default::default();
@@ -732,7 +744,9 @@ fn a_publisher_killed_and_restarted_mid_stream_is_a_new_stream_not_duplicates() 
     std::thread::sleep(Duration::from_millis(2500));
     first.signal(SIGKILL);
     let _ = first.finish(Duration::from_secs(10));
-    std::thread::sleep(Duration::from_millis(1500));
+    // Longer than the health stage's horizon (20 steps of 0.1 s): the whole site is
+    // silent that long, which is not every channel vanishing.
+    std::thread::sleep(Duration::from_millis(3000));
     let second = Proc::spawn("second publisher", &mut publish());
     let (code, out, err) = second.finish(Duration::from_secs(30));
     assert_eq!(code, Some(0), "second publisher: {err}");
@@ -783,4 +797,9 @@ fn a_publisher_killed_and_restarted_mid_stream_is_a_new_stream_not_duplicates() 
     assert!(gaps >= 64, "the pause is flagged once a channel: {gaps}");
     let events = std::fs::read_to_string(d.join("events.csv")).unwrap();
     assert_eq!(events.matches("source_restart").count(), 64, "{events}");
+    assert_eq!(events.matches("channel_vanished").count(), 0, "{events}");
+    assert!(
+        summary.contains("unhealthy channels now     0"),
+        "{summary}"
+    );
 }

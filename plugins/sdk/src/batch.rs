@@ -83,8 +83,10 @@ pub struct Batch {
     pub events_dropped: u64,
 }
 
-/// Events one batch holds before it counts the rest as dropped.
-pub const EVENTS_PER_BATCH: usize = 1024;
+/// Events one batch holds before it counts the rest as dropped: room for a few events a
+/// channel of a large site at once (a source restarting raises one a channel, a gap
+/// another); a driver flushes a batch early once half are taken (`Batch::events_half_full`).
+pub const EVENTS_PER_BATCH: usize = 8192;
 
 /// One sample's raw input, for `Batch::push`.
 #[derive(Debug, Clone, Copy)]
@@ -165,6 +167,12 @@ impl Batch {
         self.flags.clear();
         self.events.clear();
         self.events_dropped = 0;
+    }
+
+    /// Half the events' room is taken: a driver that adds samples should process the
+    /// batch now, so the stages have the other half.
+    pub fn events_half_full(&self) -> bool {
+        self.events.len() >= EVENTS_PER_BATCH / 2
     }
 
     /// Records an event without growing past `EVENTS_PER_BATCH` (the hot path never
