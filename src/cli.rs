@@ -220,6 +220,31 @@ pub enum Command {
         /// minutes long, with the pipeline's resident memory over it.
         #[arg(long = "year", value_name = "MINUTES")]
         year_minutes: Option<f64>,
+        /// Instead: a soak run of this many minutes: --channels x --rate-hz from the
+        /// simulator with every sensor fault, recorder, publisher, pipeline and
+        /// subscribers as processes, one killed and restarted every minute or two; every
+        /// archived sample must be in the results.
+        #[arg(long = "soak", value_name = "MINUTES", conflicts_with_all = ["year_minutes", "quick"])]
+        soak_minutes: Option<f64>,
+        /// Soak: samples per second of each channel.
+        #[arg(long = "rate-hz", default_value_t = 100.0, requires = "soak_minutes")]
+        rate_hz: f64,
+        /// Soak: the seed of the fault schedule (default: from the clock; printed).
+        #[arg(long, requires = "soak_minutes")]
+        seed: Option<u64>,
+        /// Soak: work in this folder and keep it (archive, logs, site) instead of a
+        /// temporary one.
+        #[arg(long, requires = "soak_minutes")]
+        dir: Option<PathBuf>,
+        /// Soak: a fixed schedule: a process fault this many seconds after the previous
+        /// one recovered, the pipeline first, then the publisher, the recorder and the
+        /// subscribers in turn.
+        #[arg(long = "fault-every-s", requires = "soak_minutes")]
+        fault_every_s: Option<f64>,
+        /// Soak: restart the pipeline without --checkpoint/--resume-from (what it then
+        /// loses shows that the comparison catches a loss).
+        #[arg(long = "no-resume", hide = true, requires = "soak_minutes")]
+        no_resume: bool,
     },
     /// Fit calibration parameters from lab or site runs and write the sensor file.
     #[command(subcommand)]
@@ -389,7 +414,27 @@ pub fn run(cli: Cli) -> Result<String, String> {
             channels,
             workers,
             year_minutes,
-        } => crate::commands::bench::bench(quick, json, channels, workers, year_minutes),
+            soak_minutes,
+            rate_hz,
+            seed,
+            dir,
+            fault_every_s,
+            no_resume,
+        } => crate::commands::bench::bench(
+            quick,
+            json,
+            channels,
+            workers,
+            year_minutes,
+            soak_minutes.map(|minutes| crate::commands::bench::SoakArgs {
+                minutes,
+                rate_hz,
+                seed,
+                dir,
+                fault_every_s,
+                resume: !no_resume,
+            }),
+        ),
         Command::View {
             config,
             site,

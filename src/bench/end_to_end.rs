@@ -54,14 +54,19 @@ pub struct EndToEnd {
 }
 
 /// A child process stopped (SIGTERM, then SIGKILL) on drop.
-struct Proc {
+pub(crate) struct Proc {
     child: Child,
     what: &'static str,
     log: PathBuf,
+    status: Option<std::process::ExitStatus>,
 }
 
 impl Proc {
-    fn spawn(mut cmd: Command, what: &'static str, log: PathBuf) -> Result<Proc, BenchError> {
+    pub(crate) fn spawn(
+        mut cmd: Command,
+        what: &'static str,
+        log: PathBuf,
+    ) -> Result<Proc, BenchError> {
         let file = std::fs::File::create(&log).map_err(|e| BenchError::Io {
             path: log.clone(),
             reason: e.to_string(),
@@ -79,24 +84,47 @@ impl Proc {
                 what,
                 reason: e.to_string(),
             })?;
-        Ok(Proc { child, what, log })
+        Ok(Proc {
+            child,
+            what,
+            log,
+            status: None,
+        })
     }
 
-    fn pid(&self) -> u32 {
+    pub(crate) fn pid(&self) -> u32 {
         self.child.id()
     }
 
-    fn exited(&mut self) -> bool {
-        matches!(self.child.try_wait(), Ok(Some(_)))
+    pub(crate) fn exited(&mut self) -> bool {
+        self.exit_status().is_some()
+    }
+
+    /// How it ended, once it has.
+    pub(crate) fn exit_status(&mut self) -> Option<std::process::ExitStatus> {
+        if self.status.is_none()
+            && let Ok(Some(s)) = self.child.try_wait()
+        {
+            self.status = Some(s);
+        }
+        self.status
+    }
+
+    /// SIGKILL, and wait for it to be gone.
+    pub(crate) fn kill(&mut self) {
+        let _ = self.child.kill();
+        if let Ok(s) = self.child.wait() {
+            self.status = Some(s);
+        }
     }
 
     /// Its log so far, for an error message.
-    fn log_text(&self) -> String {
+    pub(crate) fn log_text(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
 
     /// SIGTERM and wait up to `patience`; then SIGKILL.
-    fn stop(&mut self, patience: Duration) {
+    pub(crate) fn stop(&mut self, patience: Duration) {
         if self.exited() {
             return;
         }
@@ -110,11 +138,10 @@ impl Proc {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        self.kill();
     }
 
-    fn failed(&self, reason: &str) -> BenchError {
+    pub(crate) fn failed(&self, reason: &str) -> BenchError {
         BenchError::Child {
             what: self.what,
             reason: reason.to_string(),
@@ -160,7 +187,11 @@ pub fn rss_kib(pid: u32) -> Option<u64> {
         .ok()
 }
 
-fn wait_for_file(path: &Path, proc: &mut Proc, patience: Duration) -> Result<(), BenchError> {
+pub(crate) fn wait_for_file(
+    path: &Path,
+    proc: &mut Proc,
+    patience: Duration,
+) -> Result<(), BenchError> {
     let until = Instant::now() + patience;
     while !path.exists() {
         if proc.exited() {

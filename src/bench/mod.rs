@@ -7,10 +7,14 @@
 //! - `memcpy`: copying the raw samples' bytes (the memory ceiling);
 //!
 //! and `--year`: a year of a 500-channel site at 1 Hz projected from a measured run, with
-//! the pipeline's resident memory over it.
+//! the pipeline's resident memory over it; `--soak`: a site run for minutes with sensor
+//! and process faults injected at random, every archived sample checked in the results
+//! (`soak.rs`).
 
+pub mod coverage;
 pub mod end_to_end;
 pub mod json_socket;
+pub mod soak;
 pub mod workload;
 
 use std::fmt::Write as _;

@@ -12,7 +12,7 @@ use crate::site::{Site, SiteError};
 
 /// The embedded default site and its sensor files (config/default*).
 pub const DEFAULT_SITE: &str = include_str!("../../config/default.toml");
-const DEFAULT_SENSORS: &[(&str, &str)] = &[
+pub const DEFAULT_SENSORS: &[(&str, &str)] = &[
     (
         "SIM-A.toml",
         include_str!("../../config/default/sensors/SIM-A.toml"),
