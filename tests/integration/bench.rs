@@ -102,3 +102,143 @@ fn bench_year_projects_from_a_measured_run_and_samples_memory() {
         run.stdout
     );
 }
+
+/// `bench --soak` at a small scale with a fixed fault schedule: the pipeline is killed
+/// first (then the publisher, the recorder, a subscriber), every archived sample must be
+/// in the results, and the report's figures must add up.
+#[test]
+fn bench_soak_kills_and_restarts_and_every_archived_sample_is_in_the_results() {
+    let _one = crate::live::serial();
+    let dir = scratch();
+    let json = dir.path().join("soak.json");
+    let run = inclino(
+        dir.path(),
+        &[
+            "bench",
+            "--soak",
+            "0.5",
+            "--channels",
+            "50",
+            "--rate-hz",
+            "50",
+            "--fault-every-s",
+            "5",
+            "--seed",
+            "7",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+    );
+    assert!(run.ok(), "soak failed:\n{}\n{}", run.stdout, run.stderr);
+    assert!(run.stdout.contains("PASS"), "{}", run.stdout);
+    assert!(run.stderr.contains("seed 7"), "{}", run.stderr);
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let n = |v: &serde_json::Value| {
+        v.as_u64()
+            .unwrap_or_else(|| panic!("not a count: {v} in {doc:#}"))
+    };
+    assert_eq!(n(&doc["archived_not_in_results"]), 0, "{doc:#}");
+    assert_eq!(doc["failures"].as_array().unwrap().len(), 0);
+    // The pipeline was killed and came back with new results, live again.
+    let faults = doc["faults"].as_array().unwrap();
+    assert_eq!(faults[0]["process"], "pipeline", "{doc:#}");
+    assert!(faults[0]["first_result_s"].as_f64().is_some(), "{doc:#}");
+    assert!(faults[0]["caught_up_s"].as_f64().is_some(), "{doc:#}");
+    assert!(faults.iter().any(|f| f["process"] == "publisher"));
+    let pipelines = doc["pipelines"].as_array().unwrap();
+    assert!(pipelines.len() >= 2, "{doc:#}");
+    assert_eq!(pipelines[0]["killed"], true);
+    // Both sides count the samples they share alike.
+    let (results, archive) = (&doc["results"], &doc["archive"]);
+    let unique = n(&results["unique"]);
+    let archived = n(&archive["samples"]);
+    assert!(archived > 0 && unique > 0);
+    assert_eq!(
+        unique - n(&doc["results_not_archived"]),
+        archived - n(&doc["archived_not_in_results"]),
+        "{doc:#}"
+    );
+    assert_eq!(
+        n(&results["received"]),
+        unique + n(&results["duplicates"]),
+        "{doc:#}"
+    );
+    // A publisher restart is a new stream on every channel, in the archive too.
+    let starts = n(&doc["publisher_starts"]);
+    assert!(starts >= 2);
+    assert_eq!(n(&archive["streams"]), starts * 50, "{doc:#}");
+    assert_eq!(n(&archive["duplicates"]), 0);
+    assert!(doc["archive"]["damaged"].as_array().unwrap().is_empty());
+    // Memory sampled for every standing process.
+    let usage = doc["usage"].as_array().unwrap();
+    for p in [
+        "pipeline",
+        "publisher",
+        "recorder",
+        "slow_subscriber",
+        "harness",
+    ] {
+        assert!(
+            usage
+                .iter()
+                .any(|u| u["process"] == p && n(&u["rss_kib"]) > 0),
+            "no memory of {p}"
+        );
+    }
+}
+
+/// The comparison catches a loss: a pipeline restarted without --checkpoint and
+/// --resume-from misses what was published while it was down, and the soak fails.
+#[test]
+fn bench_soak_fails_when_a_restarted_pipeline_does_not_resume() {
+    let _one = crate::live::serial();
+    let dir = scratch();
+    let json = dir.path().join("soak.json");
+    let run = inclino(
+        dir.path(),
+        &[
+            "bench",
+            "--soak",
+            "0.2",
+            "--channels",
+            "20",
+            "--rate-hz",
+            "50",
+            "--fault-every-s",
+            "3",
+            "--no-resume",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(run.code, Some(1), "{}\n{}", run.stdout, run.stderr);
+    assert!(
+        run.stderr
+            .contains("archived samples are missing from the results"),
+        "{}",
+        run.stderr
+    );
+    assert!(run.stdout.contains("FAIL"), "{}", run.stdout);
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let missing = doc["archived_not_in_results"].as_u64().unwrap();
+    // Down at least a second: at least 50 samples of each of the 20 channels, less the
+    // injected dropouts.
+    assert!(missing > 0, "{doc:#}");
+    assert_eq!(doc["faults"][0]["process"], "pipeline");
+    assert_eq!(doc["resume"], false);
+}
+
+#[test]
+fn bench_soak_refuses_bad_options() {
+    let dir = scratch();
+    let run = inclino(dir.path(), &["bench", "--soak", "0"]);
+    assert_eq!(run.code, Some(1), "{}", run.stderr);
+    assert!(run.stderr.contains("--soak 0"), "{}", run.stderr);
+    let run = inclino(dir.path(), &["bench", "--soak", "1", "--rate-hz", "0"]);
+    assert_eq!(run.code, Some(1), "{}", run.stderr);
+    assert!(run.stderr.contains("--rate-hz 0"), "{}", run.stderr);
+    let run = inclino(dir.path(), &["bench", "--rate-hz", "10"]);
+    assert_eq!(run.code, Some(2), "{}", run.stderr);
+}
