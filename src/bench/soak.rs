@@ -181,9 +181,9 @@ fn verifier(
         let mut n = 0u64;
         results.receive_all(|header, samples| {
             let pid = (header.source_id >> 8) as u32;
-            if !pids.contains_key(&pid) {
+            if let std::collections::hash_map::Entry::Vacant(e) = pids.entry(pid) {
                 let now = unix_now();
-                pids.insert(pid, now);
+                e.insert(now);
                 new_pids.push((pid, now));
             }
             n += samples.len() as u64;
@@ -975,14 +975,23 @@ pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
                 }
             }
             let role = round.pop().unwrap_or(Role::Pipeline);
-            s.inject(role)?;
+            // A fault the site did not recover from ends the schedule, not the report.
+            if let Err(e) = s.inject(role) {
+                s.log(&format!("{} did not recover: {e}", role.what()));
+                s.failures
+                    .push(format!("{} did not recover: {e}", role.what()));
+                break;
+            }
             next_s = s.elapsed_s()
                 + match o.fault_every_s {
                     Some(e) => e,
                     None => s.rng.uniform(45.0, 105.0),
                 };
         }
-        s.watch(0.25)?;
+        if let Err(e) = s.watch(0.25) {
+            s.failures.push(e.to_string());
+            break;
+        }
         if last_report.elapsed() >= Duration::from_secs(60) {
             last_report = Instant::now();
             let v = s.live.lock().unwrap_or_else(|e| e.into_inner()).received;
