@@ -260,7 +260,8 @@ mod tests {
         assert_eq!(c.insert(1, 4, t(4)), Inserted::Duplicate);
         assert_eq!(c.insert(1, 9, t(9)), Inserted::Duplicate);
         assert_eq!(c.insert(3, 0, 0.0), Inserted::Unknown);
-        assert_eq!((c.samples, c.duplicates, c.out_of_order), (8, 2, 3));
+        // 4 and 3 came after 6.
+        assert_eq!((c.samples, c.duplicates, c.out_of_order), (8, 2, 2));
         assert_eq!(c.holes(), (1, 2));
         // An early stamp stays in its stream; a restarted source is a new one.
         assert_eq!(c.insert(1, 10, t(10) - 1.0), Inserted::New);
