@@ -54,6 +54,11 @@ def main() -> int:
     received = 0
     next_batch = {}
     missed = 0
+    # A restarted pipeline publishes again up to a checkpoint interval of results: a result
+    # whose seq is not newer than the channel's last while its time does not go on was
+    # kept already (a seq stepping back while time goes on is a restarted source).
+    newest = {}
+    repeats = 0
     start = time.monotonic()
     tmp = a.output + ".partial"
     with open(tmp, "w") as out:
@@ -72,6 +77,11 @@ def main() -> int:
                 missed += max(0, header.batch_seq - expected)
                 next_batch[header.source_id] = header.batch_seq + 1
                 for s in batch:
+                    last = newest.get(s.channel)
+                    if last is not None and s.seq <= last[0] and not s.t_s > last[1]:
+                        repeats += 1
+                        continue
+                    newest[s.channel] = (s.seq, s.t_s if last is None or s.t_s > last[1] else last[1])
                     flags = "|".join(w for i, w in enumerate(FLAGS) if s.flags & (1 << i))
                     out.write(f"{s.channel},{number(s.t_s)}," + ",".join(number(getattr(s, c)) for c in COLUMNS) + f",{flags}\n")
                 received += len(batch)
@@ -81,7 +91,7 @@ def main() -> int:
             if a.duration is not None and time.monotonic() - start >= a.duration:
                 break
     os.replace(tmp, a.output)
-    print(f"received {received} samples; missed {missed} batches")
+    print(f"received {received} samples; missed {missed} batches; repeats dropped {repeats}")
     return 0
 
 
