@@ -393,7 +393,10 @@ impl Intake {
                     )
                     .with_values(&[expected as f64, s.seq as f64]),
                 );
-                (f64::NAN, 0)
+                // A stream begins at seq 0 (every inclino source): one first met further on
+                // lost its first samples (a subscriber not yet connected to the new
+                // publisher misses its first batches), counted like any gap.
+                (0.0, s.seq)
             }
             SequenceVerdict::Duplicate => return Admission::Duplicate,
             SequenceVerdict::Gap {

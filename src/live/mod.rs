@@ -388,6 +388,10 @@ struct Worker {
     publish_rows: Vec<u32>,
     /// Data time of the last `subscriber_overflow` event (NaN before one).
     overflow_said_t_s: f64,
+    /// While resuming: per batch row, a warm-up sample (not to publish); per slot, the
+    /// archive has passed its mark (`before_mark`).
+    warm_rows: Vec<bool>,
+    past_mark: Vec<bool>,
 }
 
 /// A subscriber that keeps losing results is said to every this many seconds of data time.
@@ -407,7 +411,7 @@ impl Worker {
             return;
         }
         self.counters.received += 1;
-        self.admit(s, slot);
+        self.admit(s, slot, false);
     }
 
     /// The batch should be processed now: full, or half its events' room taken.
@@ -429,15 +433,45 @@ impl Worker {
             return;
         }
         self.counters.from_archive += 1;
-        self.admit(s, slot);
+        let warm = self.before_mark(s, slot);
+        self.admit(s, slot, warm);
     }
 
-    /// Checks a sample of this worker's `slot` and adds it to the batch.
-    fn admit(&mut self, s: &inclino_ipc::RawSample, slot: u32) {
+    /// Whether an archived sample of `slot` came before its mark: published by the
+    /// pipeline before this one. The archive holds the samples in the order they arrived,
+    /// the order that pipeline took them in: those up to the mark's own sample (its seq
+    /// at its time) are before it, and so is any earlier in time, whatever its seq (a
+    /// source restarted within the warm-up has another stream's numbers); the first
+    /// later in time, or the one after the mark's own, is after it, and so is every
+    /// sample from then on (a step back in time after the mark is new).
+    fn before_mark(&mut self, s: &inclino_ipc::RawSample, slot: u32) -> bool {
+        let slot = slot as usize;
+        let Some(mark) = self.marks.as_ref().and_then(|m| m[slot]) else {
+            return false;
+        };
+        if self.past_mark[slot] {
+            return false;
+        }
+        if s.t_s > mark.1 {
+            self.past_mark[slot] = true;
+            return false;
+        }
+        // The mark's own sample (its seq at the newest time: another stream in the
+        // warm-up may have had that seq too, at another time): the last before it.
+        if s.seq == mark.0 && s.t_s.to_bits() == mark.1.to_bits() {
+            self.past_mark[slot] = true;
+        }
+        true
+    }
+
+    /// Checks a sample of this worker's `slot` and adds it to the batch; `warm`: a
+    /// warm-up sample (before the mark), taken through the stages but not published, what
+    /// it says counted by the pipeline before this one.
+    fn admit(&mut self, s: &inclino_ipc::RawSample, slot: u32, warm: bool) {
         let mark = self.marks.as_ref().and_then(|m| m[slot as usize]);
-        // A warm-up sample: the pipeline before this one counted what it says.
-        let warm = mark.is_some_and(|m| already_taken(m, s.seq, s.t_s));
-        if let Some(mark) = mark {
+        if let Some(mark) = mark
+            && !warm
+        {
             // A sample after the checkpoint on a channel the archive did not bring up to
             // it: continue from the checkpoint, so what is missing between is a gap.
             let behind = self
@@ -472,6 +506,9 @@ impl Worker {
             }
         }
         self.batch.push(&input);
+        if self.marks.is_some() {
+            self.warm_rows.push(warm);
+        }
     }
 
     fn flush(
@@ -493,10 +530,10 @@ impl Worker {
         let rows = &mut self.publish_rows;
         rows.clear();
         if marks.is_some() {
-            rows.extend((0..b.len() as u32).filter(|&i| {
-                let i = i as usize;
-                mark_of(b.channel[i]).is_none_or(|m| !already_taken(m, b.seq[i], b.t_s[i]))
-            }));
+            let warm = &self.warm_rows;
+            rows.extend(
+                (0..b.len() as u32).filter(|&i| !warm.get(i as usize).copied().unwrap_or(false)),
+            );
         }
         let published = if marks.is_some() { rows.len() } else { b.len() };
         if published > 0 {
@@ -560,6 +597,7 @@ impl Worker {
         }
         self.counters.events_dropped += b.events_dropped;
         self.batch.clear();
+        self.warm_rows.clear();
         Ok(())
     }
 }
@@ -720,6 +758,8 @@ fn worker_loop(
         resuming: false,
         publish_rows: Vec::with_capacity(crate::commands::process::BATCH_SAMPLES),
         overflow_said_t_s: f64::NAN,
+        warm_rows: Vec::with_capacity(crate::commands::process::BATCH_SAMPLES),
+        past_mark: vec![false; site.context.channels.len()],
     };
     let resume_from = opts
         .resume

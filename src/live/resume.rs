@@ -579,6 +579,22 @@ pub struct CatchUp {
     pub seconds: f64,
 }
 
+/// The channels whose first live sample held is neither taken from the archive yet nor at
+/// or before their checkpoint.
+fn not_reached(worker: &Worker, first_live: &Positions) -> usize {
+    let reached = |slot: usize, first: (u64, f64)| {
+        let mark = worker.marks.as_ref().and_then(|m| m[slot]);
+        let position = worker.intake.position(slot);
+        position.is_some_and(|p| already_taken(p, first.0, first.1))
+            || mark.is_some_and(|m| already_taken(m, first.0, first.1))
+    };
+    first_live
+        .iter()
+        .enumerate()
+        .filter(|(slot, f)| f.is_some_and(|f| !reached(*slot, f)))
+        .count()
+}
+
 /// Brings a worker from its checkpoint to the live stream (the module documentation says
 /// how): archived samples after the marks (and the warm-up before them), then the live
 /// samples held meanwhile.
@@ -648,17 +664,7 @@ pub(super) fn catch_up(
             return Err(e);
         }
         hold(raw_in, &mut held, &mut first_live, worker)?;
-        let reached = |slot: usize, first: (u64, f64)| {
-            let mark = worker.marks.as_ref().and_then(|m| m[slot]);
-            let position = worker.intake.position(slot);
-            position.is_some_and(|p| already_taken(p, first.0, first.1))
-                || mark.is_some_and(|m| already_taken(m, first.0, first.1))
-        };
-        let missing = first_live
-            .iter()
-            .enumerate()
-            .filter(|(slot, f)| f.is_some_and(|f| !reached(*slot, f)))
-            .count();
+        let missing = not_reached(worker, &first_live);
         if given > 0 {
             dry_since = None;
             continue;
@@ -671,18 +677,7 @@ pub(super) fn catch_up(
         std::thread::sleep(POLL);
         hold(raw_in, &mut held, &mut first_live, worker)?;
     }
-    let not_reached = first_live
-        .iter()
-        .enumerate()
-        .filter(|(slot, f)| {
-            f.is_some_and(|f| {
-                !worker
-                    .intake
-                    .position(*slot)
-                    .is_some_and(|p| already_taken(p, f.0, f.1))
-            })
-        })
-        .count();
+    let not_reached = not_reached(worker, &first_live);
     for s in &held {
         worker.take(s);
         if worker.full() {

@@ -43,6 +43,9 @@ struct Case {
     reference_samples: Option<u32>,
     /// `--resume-from` the archive (else the checkpoint alone).
     from_archive: bool,
+    /// The publisher killed and started again 1.3 s (13 s of data) before the pipeline's
+    /// kill: the warm-up holds the end of one source stream and the start of the next.
+    publisher_restart: bool,
 }
 
 fn pipeline(site: &Path, d: &Path, tag: &str, resume: bool, case: Case) -> Proc {
@@ -101,10 +104,13 @@ fn a_pipeline_killed_and_restarted_resumes_from_the_archive_every_sample_once() 
         warmup_s: Some(5.0),
         reference_samples: Some(100),
         from_archive: true,
+        publisher_restart: false,
     });
 }
 
-/// Two workers: each catches up on its own channels; the checkpoint holds both.
+/// Two workers: each catches up on its own channels; the checkpoint holds both. The
+/// publisher restarted shortly before: the warm-up holds two streams of each channel,
+/// the older with the higher sequence numbers (the soak found them taken for new).
 #[test]
 fn two_workers_killed_and_restarted_resume_every_sample_once() {
     killed_and_resumed(Case {
@@ -112,6 +118,7 @@ fn two_workers_killed_and_restarted_resume_every_sample_once() {
         warmup_s: None,
         reference_samples: None,
         from_archive: true,
+        publisher_restart: true,
     });
 }
 
@@ -124,12 +131,17 @@ fn a_pipeline_restarted_from_its_checkpoint_alone_counts_what_it_missed() {
         warmup_s: None,
         reference_samples: None,
         from_archive: false,
+        publisher_restart: false,
     });
 }
 
 /// The default site, with the anomaly stage's `reference_samples` set.
 fn site_for(dir: &Path, name: &str, case: Case) -> std::path::PathBuf {
-    let site = simulator_site(dir, name, 10.0);
+    // Real time when the publisher restarts: a simulator sped up would start its new
+    // stream at the wall clock, inside the old stream's (sped-up) time, which no real
+    // source does.
+    let speed = if case.publisher_restart { 1.0 } else { 10.0 };
+    let site = simulator_site(dir, name, speed);
     if let Some(n) = case.reference_samples {
         let text = std::fs::read_to_string(&site).unwrap();
         let shipped = "reference_samples = 200";
@@ -158,14 +170,29 @@ fn killed_and_resumed(case: Case) {
     wait_for(&d.join("record.ready"), Duration::from_secs(20));
     let sub = subscriber(&name, d, "results");
     let first = pipeline(&site, d, "first", true, case);
-    let publisher = Proc::spawn(
-        "publisher",
-        bin()
-            .args(["run", "--role", "publisher", "--quiet"])
-            .args(["--wait-for-subscribers", "2", "--duration", "7", "--config"])
-            .arg(&site),
-    );
-    std::thread::sleep(Duration::from_millis(2500));
+    // Every pipeline worker and the recorder: a subscriber not connected yet misses a new
+    // publisher's first batches (the raw service keeps no history).
+    let subscribers = (case.workers + 1).to_string();
+    let publish = |duration: &str| {
+        Proc::spawn(
+            "publisher",
+            bin()
+                .args(["run", "--role", "publisher", "--quiet"])
+                .args(["--wait-for-subscribers", &subscribers])
+                .args(["--duration", duration, "--config"])
+                .arg(&site),
+        )
+    };
+    let mut publisher = publish("7");
+    if case.publisher_restart {
+        std::thread::sleep(Duration::from_millis(1200));
+        publisher.signal(SIGKILL);
+        let _ = publisher.finish(Duration::from_secs(10));
+        publisher = publish("6");
+        std::thread::sleep(Duration::from_millis(1300));
+    } else {
+        std::thread::sleep(Duration::from_millis(2500));
+    }
     first.signal(SIGKILL);
     let _ = first.finish(Duration::from_secs(10));
     let checkpoint = std::fs::read_to_string(d.join("pipeline.checkpoint")).unwrap();
@@ -238,7 +265,10 @@ fn killed_and_resumed(case: Case) {
         .iter()
         .map(|f| inclino::archive::read_all(f).unwrap().len() as u64)
         .sum();
-    assert_eq!(archived, published, "the recorder archived every sample");
+    if !case.publisher_restart {
+        // (A killed publisher says nothing of what it published.)
+        assert_eq!(archived, published, "the recorder archived every sample");
+    }
     let (h, got) = rows_by_sample(&d.join("results.csv"));
     let (ref_h, want) = rows_by_sample(&reference.join("results.csv"));
     assert_eq!(h, ref_h);
@@ -353,7 +383,28 @@ fn killed_and_resumed(case: Case) {
     let mut want_sorted = want_events.clone();
     got_sorted.sort();
     want_sorted.sort();
-    assert_eq!(got_sorted, want_sorted, "the same events, each once");
+    if case.publisher_restart {
+        // A worker of the live pipeline that connected late to the restarted publisher
+        // met its stream a few samples in: its own `source_restart` (and the `gap` that
+        // counts those it missed, which the archive gave the resumed pipeline). The
+        // replayed reference met the stream from its start. Nothing else differs.
+        let extra: Vec<&String> = got_sorted
+            .iter()
+            .filter(|e| !want_sorted.contains(e))
+            .collect();
+        assert!(
+            extra
+                .iter()
+                .all(|e| e.contains(",source_restart,") || e.contains(",gap,")),
+            "{extra:?}"
+        );
+        assert!(want_sorted.iter().all(|e| got_sorted.contains(e)));
+        let mut unique = got_sorted.clone();
+        unique.dedup();
+        assert_eq!(unique.len(), got_sorted.len(), "each event once");
+    } else {
+        assert_eq!(got_sorted, want_sorted, "the same events, each once");
+    }
 }
 
 /// A checkpoint that cannot be read, or options that cannot work, stop the pipeline
