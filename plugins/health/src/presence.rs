@@ -187,7 +187,17 @@ impl Presence {
         // The whole site silent for longer than any channel's horizon (its source paused,
         // or was restarted): every channel was, none is singled out as vanished; as at a
         // start, each has its horizon from now. The pause itself is the runtime's `gap`.
-        if self.periods > 0.0 && t_s - self.newest_t_s > self.periods * self.longest_nominal_s {
+        // The horizon judged by is the arriving channel's own (the longest any channel has
+        // had only when it has none): one channel's long silence long ago must not hide a
+        // pause of the whole site, and a slow channel's normal step, coming while a fast
+        // one is dead, is no pause.
+        let own = self.channels[slot].nominal_s;
+        let step = if own.is_finite() {
+            own.min(self.longest_nominal_s)
+        } else {
+            self.longest_nominal_s
+        };
+        if self.periods > 0.0 && t_s - self.newest_t_s > self.periods * step {
             self.resumed_t_s = t_s;
         }
         if self.newest_t_s.is_nan() || t_s > self.newest_t_s {
@@ -311,6 +321,44 @@ mod tests {
         assert_eq!(
             got,
             vec![(index(0, 46.0), "vanished 2 at 45 (last 29)".to_string())]
+        );
+    }
+
+    /// Channel 1 was silent for 40 s early on (so the longest step any channel has had is
+    /// 40/16 s, a horizon of 12.5 s); a later pause of the whole site of 8 s is still a
+    /// pause, not every channel vanishing. And a slow channel's normal step while a fast
+    /// one is dead is no pause: the fast one vanishes.
+    #[test]
+    fn a_site_pause_is_judged_by_the_arriving_channels_own_step() {
+        let mut samples = Vec::new();
+        for t in 0..200 {
+            samples.push((0, t as f64));
+            if !(20..60).contains(&t) {
+                samples.push((1, t as f64));
+            }
+        }
+        for t in 208..230 {
+            samples.extend([(0, t as f64), (1, t as f64)]);
+        }
+        let got = run(2, 5.0, &samples);
+        assert_eq!(got.len(), 2, "only channel 1's silence: {got:?}");
+        assert!(got[0].1.starts_with("vanished 1 at 24"), "{got:?}");
+        assert!(got[1].1.starts_with("appeared 1"), "{got:?}");
+
+        let mut mixed = Vec::new();
+        for k in 0..400 {
+            let t = k as f64 * 0.1;
+            if t < 20.0 {
+                mixed.push((0, t));
+            }
+            if k % 10 == 0 {
+                mixed.push((1, t));
+            }
+        }
+        let got = run(2, 5.0, &mixed);
+        assert!(
+            got.iter().any(|(_, w)| w.starts_with("vanished 0")),
+            "the dead fast channel: {got:?}"
         );
     }
 
