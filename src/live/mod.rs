@@ -378,12 +378,11 @@ struct Worker {
     intake: Intake,
     counters: Counters,
     health: HealthBoard,
-    /// While resuming: per slot, the checkpoint's position (seq, t_s); results at or
-    /// before it were published by the pipeline before this one and are not again.
-    marks: Option<Positions>,
-    /// While resuming, the repeats the intake drops are the overlap of the archive and
+    /// While resuming (the catch-up): per slot, the checkpoint's position (seq, t_s);
+    /// results at or before it were published by the pipeline before this one and are
+    /// not again, and the repeats the intake drops are the overlap of the archive and
     /// the live stream, not the source's.
-    resuming: bool,
+    marks: Option<Positions>,
     /// Scratch: the rows of a batch to publish while resuming.
     publish_rows: Vec<u32>,
     /// Data time of the last `subscriber_overflow` event (NaN before one).
@@ -484,7 +483,7 @@ impl Worker {
         }
         let mut input = convert::raw_input(s, slot);
         match self.intake.admit(&mut input, &mut self.batch) {
-            Admission::Duplicate if self.resuming => {
+            Admission::Duplicate if self.marks.is_some() => {
                 self.counters.resume_overlap += 1;
                 return;
             }
@@ -755,7 +754,6 @@ fn worker_loop(
         counters: Counters::default(),
         health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect()),
         marks: None,
-        resuming: false,
         publish_rows: Vec::with_capacity(crate::commands::process::BATCH_SAMPLES),
         overflow_said_t_s: f64::NAN,
         warm_rows: Vec::with_capacity(crate::commands::process::BATCH_SAMPLES),

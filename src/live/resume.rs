@@ -621,7 +621,6 @@ pub(super) fn catch_up(
     let mut held: Vec<RawSample> = Vec::new();
     // Per slot, its first live sample held: the archive has to reach it.
     let mut first_live: Positions = vec![None; slots];
-    worker.resuming = true;
     let mut dry_since: Option<Instant> = None;
     let mut failed = None;
     let hold = |raw_in: &mut BatchSubscriber<RawSample>,
@@ -695,7 +694,6 @@ pub(super) fn catch_up(
             }
         }
     }
-    worker.resuming = false;
     Ok(CatchUp {
         not_reached,
         damaged: std::mem::take(&mut cursor.damaged),
