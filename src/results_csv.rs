@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::io::Write;
 
-use inclino_sdk::Batch;
+use inclino_sdk::{AlarmLevel, AlarmUnit, Batch};
 use inclino_sdk::flags::write_flag_words;
 use inclino_sdk::model::tilt_mm_per_m;
 
@@ -19,7 +19,13 @@ pub struct ResultColumns {
     /// `zenith_sd_deg,azimuth_sd_deg,sighting_sd_deg` after `tilt2_mm_per_m`: when the
     /// pipeline has an uncertainty stage.
     pub uncertainty: bool,
+    /// The change since baseline and the alarm level (`MOVEMENT_HEADER`) at the end:
+    /// when the pipeline has a `movement` stage.
+    pub movement: bool,
 }
+
+/// The movement columns, in the order they follow the others.
+pub const MOVEMENT_HEADER: &str = ",tilt1_change_deg,tilt2_change_deg,tilt_change_deg,tilt_change_arcsec,tilt_change_mm_per_m,tilt_change_direction_deg,tilt_change_rate_mm_per_m_per_day,displacement_mm,alarm_level";
 
 impl ResultColumns {
     /// The header row, without the newline.
@@ -36,6 +42,9 @@ impl ResultColumns {
         h.push_str(",tilt1_mm_per_m,tilt2_mm_per_m");
         if self.uncertainty {
             h.push_str(",zenith_sd_deg,azimuth_sd_deg,sighting_sd_deg");
+        }
+        if self.movement {
+            h.push_str(MOVEMENT_HEADER);
         }
         h
     }
@@ -107,6 +116,20 @@ pub fn format_batch(batch: &Batch, columns: ResultColumns, out: &mut String) {
             number(out, r.zenith_sd_deg[i]);
             number(out, r.azimuth_sd_deg[i]);
             number(out, r.sighting_sd_deg[i]);
+        }
+        if columns.movement {
+            number(out, r.tilt1_change_deg[i]);
+            number(out, r.tilt2_change_deg[i]);
+            number(out, r.tilt_change_deg[i]);
+            number(out, AlarmUnit::Arcsec.from_deg(r.tilt_change_deg[i]));
+            number(out, AlarmUnit::MmPerM.from_deg(r.tilt_change_deg[i]));
+            number(out, r.tilt_change_direction_deg[i]);
+            number(out, AlarmUnit::MmPerMPerDay.from_deg(r.tilt_change_rate_deg_per_day[i]));
+            number(out, r.displacement_mm[i]);
+            out.push(',');
+            if let Some(level) = AlarmLevel::from_value(r.alarm_level[i]) {
+                out.push_str(level.name());
+            }
         }
         out.push('\n');
     }

@@ -61,6 +61,14 @@ class OrientationSample(ctypes.Structure):
         ("zenith_sd_deg", ctypes.c_double),
         ("azimuth_sd_deg", ctypes.c_double),
         ("sighting_sd_deg", ctypes.c_double),
+        ("tilt1_change_deg", ctypes.c_double),
+        ("tilt2_change_deg", ctypes.c_double),
+        ("tilt_change_deg", ctypes.c_double),
+        ("tilt_change_direction_deg", ctypes.c_double),
+        ("tilt_change_rate_deg_per_day", ctypes.c_double),
+        ("displacement_mm", ctypes.c_double),
+        ("alarm_level", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
     ]
 
     @staticmethod
@@ -88,7 +96,7 @@ class EventSample(ctypes.Structure):
 
 assert ctypes.sizeof(BatchHeader) == 24
 assert ctypes.sizeof(RawSample) == 104
-assert ctypes.sizeof(OrientationSample) == 144
+assert ctypes.sizeof(OrientationSample) == 200
 assert ctypes.sizeof(EventSample) == 80
 
 

@@ -149,6 +149,7 @@ pub fn process_site(
         uncertainty: pipeline
             .stage_names()
             .contains(&<inclino_uncertainty::UncertaintyStage as inclino_sdk::StagePlugin>::TYPE),
+        movement: pipeline.stage_names().contains(&"movement"),
     };
     let out_error = |source| ProcessError::Output {
         path: output.to_owned(),

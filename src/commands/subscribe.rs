@@ -62,6 +62,7 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
         true_azimuth: true,
         gyro_azimuth: true,
         uncertainty: true,
+        movement: true,
     };
     let mut writer = ResultsWriter::new(file, columns).map_err(out_error(&o.output))?;
     let mut event_lines = String::from(crate::events_csv::HEADER);

@@ -58,6 +58,14 @@ pub fn orientation_sample(b: &Batch, i: usize) -> OrientationSample {
         zenith_sd_deg: r.zenith_sd_deg[i],
         azimuth_sd_deg: r.azimuth_sd_deg[i],
         sighting_sd_deg: r.sighting_sd_deg[i],
+        tilt1_change_deg: r.tilt1_change_deg[i],
+        tilt2_change_deg: r.tilt2_change_deg[i],
+        tilt_change_deg: r.tilt_change_deg[i],
+        tilt_change_direction_deg: r.tilt_change_direction_deg[i],
+        tilt_change_rate_deg_per_day: r.tilt_change_rate_deg_per_day[i],
+        displacement_mm: r.displacement_mm[i],
+        alarm_level: alarm_level_code(r.alarm_level[i]),
+        reserved: 0,
     }
 }
 
@@ -109,4 +117,25 @@ pub fn set_results(r: &mut Results, i: usize, o: &OrientationSample) {
     r.zenith_sd_deg[i] = o.zenith_sd_deg;
     r.azimuth_sd_deg[i] = o.azimuth_sd_deg;
     r.sighting_sd_deg[i] = o.sighting_sd_deg;
+    r.tilt1_change_deg[i] = o.tilt1_change_deg;
+    r.tilt2_change_deg[i] = o.tilt2_change_deg;
+    r.tilt_change_deg[i] = o.tilt_change_deg;
+    r.tilt_change_direction_deg[i] = o.tilt_change_direction_deg;
+    r.tilt_change_rate_deg_per_day[i] = o.tilt_change_rate_deg_per_day;
+    r.displacement_mm[i] = o.displacement_mm;
+    r.alarm_level[i] = if o.alarm_level == inclino_ipc::ALARM_LEVEL_NONE {
+        f64::NAN
+    } else {
+        f64::from(o.alarm_level)
+    };
+}
+
+/// The results' alarm level (NaN: not evaluated) as the payload's code.
+#[inline]
+fn alarm_level_code(level: f64) -> u32 {
+    if level.is_finite() && level >= 0.0 {
+        level as u32
+    } else {
+        inclino_ipc::ALARM_LEVEL_NONE
+    }
 }

@@ -12,7 +12,7 @@ pub mod payload;
 pub mod services;
 
 pub use iceoryx2;
-pub use payload::{BatchHeader, EventSample, OrientationSample, RawSample};
+pub use payload::{ALARM_LEVEL_NONE, BatchHeader, EventSample, OrientationSample, RawSample};
 pub use services::{
     BatchPublisher, BatchSubscriber, Delivery, DropCounter, EventTopic, Limits, OpenError,
     OrientationTopic, PUBLISHER_LINGER, PublishError, RawTopic, ReceiveError, SiteServices, Topic,

@@ -73,7 +73,26 @@ pub struct OrientationSample {
     pub zenith_sd_deg: f64,
     pub azimuth_sd_deg: f64,
     pub sighting_sd_deg: f64,
+    /// Change since the channel's baseline (NaN without a `movement` stage): tilt1, tilt2,
+    /// the resultant and its direction (clockwise from north in the structure's frame
+    /// when the channel's installation azimuth is known, else from axis 1 toward axis 2).
+    pub tilt1_change_deg: f64,
+    pub tilt2_change_deg: f64,
+    pub tilt_change_deg: f64,
+    pub tilt_change_direction_deg: f64,
+    /// Rate of the smoothed resultant change, degrees a day.
+    pub tilt_change_rate_deg_per_day: f64,
+    /// Displacement over the channel's gauge length, mm.
+    pub displacement_mm: f64,
+    /// The channel's alarm level after this sample: 0 normal, 1 alert, 2 alarm, 3 action;
+    /// `ALARM_LEVEL_NONE` where no `movement` stage evaluates it.
+    pub alarm_level: u32,
+    /// Reserved, 0.
+    pub reserved: u32,
 }
+
+/// `OrientationSample::alarm_level` where no alarm is evaluated.
+pub const ALARM_LEVEL_NONE: u32 = u32::MAX;
 
 /// One event (see `inclino_sdk::EventKind` for `kind` and what `values` hold).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -121,7 +140,7 @@ mod tests {
             assert_eq!(got, want);
         }
 
-        assert_eq!(size_of::<OrientationSample>(), 144);
+        assert_eq!(size_of::<OrientationSample>(), 200);
         let o = [
             (offset_of!(OrientationSample, t_s), 0),
             (offset_of!(OrientationSample, seq), 8),
@@ -142,6 +161,14 @@ mod tests {
             (offset_of!(OrientationSample, zenith_sd_deg), 120),
             (offset_of!(OrientationSample, azimuth_sd_deg), 128),
             (offset_of!(OrientationSample, sighting_sd_deg), 136),
+            (offset_of!(OrientationSample, tilt1_change_deg), 144),
+            (offset_of!(OrientationSample, tilt2_change_deg), 152),
+            (offset_of!(OrientationSample, tilt_change_deg), 160),
+            (offset_of!(OrientationSample, tilt_change_direction_deg), 168),
+            (offset_of!(OrientationSample, tilt_change_rate_deg_per_day), 176),
+            (offset_of!(OrientationSample, displacement_mm), 184),
+            (offset_of!(OrientationSample, alarm_level), 192),
+            (offset_of!(OrientationSample, reserved), 196),
         ];
         for (got, want) in o {
             assert_eq!(got, want);

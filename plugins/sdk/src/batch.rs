@@ -32,10 +32,24 @@ pub struct Results {
     pub zenith_sd_deg: Vec<f64>,
     pub azimuth_sd_deg: Vec<f64>,
     pub sighting_sd_deg: Vec<f64>,
+    /// Change since the channel's baseline (the `movement` stage), degrees: tilt1, tilt2,
+    /// the resultant, and the resultant's direction (clockwise from north in the
+    /// structure's frame when the channel's installation azimuth is known, else from
+    /// the sensor's axis 1 toward axis 2).
+    pub tilt1_change_deg: Vec<f64>,
+    pub tilt2_change_deg: Vec<f64>,
+    pub tilt_change_deg: Vec<f64>,
+    pub tilt_change_direction_deg: Vec<f64>,
+    /// Rate of the smoothed resultant change, degrees a day.
+    pub tilt_change_rate_deg_per_day: Vec<f64>,
+    /// Displacement over the channel's gauge length, mm.
+    pub displacement_mm: Vec<f64>,
+    /// The channel's alarm level after this sample (`AlarmLevel` as a number).
+    pub alarm_level: Vec<f64>,
 }
 
 impl Results {
-    fn columns_mut(&mut self) -> [&mut Vec<f64>; 14] {
+    fn columns_mut(&mut self) -> [&mut Vec<f64>; 21] {
         [
             &mut self.zenith_deg,
             &mut self.azimuth_deg,
@@ -51,6 +65,13 @@ impl Results {
             &mut self.zenith_sd_deg,
             &mut self.azimuth_sd_deg,
             &mut self.sighting_sd_deg,
+            &mut self.tilt1_change_deg,
+            &mut self.tilt2_change_deg,
+            &mut self.tilt_change_deg,
+            &mut self.tilt_change_direction_deg,
+            &mut self.tilt_change_rate_deg_per_day,
+            &mut self.displacement_mm,
+            &mut self.alarm_level,
         ]
     }
 }
@@ -131,6 +152,13 @@ impl Batch {
                 zenith_sd_deg: col(),
                 azimuth_sd_deg: col(),
                 sighting_sd_deg: col(),
+                tilt1_change_deg: col(),
+                tilt2_change_deg: col(),
+                tilt_change_deg: col(),
+                tilt_change_direction_deg: col(),
+                tilt_change_rate_deg_per_day: col(),
+                displacement_mm: col(),
+                alarm_level: col(),
             },
             flags: Vec::with_capacity(capacity),
             events: Vec::with_capacity(EVENTS_PER_BATCH),

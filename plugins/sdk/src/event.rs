@@ -69,11 +69,36 @@ pub enum EventKind {
     /// onset's kind (30..34), duration s (onset to last flagged sample), samples flagged,
     /// samples flagged without an event of their own (the onset's is the only one).
     HealthCleared = 39,
+    /// Structural alarms (`plugins/movement`, `crate::alarm`). The three alarm kinds share
+    /// one layout. `values`: the new level (0 normal, 1 alert, 2 alarm, 3 action), the
+    /// previous level, the smoothed value that decided it, the threshold it crossed (for a
+    /// fall: the clear threshold `(1 - hysteresis) x` the level left), the quantity (1 tilt,
+    /// 2 tilt1, 3 tilt2, 4 displacement, 5 rate), the unit of value and threshold (1 deg,
+    /// 2 arcsec, 3 mm_per_m, 4 mm, 5 mm_per_m_per_day, 6 arcsec_per_day). A channel has one
+    /// rule per quantity, so channel and quantity name the rule.
+    ///
+    /// A channel left normal for a level.
+    AlarmRaised = 40,
+    /// A channel's level went up or down between raised levels.
+    AlarmLevelChanged = 41,
+    /// A channel went back to normal.
+    AlarmCleared = 42,
+    /// A channel gave no valid sample for the configured time while the site's data time
+    /// went on. `t_s` is when it became overdue. `values`: its last valid t_s (NaN: none
+    /// yet), seconds without a valid sample, the configured limit s.
+    NoData = 43,
+    /// A channel in the no-data state gave a valid sample again. `values`: seconds without
+    /// a valid sample.
+    DataResumed = 44,
+    /// Someone acknowledged a channel's alarm (`inclino ack`). `values`: the level
+    /// acknowledged, the acknowledgement's number in the site's journal (who and why are
+    /// there).
+    AlarmAcknowledged = 45,
 }
 
 impl EventKind {
     /// Every kind, in numeric order.
-    pub const ALL: [EventKind; 18] = [
+    pub const ALL: [EventKind; 24] = [
         EventKind::AnomalyOnset,
         EventKind::AnomalyEstimate,
         EventKind::AnomalyCleared,
@@ -92,6 +117,12 @@ impl EventKind {
         EventKind::ChannelVanished,
         EventKind::ChannelAppeared,
         EventKind::HealthCleared,
+        EventKind::AlarmRaised,
+        EventKind::AlarmLevelChanged,
+        EventKind::AlarmCleared,
+        EventKind::NoData,
+        EventKind::DataResumed,
+        EventKind::AlarmAcknowledged,
     ];
 
     /// The name used in logs and files.
@@ -115,6 +146,12 @@ impl EventKind {
             EventKind::ChannelVanished => "channel_vanished",
             EventKind::ChannelAppeared => "channel_appeared",
             EventKind::HealthCleared => "health_cleared",
+            EventKind::AlarmRaised => "alarm_raised",
+            EventKind::AlarmLevelChanged => "alarm_level_changed",
+            EventKind::AlarmCleared => "alarm_cleared",
+            EventKind::NoData => "no_data",
+            EventKind::DataResumed => "data_resumed",
+            EventKind::AlarmAcknowledged => "alarm_acknowledged",
         }
     }
 
@@ -139,6 +176,12 @@ impl EventKind {
             35 => EventKind::ChannelVanished,
             36 => EventKind::ChannelAppeared,
             39 => EventKind::HealthCleared,
+            40 => EventKind::AlarmRaised,
+            41 => EventKind::AlarmLevelChanged,
+            42 => EventKind::AlarmCleared,
+            43 => EventKind::NoData,
+            44 => EventKind::DataResumed,
+            45 => EventKind::AlarmAcknowledged,
             _ => return None,
         })
     }

@@ -2,6 +2,7 @@
 //!
 //! - `model`: frames, the Euler-Krylov rotation and the angles (MATH.md).
 //! - `calibration`: a sensor's calibration file and its forward model.
+//! - `alarm`: alarm levels, quantities and units (the `movement` stage, the notifier).
 //! - `batch`: the structure-of-arrays batch that stages work on.
 //! - `stage`: the `Stage` lifecycle and the context a stage is built against.
 //! - `flags`: per-sample flag bits and their words.
@@ -11,6 +12,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod alarm;
 pub mod batch;
 pub mod calibration;
 pub mod event;
@@ -21,6 +23,7 @@ pub mod rng;
 pub mod stage;
 pub mod uncertainty;
 
+pub use alarm::{AlarmLevel, AlarmQuantity, AlarmUnit};
 pub use batch::{Batch, EVENTS_PER_BATCH, RawInput, Results, TriadColumns};
 pub use calibration::{
     CalibrationError, SensorCalibration, TemperatureCoefficients, TriadCalibration, TriadKind,
