@@ -37,6 +37,49 @@ pub enum Command {
         #[arg(long)]
         events: Option<PathBuf>,
     },
+    /// A site's baseline (reference tilts per channel) from a window of raw data
+    /// (docs/monitoring.md); with --rebase, one channel's after a sensor swap.
+    Baseline {
+        /// The site configuration (TOML); its `movement` stage and baseline are not used.
+        #[arg(long)]
+        config: PathBuf,
+        /// Raw samples CSV.
+        #[arg(long)]
+        input: PathBuf,
+        /// Start of the window: the data's t_s, or an ISO 8601 time (2026-12-16T08:00:00Z).
+        #[arg(long, allow_hyphen_values = true)]
+        start: String,
+        /// Length of the window, s.
+        #[arg(long)]
+        duration: f64,
+        /// The baseline file to write (appears only when complete).
+        #[arg(long)]
+        output: PathBuf,
+        /// Fit the structure's thermal tilt (tilt against temperature, beside a linear
+        /// trend) over the period from this start ...
+        #[arg(
+            long = "thermal-start",
+            allow_hyphen_values = true,
+            requires = "thermal_duration"
+        )]
+        thermal_start: Option<String>,
+        /// ... of this length, s.
+        #[arg(long = "thermal-duration", requires = "thermal_start")]
+        thermal_duration: Option<f64>,
+        /// Make this channel's baseline after its sensor was replaced: its change goes on
+        /// from where the old sensor left it; the other channels keep the old baseline.
+        #[arg(long, requires_all = ["previous_config", "previous_input"])]
+        rebase: Option<u32>,
+        /// With --rebase: the site file as it was with the old sensor (and its baseline).
+        #[arg(long = "previous-config")]
+        previous_config: Option<PathBuf>,
+        /// With --rebase: raw samples of the old sensor up to the swap.
+        #[arg(long = "previous-input")]
+        previous_input: Option<PathBuf>,
+        /// With --rebase: the old sensor's change is averaged over its last this many s.
+        #[arg(long = "previous-window", default_value_t = 600.0)]
+        previous_window: f64,
+    },
     /// The live pipeline on shared memory. Without --config: the embedded default site
     /// (a simulated foundation).
     Run {
@@ -381,6 +424,41 @@ pub fn run(cli: Cli) -> Result<String, String> {
         } => process::process_file_with_events(&config, &input, &output, events.as_deref())
             .map(|s| s.to_string())
             .map_err(|e| e.to_string()),
+        Command::Baseline {
+            config,
+            input,
+            start,
+            duration,
+            output,
+            thermal_start,
+            thermal_duration,
+            rebase,
+            previous_config,
+            previous_input,
+            previous_window,
+        } => {
+            let rebase = match (rebase, previous_config, previous_input) {
+                (Some(channel), Some(previous_config), Some(previous_input)) => {
+                    Some(crate::commands::baseline::RebaseOptions {
+                        channel,
+                        previous_config,
+                        previous_input,
+                        previous_window_s: previous_window,
+                    })
+                }
+                _ => None,
+            };
+            let o = crate::commands::baseline::BaselineOptions {
+                config,
+                input,
+                start,
+                duration_s: duration,
+                output,
+                thermal: thermal_start.zip(thermal_duration),
+                rebase,
+            };
+            crate::commands::baseline::run(&o).map_err(|e| e.to_string())
+        }
         Command::Field {
             lat,
             lon,

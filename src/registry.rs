@@ -53,6 +53,7 @@ impl Registry {
         r.register::<inclino_uncertainty::UncertaintyStage>();
         r.register::<inclino_tilt_rate::TiltRateStage>();
         r.register::<inclino_health::HealthStage>();
+        r.register::<inclino_movement::MovementStage>();
         r
     }
 

@@ -23,6 +23,9 @@ struct SiteFile {
     source: Option<toml::Table>,
     /// How the Rerun sink decimates and lays out a recording (plugins/rerun_sink).
     rerun: Option<inclino_rerun::RerunConfig>,
+    /// Alarm levels on the change since baseline (the `movement` stage; docs/monitoring.md).
+    #[serde(default)]
+    alarms: Vec<toml::Spanned<crate::monitoring::alarms::AlarmSection>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -36,6 +39,8 @@ struct SiteSection {
     /// For WMM, `YYYY-MM-DD`.
     date: Option<String>,
     reference: Option<ReferenceSection>,
+    /// The baseline file (docs/monitoring.md), relative to the site file.
+    baseline: Option<String>,
     /// A time step longer than this many nominal steps flags `gap` (0 turns it off).
     #[serde(default = "default_gap_factor")]
     gap_factor: f64,
@@ -67,6 +72,10 @@ struct ChannelSection {
     installation_azimuth_deg: Option<f64>,
     /// Where the sensor sits on the structure, metres (site frame: x north, y east, z down).
     position_m: Option<[f64; 3]>,
+    /// A zone of the structure (overviews group channels by it).
+    group: Option<String>,
+    /// The length the tilt change is turned into a displacement over, m.
+    gauge_length_m: Option<f64>,
 }
 
 /// One `[[stages]]` entry, not yet built.
@@ -94,6 +103,8 @@ pub struct Site {
     pub source: Option<toml::Table>,
     /// The `[rerun]` table, when given (checked against the channels).
     pub rerun: Option<inclino_rerun::RerunConfig>,
+    /// `[site] baseline`, resolved against the site file's folder.
+    pub baseline: Option<PathBuf>,
 }
 
 /// How a site's sensor files are read: from disk, or from texts built into the binary.
@@ -120,6 +131,55 @@ pub enum SiteError {
     },
     #[error("site file {path}: [site]: {source}")]
     Field { path: PathBuf, source: FieldError },
+    /// Alarm tables, channel monitoring keys or the baseline file (the message names
+    /// the file and line).
+    #[error("{0}")]
+    Monitoring(Box<crate::monitoring::alarms::MonitoringError>),
+}
+
+/// The line of `key` in the `[[channels]]` table whose `id` is `id` (for messages about a
+/// channel's keys), else the line of its `id`, else 0.
+fn channel_key_line(text: &str, id: u32, key: &str) -> usize {
+    let id_line = channel_line(text, id);
+    if id_line == 0 {
+        return 0;
+    }
+    // The table's lines around its `id`: back to its header, on to the next header.
+    let lines: Vec<&str> = text.lines().collect();
+    let start = (0..id_line)
+        .rev()
+        .find(|&n| lines[n].trim_start().starts_with('['))
+        .unwrap_or(0);
+    let end = (id_line..lines.len())
+        .find(|&n| lines[n].trim_start().starts_with('['))
+        .unwrap_or(lines.len());
+    (start..end)
+        .find(|&n| {
+            lines[n]
+                .trim_start()
+                .strip_prefix(key)
+                .is_some_and(|rest| rest.trim_start().starts_with('='))
+        })
+        .map_or(id_line, |n| n + 1)
+}
+
+/// The line of the `id = ` key of the `[[channels]]` table whose `id` is `id`, or 0.
+fn channel_line(text: &str, id: u32) -> usize {
+    let mut table_line = 0;
+    for (n, raw) in text.lines().enumerate() {
+        let l = raw.trim();
+        if l.starts_with("[[channels]]") {
+            table_line = n + 1;
+        }
+        if table_line > 0
+            && let Some(v) = l.strip_prefix("id")
+            && let Some(v) = v.trim_start().strip_prefix('=')
+            && v.split('#').next().map(str::trim) == Some(&id.to_string())
+        {
+            return n + 1;
+        }
+    }
+    0
 }
 
 /// A TOML parse error as one message: `line L, column C: what`.
@@ -133,6 +193,11 @@ pub fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
         }
         None => what,
     }
+}
+
+/// The line (from 1) of byte `offset` of `text`.
+pub(crate) fn line_of(text: &str, offset: usize) -> usize {
+    line_column(text, offset).0
 }
 
 fn line_column(text: &str, offset: usize) -> (usize, usize) {
@@ -171,6 +236,7 @@ impl Site {
                 channels,
                 inputs: Default::default(),
                 share: Default::default(),
+                monitoring: Default::default(),
             },
             stages: stages
                 .iter()
@@ -185,6 +251,7 @@ impl Site {
             gap_factor: 0.0,
             source: None,
             rerun: None,
+            baseline: None,
         }
     }
 
@@ -202,11 +269,35 @@ impl Site {
         Self::from_text_with(path, text, &read_from_disk)
     }
 
+    /// Reads the site file at `path` without its baseline file (`inclino baseline`, which
+    /// makes it): the channels have no baseline.
+    pub fn load_without_baseline(path: &Path) -> Result<Site, SiteError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SiteError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::resolve(path, &text, &read_from_disk, false)
+    }
+
+    /// The baseline file the site names, resolved against the site file's folder.
+    pub fn baseline_path(&self) -> Option<PathBuf> {
+        self.baseline.clone()
+    }
+
     /// Like `from_text`, with sensor files read by `read_sensor`.
     pub fn from_text_with(
         path: &Path,
         text: &str,
         read_sensor: SensorReader<'_>,
+    ) -> Result<Site, SiteError> {
+        Self::resolve(path, text, read_sensor, true)
+    }
+
+    fn resolve(
+        path: &Path,
+        text: &str,
+        read_sensor: SensorReader<'_>,
+        with_baseline: bool,
     ) -> Result<Site, SiteError> {
         let invalid = |message: String| SiteError::Invalid {
             path: path.to_owned(),
@@ -319,6 +410,26 @@ impl Site {
             });
         }
 
+        let keys: Vec<crate::monitoring::alarms::ChannelKeys> = file
+            .channels
+            .iter()
+            .map(|c| crate::monitoring::alarms::ChannelKeys {
+                line: channel_key_line(text, c.id, "gauge_length_m"),
+                group: c.group.clone(),
+                gauge_length_m: c.gauge_length_m,
+            })
+            .collect();
+        let monitoring = crate::monitoring::alarms::resolve(crate::monitoring::alarms::Sources {
+            site_path: path,
+            site_text: text,
+            site_name: &file.site.name,
+            channels: &channels,
+            keys: &keys,
+            alarms: file.alarms,
+            baseline: file.site.baseline.as_deref().filter(|_| with_baseline),
+        })
+        .map_err(|e| SiteError::Monitoring(Box::new(e)))?;
+
         Ok(Site {
             path: path.to_owned(),
             context: SiteContext {
@@ -327,12 +438,14 @@ impl Site {
                 channels,
                 inputs: Default::default(),
                 share: Default::default(),
+                monitoring,
             },
             stages,
             gap_factor,
             positions: file.channels.iter().map(|c| c.position_m).collect(),
             source: file.source,
             rerun: file.rerun,
+            baseline: file.site.baseline.as_ref().map(|b| base.join(b)),
         })
     }
 }

@@ -1,5 +1,6 @@
 //! One module a command.
 
+pub mod baseline;
 pub mod bench;
 pub mod budget;
 pub mod calibrate;

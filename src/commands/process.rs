@@ -149,7 +149,9 @@ pub fn process_site(
         uncertainty: pipeline
             .stage_names()
             .contains(&<inclino_uncertainty::UncertaintyStage as inclino_sdk::StagePlugin>::TYPE),
-        movement: pipeline.stage_names().contains(&"movement"),
+        movement: pipeline
+            .stage_names()
+            .contains(&<inclino_movement::MovementStage as inclino_sdk::StagePlugin>::TYPE),
     };
     let out_error = |source| ProcessError::Output {
         path: output.to_owned(),
@@ -177,9 +179,9 @@ pub fn process_site(
         flag_counts: FLAG_WORDS.iter().map(|(_, w, _)| (*w, 0)).collect(),
         ..Default::default()
     };
-    let mut seen = vec![false; ids.len()];
-    // Per slot: the health flags it had.
+    // Per slot: the health flags it had, and whether it had samples.
     let mut had = vec![0u32; ids.len()];
+    let mut had_samples = vec![false; ids.len()];
     let mut event_counts = [0u64; EventKind::ALL.len()];
     let mut rows = String::new();
     let mut flush = |batch: &mut Batch,
@@ -196,6 +198,7 @@ pub fn process_site(
                 }
             }
             had[slot as usize] |= bits;
+            had_samples[slot as usize] = true;
         }
         rows.clear();
         for e in &batch.events {
@@ -234,31 +237,9 @@ pub fn process_site(
         batch.clear();
         Ok(())
     };
-    while let Some(mut sample) = reader.next_sample()? {
-        let slot = sample.slot as usize;
-        seen[slot] = true;
-        // Rows are numbered per channel, so none is a duplicate; time must advance.
-        if let Admission::Take {
-            backwards: Some(previous),
-            ..
-        } = intake.admit(&mut sample, &mut batch)
-        {
-            return Err(ProcessError::TimeOrder {
-                path: input.to_owned(),
-                line: reader.line(),
-                channel: sample.channel,
-                t_s: sample.t_s,
-                previous,
-            });
-        }
-        batch.push(&sample);
-        if batch.len() == BATCH_SAMPLES || batch.events_half_full() {
-            flush(&mut batch, &mut writer, &mut events_file, &mut summary)?;
-        }
-    }
-    if !batch.is_empty() {
-        flush(&mut batch, &mut writer, &mut events_file, &mut summary)?;
-    }
+    drive_csv(&mut reader, input, &mut intake, &mut batch, |batch| {
+        flush(batch, &mut writer, &mut events_file, &mut summary)
+    })?;
     let mut file = writer.into_inner();
     file.flush().map_err(out_error)?;
     file.commit().map_err(out_error)?;
@@ -266,7 +247,7 @@ pub fn process_site(
         f.flush().map_err(events_error)?;
         f.commit().map_err(events_error)?;
     }
-    summary.channels_seen = seen.iter().filter(|s| **s).count();
+    summary.channels_seen = had_samples.iter().filter(|s| **s).count();
     summary.unhealthy = HEALTH_FLAGS
         .iter()
         .map(|(flag, word)| {
@@ -286,4 +267,40 @@ pub fn process_site(
         .map(|(k, n)| (k.name(), n))
         .collect();
     Ok(summary)
+}
+
+/// Takes every sample of a raw CSV through the intake checks into `batch` and hands each
+/// full batch (and the last) to `flush`, which processes and empties it. One loop for
+/// `process` and `baseline`.
+pub(crate) fn drive_csv(
+    reader: &mut RawCsvReader,
+    input: &Path,
+    intake: &mut Intake,
+    batch: &mut Batch,
+    mut flush: impl FnMut(&mut Batch) -> Result<(), ProcessError>,
+) -> Result<(), ProcessError> {
+    while let Some(mut sample) = reader.next_sample()? {
+        // Rows are numbered per channel, so none is a duplicate; time must advance.
+        if let Admission::Take {
+            backwards: Some(previous),
+            ..
+        } = intake.admit(&mut sample, batch)
+        {
+            return Err(ProcessError::TimeOrder {
+                path: input.to_owned(),
+                line: reader.line(),
+                channel: sample.channel,
+                t_s: sample.t_s,
+                previous,
+            });
+        }
+        batch.push(&sample);
+        if batch.len() == BATCH_SAMPLES || batch.events_half_full() {
+            flush(batch)?;
+        }
+    }
+    if !batch.is_empty() {
+        flush(batch)?;
+    }
+    Ok(())
 }

@@ -191,9 +191,10 @@ mod tests {
     #[test]
     fn unit_conversions() {
         assert_eq!(AlarmUnit::Arcsec.from_deg(1.0), 3600.0);
-        // 1 mm/m is atan(0.001) = 0.0572957... deg = 206.2648 arc-seconds.
+        // 1 mm/m is atan(0.001) = 0.0572957... deg = 206.2647 arc-seconds (206.2648 x
+        // atan(0.001) / 0.001).
         let deg = 0.001f64.atan().to_degrees();
         assert!((AlarmUnit::MmPerM.from_deg(deg) - 1.0).abs() < 1e-12);
-        assert!((AlarmUnit::Arcsec.from_deg(deg) - 206.264_806).abs() < 1e-5);
+        assert!((AlarmUnit::Arcsec.from_deg(deg) - 206.264_737).abs() < 1e-5);
     }
 }

@@ -7,6 +7,7 @@
 //! - `stage`: the `Stage` lifecycle and the context a stage is built against.
 //! - `flags`: per-sample flag bits and their words.
 //! - `lsq`: least squares with the statistics calibration reports need.
+//! - `monitoring`: baselines, gauge lengths and alarm rules, as the site resolves them.
 //! - `rng`: a small reproducible random generator for simulations.
 //! - `uncertainty`: a channel's calibration covariance and noise, for the uncertainty stage.
 
@@ -19,6 +20,7 @@ pub mod event;
 pub mod flags;
 pub mod lsq;
 pub mod model;
+pub mod monitoring;
 pub mod rng;
 pub mod stage;
 pub mod uncertainty;
@@ -31,6 +33,7 @@ pub use calibration::{
 pub use event::{Event, EventKind, EventLevel};
 pub use flags::{FLAG_WORDS, Flag, flag_words};
 pub use model::{Angles, Mat3, Orientation, Vec3};
+pub use monitoring::{AlarmRule, ChannelBaseline, ChannelMonitoring, Monitoring, ThermalTilt};
 pub use stage::{
     BuildError, ChannelContext, ChannelShare, InputColumns, ReferenceSource, SiteContext,
     SiteReference, Stage, StageError, StagePlugin,

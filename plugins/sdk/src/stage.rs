@@ -138,6 +138,8 @@ pub struct SiteContext {
     /// The channels this pipeline takes (a live pipeline's workers share them out): a
     /// stage that watches for channels missing ignores the others.
     pub share: ChannelShare,
+    /// Baselines, groups, gauge lengths and alarm rules (the `movement` stage).
+    pub monitoring: crate::monitoring::Monitoring,
 }
 
 /// The slots `slot % of == index` of a site's channel table.
