@@ -502,3 +502,155 @@ impl Stage for MovementStage {
 
 /// The first word of a checkpoint line: the layout's version.
 const STATE_VERSION: &str = "movement/1";
+
+#[cfg(test)]
+mod tests {
+    //! The stage on tilts as `orientation` leaves them: a channel settling through its
+    //! levels, seen whole and seen by two pipelines with a checkpoint between them.
+
+    use super::*;
+    use inclino_sdk::{ChannelContext, ChannelMonitoring, Monitoring, RawInput};
+
+    fn site(slots: usize) -> SiteContext {
+        let base = ChannelBaseline {
+            tilt1_deg: 0.1,
+            tilt2_deg: -0.2,
+            carried_tilt1_deg: 0.0,
+            carried_tilt2_deg: 0.0,
+            thermal: None,
+        };
+        SiteContext {
+            channels: (0..slots)
+                .map(|i| ChannelContext {
+                    id: 10 + i as u32,
+                    sensor_path: "synthetic".into(),
+                    sensor: Default::default(),
+                    installation_azimuth_deg: None,
+                    uncertainty: Default::default(),
+                })
+                .collect(),
+            monitoring: Monitoring {
+                channels: vec![
+                    ChannelMonitoring {
+                        baseline: Some(base),
+                        ..Default::default()
+                    };
+                    slots
+                ],
+                alarms: vec![AlarmRule {
+                    line: 1,
+                    slots: (0..slots as u32).collect(),
+                    quantity: AlarmQuantity::Tilt,
+                    unit: AlarmUnit::MmPerM,
+                    thresholds: [Some(0.5), Some(1.0), Some(2.0)],
+                    persistence_s: 30.0,
+                    hysteresis: 0.1,
+                }],
+            },
+            ..Default::default()
+        }
+    }
+
+    /// Samples of `slots` channels every second from `from` to `to`: channel `k` settles
+    /// by `k + 1` x 0.2 mm/m a minute from t = 60 s, with a small alternating wobble.
+    fn batch(slots: usize, from: u64, to: u64) -> Batch {
+        let mut b = Batch::with_capacity(((to - from) as usize) * slots);
+        for k in from..to {
+            for slot in 0..slots {
+                let t = k as f64;
+                let mm_per_m = ((t - 60.0).max(0.0) / 60.0) * 0.2 * (slot as f64 + 1.0)
+                    + if k % 2 == 0 { 0.01 } else { -0.01 };
+                b.push(&RawInput {
+                    slot: slot as u32,
+                    channel: 10 + slot as u32,
+                    seq: k,
+                    t_s: t,
+                    temp_c: 20.0,
+                    accel: [f64::NAN; 3],
+                    mag: [f64::NAN; 3],
+                    gyro: [f64::NAN; 3],
+                    flags: 0,
+                });
+                let i = b.len() - 1;
+                b.results.tilt1_deg[i] = 0.1 + (mm_per_m / 1000.0).atan().to_degrees();
+                b.results.tilt2_deg[i] = -0.2;
+            }
+        }
+        b
+    }
+
+    fn build(slots: usize) -> Box<dyn Stage> {
+        let config = MovementConfig {
+            smoothing_samples: 11,
+            ..Default::default()
+        };
+        MovementStage::build(config, &site(slots)).unwrap()
+    }
+
+    fn alarms(b: &Batch) -> Vec<(u32, u64, EventKind, f64)> {
+        b.events
+            .iter()
+            .filter(|e| e.kind != EventKind::NoData)
+            .map(|e| (e.channel, e.seq, e.kind, e.values[0]))
+            .collect()
+    }
+
+    #[test]
+    fn a_checkpoint_carries_the_levels_so_nothing_is_raised_twice() {
+        let slots = 3;
+        let mut whole = build(slots);
+        let mut all = batch(slots, 0, 1200);
+        whole.process(&mut all).unwrap();
+        let every = alarms(&all);
+        assert!(every.len() >= 6, "the settlement raises levels: {every:?}");
+
+        // The same data in two pipelines: the first stops at t = 400 s (levels raised),
+        // its state goes through text to the second.
+        let mut first = build(slots);
+        let mut a = batch(slots, 0, 400);
+        first.process(&mut a).unwrap();
+        let mut lines = Vec::new();
+        first.learned(&mut lines);
+        assert_eq!(lines.len(), slots);
+        let mut second = build(slots);
+        for (slot, line) in &lines {
+            second.restore(*slot, line).unwrap();
+        }
+        // As a resumed pipeline does: a warm-up of the last samples before the mark
+        // (unpublished) refills the medians, then the new data.
+        let mut warm = batch(slots, 380, 400);
+        second.process(&mut warm).unwrap();
+        let mut b = batch(slots, 400, 1200);
+        second.process(&mut b).unwrap();
+        let mut resumed = alarms(&a);
+        resumed.extend(alarms(&b));
+        assert_eq!(resumed, every, "the warm-up raised: {:?}", alarms(&warm));
+        assert!(alarms(&warm).is_empty());
+        // Without the checkpoint the second pipeline would raise again what was raised.
+        let mut fresh = build(slots);
+        let mut c = batch(slots, 400, 1200);
+        fresh.process(&mut c).unwrap();
+        assert!(
+            alarms(&c)
+                .iter()
+                .any(|e| e.1 < 450 && e.2 == EventKind::AlarmRaised)
+        );
+    }
+
+    #[test]
+    fn restore_refuses_what_it_cannot_read() {
+        let mut s = build(1);
+        assert!(s.restore(0, "movement/2 0 1").is_err());
+        assert!(s.restore(0, "movement/1 3 1").is_err());
+        assert!(
+            s.restore(0, "movement/1 0 1 lean=0,0,NaN,NaN,0,NaN,NaN,0,NaN,NaN")
+                .is_err()
+        );
+        assert!(s.restore(5, "movement/1 0 1").is_err());
+        // A rule the site no longer has is passed over.
+        assert!(
+            s.restore(0, "movement/1 0 1 rate=1,1,0,NaN,0,NaN,NaN,0,NaN,NaN")
+                .is_ok()
+        );
+    }
+}
