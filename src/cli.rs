@@ -44,8 +44,11 @@ pub enum Command {
         #[arg(long)]
         config: PathBuf,
         /// Raw samples CSV.
+        #[arg(long, required_unless_present = "archive", conflicts_with = "archive")]
+        input: Option<PathBuf>,
+        /// An archive folder of `inclino record` instead of a CSV.
         #[arg(long)]
-        input: PathBuf,
+        archive: Option<PathBuf>,
         /// Start of the window: the data's t_s, or an ISO 8601 time (2026-12-16T08:00:00Z).
         #[arg(long, allow_hyphen_values = true)]
         start: String,
@@ -427,6 +430,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
         Command::Baseline {
             config,
             input,
+            archive,
             start,
             duration,
             output,
@@ -442,11 +446,16 @@ pub fn run(cli: Cli) -> Result<String, String> {
                     Some(crate::commands::baseline::RebaseOptions {
                         channel,
                         previous_config,
-                        previous_input,
+                        previous_input: crate::commands::baseline::Input::Csv(previous_input),
                         previous_window_s: previous_window,
                     })
                 }
                 _ => None,
+            };
+            let input = match (input, archive) {
+                (_, Some(dir)) => crate::commands::baseline::Input::Archive(dir),
+                (Some(csv), None) => crate::commands::baseline::Input::Csv(csv),
+                (None, None) => return Err("give --input RAW.csv or --archive DIR".into()),
             };
             let o = crate::commands::baseline::BaselineOptions {
                 config,

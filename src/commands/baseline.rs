@@ -23,7 +23,7 @@ use crate::site::Site;
 #[derive(Debug, Clone)]
 pub struct BaselineOptions {
     pub config: PathBuf,
-    pub input: PathBuf,
+    pub input: Input,
     /// Window start: the data's t_s, or an ISO 8601 / RFC 3339 time (Unix seconds).
     pub start: String,
     pub duration_s: f64,
@@ -33,13 +33,30 @@ pub struct BaselineOptions {
     pub rebase: Option<RebaseOptions>,
 }
 
+/// Where the raw samples come from.
+#[derive(Debug, Clone)]
+pub enum Input {
+    /// A raw samples CSV.
+    Csv(PathBuf),
+    /// An archive folder of `inclino record` (its t_s are Unix seconds).
+    Archive(PathBuf),
+}
+
+impl Input {
+    fn path(&self) -> &Path {
+        match self {
+            Input::Csv(p) | Input::Archive(p) => p,
+        }
+    }
+}
+
 /// `--rebase CHANNEL --previous-config OLD_SITE --previous-input OLD_RAW`.
 #[derive(Debug, Clone)]
 pub struct RebaseOptions {
     pub channel: u32,
     /// The site as it was with the old sensor (its baseline file is the old baseline).
     pub previous_config: PathBuf,
-    pub previous_input: PathBuf,
+    pub previous_input: Input,
     /// The old sensor's change is averaged over its last this many seconds.
     pub previous_window_s: f64,
 }
@@ -90,7 +107,7 @@ struct Collected {
 /// change instead of the tilt.
 fn collect(
     site: &Site,
-    input: &Path,
+    input: &Input,
     window: (f64, f64),
     change: bool,
 ) -> Result<Vec<Collected>, BaselineCommandError> {
@@ -101,18 +118,8 @@ fn collect(
             .retain(|s| s.type_name != inclino_movement::MovementStage::TYPE);
     }
     let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
-    let mut reader = RawCsvReader::open(input, &ids).map_err(ProcessError::from)?;
-    let inputs = reader.inputs();
-    let mut pipeline =
-        Pipeline::build(&site, inputs, &registry).map_err(|source| ProcessError::Stage {
-            path: site.path.clone(),
-            source,
-        })?;
-    let mut intake = Intake::new(&site.context, site.gap_factor, inputs);
-    let mut batch = Batch::with_capacity(BATCH_SAMPLES);
     let mut out = vec![Collected::default(); ids.len()];
-    drive_csv(&mut reader, input, &mut intake, &mut batch, |b| {
-        pipeline.process(b)?;
+    let mut keep = |b: &Batch| {
         let r = &b.results;
         for i in 0..b.len() {
             let t = b.t_s[i];
@@ -136,9 +143,74 @@ fn collect(
             c.heading_deg.push(r.heading_deg[i]);
             c.temp_c.push(b.temp_c[i]);
         }
-        b.clear();
-        Ok(())
-    })?;
+    };
+    let stage_error = |source| ProcessError::Stage {
+        path: site.path.clone(),
+        source,
+    };
+    let mut batch = Batch::with_capacity(BATCH_SAMPLES);
+    match input {
+        Input::Csv(path) => {
+            let mut reader = RawCsvReader::open(path, &ids).map_err(ProcessError::from)?;
+            let inputs = reader.inputs();
+            let mut pipeline = Pipeline::build(&site, inputs, &registry).map_err(stage_error)?;
+            let mut intake = Intake::new(&site.context, site.gap_factor, inputs);
+            drive_csv(&mut reader, path, &mut intake, &mut batch, |b| {
+                pipeline.process(b)?;
+                keep(b);
+                b.clear();
+                Ok(())
+            })?;
+        }
+        Input::Archive(dir) => {
+            // The archive holds every column; NaN where a sensor gives none.
+            let inputs = inclino_sdk::InputColumns {
+                magnetometer: true,
+                gyro: true,
+                temperature: true,
+            };
+            let mut pipeline = Pipeline::build(&site, inputs, &registry).map_err(stage_error)?;
+            let mut intake = Intake::new(&site.context, site.gap_factor, inputs);
+            let slot_of: std::collections::HashMap<u32, u32> = ids
+                .iter()
+                .enumerate()
+                .map(|(s, id)| (*id, s as u32))
+                .collect();
+            let mut failed: Option<inclino_sdk::StageError> = None;
+            let mut cursor = crate::live::resume::ArchiveCursor::new(dir, window.0);
+            cursor
+                .read_new(|samples| {
+                    for s in samples {
+                        let Some(&slot) = slot_of.get(&s.channel) else {
+                            continue;
+                        };
+                        let mut input = crate::live::convert::raw_input(s, slot);
+                        if let crate::pipeline::Admission::Duplicate =
+                            intake.admit(&mut input, &mut batch)
+                        {
+                            continue;
+                        }
+                        batch.push(&input);
+                        if batch.len() == BATCH_SAMPLES || batch.events_half_full() {
+                            if let Err(e) = pipeline.process(&mut batch) {
+                                failed.get_or_insert(e);
+                            }
+                            keep(&batch);
+                            batch.clear();
+                        }
+                    }
+                    Ok(())
+                })
+                .map_err(|e| BaselineCommandError::Data(format!("{}: {e}", dir.display())))?;
+            if !batch.is_empty() {
+                pipeline.process(&mut batch).map_err(ProcessError::from)?;
+                keep(&batch);
+            }
+            if let Some(e) = failed {
+                return Err(ProcessError::from(e).into());
+            }
+        }
+    }
     Ok(out)
 }
 
@@ -236,7 +308,7 @@ pub fn run(o: &BaselineOptions) -> Result<String, BaselineCommandError> {
             return Err(BaselineCommandError::Data(format!(
                 "{}: channel {id} has {} valid samples in t_s [{}, {}) ({} left out as flagged \
                  or without a tilt): a baseline needs at least 2",
-                o.input.display(),
+                o.input.path().display(),
                 c.t_s.len(),
                 window.0,
                 window.1,
@@ -331,7 +403,7 @@ pub fn run(o: &BaselineOptions) -> Result<String, BaselineCommandError> {
         baseline: BaselineHeader {
             format: baseline::FORMAT,
             site: site.context.name.clone(),
-            input: o.input.display().to_string(),
+            input: o.input.path().display().to_string(),
             start_t_s: window.0,
             duration_s: o.duration_s,
             made_by: format!(
@@ -415,7 +487,7 @@ fn previous_change(
     let Some(&last) = c.t_s.last() else {
         return Err(BaselineCommandError::Data(format!(
             "{}: channel {} has no valid sample to take the old sensor's change from",
-            r.previous_input.display(),
+            r.previous_input.path().display(),
             r.channel
         )));
     };
@@ -425,7 +497,7 @@ fn previous_change(
     let (Some(d1), Some(d2)) = (robust_mean(&pick(0)), robust_mean(&pick(1))) else {
         return Err(BaselineCommandError::Data(format!(
             "{}: channel {} has fewer than 2 valid samples in its last {} s",
-            r.previous_input.display(),
+            r.previous_input.path().display(),
             r.channel,
             r.previous_window_s
         )));

@@ -561,3 +561,42 @@ fn bad_monitoring_configuration_is_refused_naming_file_line_and_key() {
         Some(&d.join("out.csv")),
     );
 }
+
+#[test]
+fn a_baseline_from_the_archive_equals_the_one_from_the_csv() {
+    // The same samples imported into an archive (inclino import), the window given as an
+    // ISO 8601 time (the archive's t_s are Unix seconds; the structure's start at 0).
+    let dir = scratch();
+    let d = dir.path();
+    structure(d, false);
+    let run = inclino(d, &["import", "--input", "raw.csv", "--output", "archive"]);
+    assert!(run.ok(), "import: {}", run.stderr);
+    baseline(d, "site.toml", "raw.csv", 0.0, 21_600.0, &[]);
+    let from_csv = std::fs::read_to_string(d.join("baseline.toml")).unwrap();
+    let run = inclino(
+        d,
+        &[
+            "baseline",
+            "--config",
+            "site.toml",
+            "--archive",
+            "archive",
+            "--start",
+            "1970-01-01T00:00:00Z",
+            "--duration",
+            "21600",
+            "--output",
+            "baseline.toml",
+        ],
+    );
+    assert!(run.ok(), "baseline --archive: {}", run.stderr);
+    let from_archive = std::fs::read_to_string(d.join("baseline.toml")).unwrap();
+    let numbers = |t: &str| -> Vec<String> {
+        t.lines()
+            .filter(|l| !l.starts_with("input") && !l.starts_with('#'))
+            .map(String::from)
+            .collect()
+    };
+    assert_eq!(numbers(&from_archive), numbers(&from_csv));
+    assert!(from_csv.contains("samples = 2133"), "{from_csv}");
+}
