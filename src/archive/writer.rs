@@ -291,7 +291,8 @@ impl ArchiveWriter {
     }
 
     fn begin(&mut self, first_t_s: f64) -> Result<(), ArchiveError> {
-        let name = format!("raw-{:06}-{first_t_s:.3}.arrow", self.next_index);
+        // (The name's time is only a hint for finding a file by time: see `name_time`.)
+        let name = format!("raw-{:06}-{}.arrow", self.next_index, name_time(first_t_s));
         let target = self.dir.join(&name);
         let partial = self.dir.join(format!("{name}.partial"));
         self.next_index += 1;
@@ -589,6 +590,37 @@ impl Drop for ArchiveWriter {
         // seals when a writer next starts in this folder.
         if let Some(open) = self.open.take() {
             drop(open.writer);
+        }
+    }
+}
+
+/// The first row's time as a file name part: milliseconds where that is short, else
+/// scientific notation (a corrupt or odd clock of 1e200 s must not make a name longer than
+/// the file system allows; found by the archive property test). Both read back as f64.
+fn name_time(t_s: f64) -> String {
+    if t_s.abs() < 1e15 {
+        format!("{t_s:.3}")
+    } else {
+        format!("{t_s:.6e}")
+    }
+}
+
+#[cfg(test)]
+mod name_tests {
+    use super::name_time;
+
+    #[test]
+    fn file_name_times_are_short_and_read_back() {
+        assert_eq!(name_time(1_797_120_001.25), "1797120001.250");
+        assert_eq!(name_time(-0.5), "-0.500");
+        for t in [-3.1e213, 1e15, f64::MAX, f64::INFINITY, f64::NAN] {
+            let n = name_time(t);
+            assert!(n.len() <= 16, "{t}: {n}");
+            let back: f64 = n.parse().unwrap();
+            assert!(
+                back == t || (back - t).abs() <= 1e-6 * t.abs() || t.is_nan() && back.is_nan(),
+                "{t}: {n}"
+            );
         }
     }
 }
