@@ -3,8 +3,8 @@
 //! four channels, and a raw samples file for `inclino process`.
 //!
 //! `cargo run --example make_sample_data` regenerates them (deterministic). The sensor
-//! files are NOT written here: they are what the README's calibration walk-through makes
-//! from these runs (`tests/integration/examples.rs` checks it still does).
+//! files are NOT written here: they are what the calibration walk-through of
+//! docs/calibration.md makes from these runs (`tests/integration/examples.rs` checks it still does).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -81,8 +81,8 @@ fn rotary_csv(
     s
 }
 
-/// Runs the README's calibration steps 1-4 (rotary, thermal, hard-iron) into a scratch
-/// sensor file and returns the calibration.
+/// Runs the calibration steps 1-4 of docs/calibration.md (rotary, thermal, hard-iron) into
+/// a scratch sensor file and returns the calibration.
 fn calibrate_steps_1_to_4(root: &Path) -> SensorCalibration {
     let cal = root.join("calibration/INC-0001");
     let scratch = std::env::temp_dir().join(format!("inclino-sample-{}.toml", std::process::id()));
@@ -121,14 +121,14 @@ fn run_stages(sensor: SensorCalibration, stages: &[&str], samples: &[RawInput]) 
     batch.results.azimuth_deg.clone()
 }
 
-/// The lab's and the turn's field as the README passes it.
+/// The lab's and the turn's field as docs/calibration.md passes it.
 const FIELD: f64 = 51060.0;
 const DIP: f64 = 66.36;
 
 /// The `[rerun]` table of the default site, with every option at its default.
 const DEFAULT_RERUN: &str = r#"
-# How `inclino run` and `inclino view` draw this site in Rerun (plugins/rerun_sink; README,
-# "Rerun"). Without --config, `inclino run` writes inclino-default-<UTC time>.rrd in the
+# How `inclino run` and `inclino view` draw this site in Rerun (plugins/rerun_sink;
+# docs/rerun.md). Without --config, `inclino run` writes inclino-default-<UTC time>.rrd in the
 # current folder; --rrd FILE, --viewer or --connect URL choose, --no-rerun turns it off.
 [rerun]
 display_rate_hz = 10.0        # points per channel per second of sample time, each the last sample of its interval with the interval's min and max; 0 = every sample
@@ -194,7 +194,7 @@ fn default_site(config: &Path) {
         );
     }
     s.push_str(
-        "# Sensor faults (flags and rate-limited events; README, \"Sensor health\"). To see them,\n\
+        "# Sensor faults (flags and rate-limited events; docs/live.md, \"Sensor health\"). To see them,\n\
          # inject some with a [source.faults] table, e.g. (uncommented):\n\
          #   [source.faults]\n\
          #   seed = 7\n\
@@ -227,7 +227,7 @@ fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/example");
     let field = inclino::wmm::earth_field(LAT, LON, 100.0, inclino::wmm::parse_date(DATE).unwrap())
         .unwrap();
-    // The lab's and the turn's field, as the README passes it (WMM to 0.1 nT, 0.01 deg).
+    // The lab's and the turn's field, as docs/calibration.md passes it (WMM to 0.1 nT, 0.01 deg).
     let (f_nt, dip) = (FIELD, DIP);
     assert!(
         (field.f_nt - FIELD).abs() < 0.5 && (field.inclination_deg - DIP).abs() < 0.005,
@@ -400,7 +400,7 @@ fn main() {
     }
     write(&root.join("raw.csv"), &s);
     println!(
-        "WMM at the site: F {} nT, I {} deg; the README passes --field {FIELD} --dip {DIP}",
+        "WMM at the site: F {} nT, I {} deg; docs/calibration.md passes --field {FIELD} --dip {DIP}",
         field.f_nt, field.inclination_deg
     );
 }

@@ -17,12 +17,13 @@ Writes to DIR:
                      |g|, |t| (nT), dip (deg); NaN where the pipeline leaves a cell empty
   numpy_flags.u32    flag bits (near_vertical 1, anomaly 2, gravity 8)
 Prints one JSON line: {"numpy_samples_per_s": ..., ...}, from the best of the repeats of
-the mathematics alone (no file I/O). Exits 3 when numpy is missing.
+the mathematics alone (no file I/O). Exits 3, saying what to install, when numpy is
+missing.
 
 Per sample, as the Rust does: one gather of the channel's calibration (the Rust looks it
 up per slot), the temperature polynomials per axis, v = S^-1 (u - o) - h for both triads,
 zenith, sighting, azimuth, heading, two tilts, |g|, |t|, dip, the deviation curve and the
-field checks. Formulas and operation order follow MATH.md and the stage code so that the
+field checks. Formulas and operation order follow docs/math.md and the stage code so that the
 results agree with the pipeline to rounding (the bench asserts 1e-9 deg).
 """
 
@@ -33,11 +34,22 @@ import sys
 import time
 from pathlib import Path
 
+INSTALL = (
+    f"numpy is not installed for {sys.executable}: install it with "
+    f"`{sys.executable} -m pip install 'numpy>=2.4,<3'` "
+    "(in a clone, ./scripts/test puts it in .venv: `source .venv/bin/activate`)"
+)
 try:
     import numpy as np
 except ImportError:
+    print(f"bench_numpy.py: {INSTALL}", file=sys.stderr)
+    sys.exit(3)
+# A folder named numpy on the path (beside the script, or the current folder) imports as
+# an empty namespace package when the real one is missing.
+if not hasattr(np, "fromfile"):
+    where = list(getattr(np, "__path__", []))
     print(
-        "bench_numpy.py: numpy is not installed (pip install -r scripts/requirements.txt)",
+        f"bench_numpy.py: {INSTALL}; `import numpy` found only the folder {where}",
         file=sys.stderr,
     )
     sys.exit(3)
@@ -111,7 +123,7 @@ def process(table, meta, slot, temp, accel, mag, out, flags):
     g1, g2, g3 = correct(cal, 0, temp, accel)
     t1, t2, t3 = correct(cal, TRIAD, temp, mag)
 
-    # Orientation (MATH.md "Angles from ideal body components").
+    # Orientation (docs/math.md "Angles from corrected body components").
     gravity = np.sqrt(g1 * g1 + g2 * g2 + g3 * g3)
     zenith = np.arctan2(np.hypot(g1, g2), g3)
     sighting = wrap(np.arctan2(g2, -g1), TAU)

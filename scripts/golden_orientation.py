@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
-"""Golden orientation data: a second, independent implementation of MATH.md.
+"""Golden orientation data: a second, independent implementation of docs/math.md.
 
 The Rust model builds v_B = A3(phi) A2(theta) A3(alpha) v_fixed from explicit
-matrices and recovers the angles with the atan2 formulas of MATH.md. This script
+matrices and recovers the angles with the atan2 formulas of docs/math.md. This script
 takes another route for both directions:
 
 Forward, with scipy.spatial.transform.Rotation. A3(x) and A2(x) are the
@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 
 SEED = 20240611
 N_RANDOM = 2000
-EARTH_RATE_DEG_PER_H = 15.041  # MATH.md
+EARTH_RATE_DEG_PER_H = 15.041  # docs/math.md
 OUT = Path(__file__).resolve().parent.parent / "tests" / "data" / "golden_orientation.csv"
 
 # (total field nT, dip deg), latitudes deg, declinations deg, gravity magnitudes g.
@@ -116,7 +116,7 @@ def main():
     az, zen, sig = np.radians(az_deg), np.radians(zen_deg), np.radians(sig_deg)
     dip, lat, dec = np.radians(dip_deg), np.radians(lat_deg), np.radians(dec_deg)
 
-    # Fixed-frame references (MATH.md). The magnetic azimuth is alpha; the true
+    # Fixed-frame references (docs/math.md). The magnetic azimuth is alpha; the true
     # (geographic) azimuth is alpha + D, so the Earth rate is seen through it.
     g_fixed = np.column_stack([np.zeros(n), np.zeros(n), grav])
     t_fixed = field_nt[:, None] * np.column_stack([np.cos(dip), np.zeros(n), np.sin(dip)])

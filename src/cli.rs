@@ -1,4 +1,4 @@
-//! The command line (INTERFACES.md): parsing, dispatch, and the one-message error path.
+//! The command line (docs/interfaces.md): parsing, dispatch, and the one-message error path.
 
 use std::path::PathBuf;
 use std::process::ExitCode;

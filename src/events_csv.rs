@@ -1,6 +1,6 @@
 //! The events CSV (`inclino subscribe --events`, `inclino process --events`): one row an
-//! event, `t_s,seq,channel,kind,level,v1,...,v6`; `kind` by name (README, "Shared-memory
-//! services and payloads", and `plugins/sdk/src/event.rs` for what each `v` holds),
+//! event, `t_s,seq,channel,kind,level,v1,...,v6`; `kind` by name (docs/interfaces.md,
+//! "Event kinds", and `plugins/sdk/src/event.rs` for what each `v` holds),
 //! `level` 1 info, 2 warning, 3 error; an unused or non-finite value is an empty cell.
 
 use std::fmt::Write;

@@ -1,4 +1,4 @@
-//! The raw samples CSV (INTERFACES.md): `channel,t_s,a1,a2,a3[,m1,m2,m3][,w1,w2,w3][,temp_c]`,
+//! The raw samples CSV (docs/interfaces.md): `channel,t_s,a1,a2,a3[,m1,m2,m3][,w1,w2,w3][,temp_c]`,
 //! any column order, `x_` columns carried along unread.
 
 use std::collections::HashMap;

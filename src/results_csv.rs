@@ -1,13 +1,13 @@
-//! The results CSV (INTERFACES.md). Numbers are printed in Rust's shortest form that
+//! The results CSV (docs/interfaces.md). Numbers are printed in Rust's shortest form that
 //! reads back to the same f64, so no digit the computation holds is lost; a quantity that
 //! cannot be computed is an empty cell.
 
 use std::fmt::Write as _;
 use std::io::Write;
 
-use inclino_sdk::{AlarmLevel, AlarmUnit, Batch};
 use inclino_sdk::flags::write_flag_words;
 use inclino_sdk::model::tilt_mm_per_m;
+use inclino_sdk::{AlarmLevel, AlarmUnit, Batch};
 
 /// Which optional columns follow `flags`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,7 +57,7 @@ fn number(out: &mut String, v: f64) {
     }
 }
 
-/// Significant digits every number carries at least (INTERFACES.md).
+/// Significant digits every number carries at least (docs/interfaces.md).
 pub const MIN_SIGNIFICANT_DIGITS: usize = 9;
 
 /// Appends `v` so that it reads back as the same f64 and shows at least
@@ -124,7 +124,10 @@ pub fn format_batch(batch: &Batch, columns: ResultColumns, out: &mut String) {
             number(out, AlarmUnit::Arcsec.from_deg(r.tilt_change_deg[i]));
             number(out, AlarmUnit::MmPerM.from_deg(r.tilt_change_deg[i]));
             number(out, r.tilt_change_direction_deg[i]);
-            number(out, AlarmUnit::MmPerMPerDay.from_deg(r.tilt_change_rate_deg_per_day[i]));
+            number(
+                out,
+                AlarmUnit::MmPerMPerDay.from_deg(r.tilt_change_rate_deg_per_day[i]),
+            );
             number(out, r.displacement_mm[i]);
             out.push(',');
             if let Some(level) = AlarmLevel::from_value(r.alarm_level[i]) {

@@ -1,4 +1,4 @@
-//! Sensor calibration files (TOML, INTERFACES.md): reading with messages that name the
+//! Sensor calibration files (TOML, docs/interfaces.md): reading with messages that name the
 //! file, line and key; writing whole or not at all, keeping the `[fit.<kind>]` reports.
 
 use std::path::{Path, PathBuf};

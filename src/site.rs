@@ -1,4 +1,4 @@
-//! The site configuration (TOML, INTERFACES.md): read into `deny_unknown_fields` structs,
+//! The site configuration (TOML, docs/interfaces.md): read into `deny_unknown_fields` structs,
 //! then resolved into the runtime's `SiteContext` (sensor files loaded, reference field
 //! from measurement or WMM) and the stage tables the registry builds from.
 

@@ -10,7 +10,7 @@
 //! "2026-12-13 00:00:00",0,0.0123,-0.0040,0.9998,14.2
 //! ```
 //!
-//! How columns are taken (documented in the README):
+//! How columns are taken (documented in docs/record-replay-resume.md, "Import"):
 //! - `TIMESTAMP` (`YYYY-MM-DD HH:MM:SS` with optional fraction) is `t_s`, Unix seconds,
 //!   taking the logger's clock as UTC (TOA5 carries no zone);
 //! - `RECORD` must be an integer and is not otherwise used: the archive's `seq` counts rows

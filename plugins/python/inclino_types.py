@@ -1,4 +1,4 @@
-"""inclino's shared-memory payloads as ctypes structures (the layout in the README,
+"""inclino's shared-memory payloads as ctypes structures (the layout in docs/interfaces.md,
 held on the Rust side by `layout_is_stable`). Import these to subscribe from Python."""
 
 import ctypes
@@ -77,7 +77,7 @@ class OrientationSample(ctypes.Structure):
 
 
 class EventSample(ctypes.Structure):
-    """One event; see the README for kinds and values."""
+    """One event; see docs/interfaces.md for kinds and values."""
 
     _fields_ = [
         ("t_s", ctypes.c_double),

@@ -2,7 +2,7 @@
 //! samples, one row per sample, lossless (`NaN` kept, flag bits kept), so pyarrow, polars
 //! and the Arrow tools read them directly.
 //!
-//! Schema (every column non-null; README "Record and replay"):
+//! Schema (every column non-null; docs/record-replay-resume.md):
 //! `channel` u32, `seq` u64, `t_s` f64, `flags` u32, `a1 a2 a3` f64, `m1 m2 m3` f64,
 //! `w1 w2 w3` f64, `temp_c` f64; schema metadata `inclino.archive = raw/1`.
 //!

@@ -152,25 +152,43 @@ enum NumpyResult {
 }
 
 fn numpy(dir: &Path, workload: &Workload, repeats: usize) -> Result<NumpyResult, BenchError> {
-    let exchange = dir.join("numpy");
+    // Not `numpy/`: Python puts the script's folder first on its path, so a folder named
+    // like the package beside the script is imported in its place when numpy is missing,
+    // and fails with "module 'numpy' has no attribute ..." instead of saying what to install.
+    let exchange = dir.join("numpy-exchange");
     std::fs::create_dir_all(&exchange).map_err(|e| BenchError::Io {
         path: exchange.clone(),
         reason: e.to_string(),
     })?;
     workload.write_numpy_exchange(&exchange)?;
+    run_numpy_script(Command::new("python3"), dir, &exchange, repeats)
+}
+
+/// Runs the embedded numpy twin with `python` (a `python3` command, with any options
+/// before the script) from `dir` on the exchange files in `exchange`.
+fn run_numpy_script(
+    mut python: Command,
+    dir: &Path,
+    exchange: &Path,
+    repeats: usize,
+) -> Result<NumpyResult, BenchError> {
     let script = dir.join("bench_numpy.py");
     std::fs::write(&script, NUMPY_SCRIPT).map_err(|e| BenchError::Io {
         path: script.clone(),
         reason: e.to_string(),
     })?;
-    let output = match Command::new("python3")
+    let output = match python
         .arg(&script)
-        .arg(&exchange)
+        .arg(exchange)
         .args(["--repeats", &repeats.to_string()])
         .output()
     {
         Ok(o) => o,
-        Err(e) => return Ok(NumpyResult::Skipped(format!("cannot run python3 ({e})"))),
+        Err(e) => {
+            return Ok(NumpyResult::Skipped(format!(
+                "cannot run python3 ({e}); install Python 3.11 or later with numpy (python3 -m pip install 'numpy>=2.4,<3')"
+            )));
+        }
     };
     let stderr = String::from_utf8_lossy(&output.stderr);
     if output.status.code() == Some(3) {
@@ -585,4 +603,41 @@ fn year(o: &BenchOptions, minutes: f64) -> Result<String, BenchError> {
         })?;
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `python3 -S` (no site packages: numpy cannot be imported, as on a host without it)
+    /// from a folder laid out as the bench lays it out, and as it once did, with a `numpy/`
+    /// data folder beside the script.
+    fn without_numpy(layout: &[&str]) -> NumpyResult {
+        let dir = tempfile::tempdir().unwrap();
+        for folder in layout {
+            std::fs::create_dir_all(dir.path().join(folder)).unwrap();
+        }
+        let mut python = Command::new("python3");
+        python.arg("-S").env_remove("PYTHONPATH");
+        run_numpy_script(python, dir.path(), &dir.path().join("numpy-exchange"), 1).unwrap()
+    }
+
+    #[test]
+    fn without_numpy_the_bench_says_what_to_install() {
+        for layout in [&["numpy-exchange"][..], &["numpy-exchange", "numpy"][..]] {
+            match without_numpy(layout) {
+                NumpyResult::Skipped(why) => {
+                    assert!(why.contains("numpy is not installed"), "{layout:?}: {why}");
+                    assert!(
+                        why.contains("pip install 'numpy>=2.4,<3'"),
+                        "{layout:?}: {why}"
+                    );
+                    assert!(!why.contains("has no attribute"), "{layout:?}: {why}");
+                }
+                NumpyResult::Measured { .. } => {
+                    panic!("{layout:?}: numpy was measured without site packages")
+                }
+            }
+        }
+    }
 }

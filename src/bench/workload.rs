@@ -1,5 +1,5 @@
 //! The benchmark's data: seeded synthetic sensors and samples from the forward model
-//! (MATH.md), a site that uses them, and the exchange files of the numpy twin
+//! (docs/math.md), a site that uses them, and the exchange files of the numpy twin
 //! (`scripts/bench_numpy.py`). Shared by `inclino bench` and `benches/process.rs`.
 //!
 //! Every sensor has zero signals, gains, misalignments, second-order temperature drift,

@@ -3,7 +3,7 @@
 //! publishers wait for it before dropping, and any batch it still misses is counted from
 //! the batch sequence numbers and reported.
 //!
-//! Faults (README "Record and replay"): rows go to disk as a record batch at least every
+//! Faults (docs/record-replay-resume.md): rows go to disk as a record batch at least every
 //! `--flush-s`, so a killed recorder loses at most that much, and its `.partial` file is
 //! sealed when a recorder next starts on the folder. When the disk fills (or any write
 //! fails) the recorder does not exit: it says so on stderr, seals the file up to its last

@@ -110,7 +110,14 @@ fn another_user_can_neither_read_nor_publish_and_nothing_is_world_accessible() {
     }
 
     if !is_root() || !intruder() {
-        eprintln!("access: not root (or useradd failed): the other-user part is not run");
+        crate::common::skipped(
+            "another_user_can_neither_read_nor_publish_and_nothing_is_world_accessible",
+            if is_root() {
+                "useradd failed: the other-user part is not run (the file modes were checked)"
+            } else {
+                "not root: the other-user part needs root to add a user (the file modes were checked)"
+            },
+        );
         let _ = run.finish(Duration::from_secs(30));
         return;
     }

@@ -387,8 +387,9 @@ struct Tmpfs {
 }
 
 impl Tmpfs {
-    /// `None`, with the reason printed, when it cannot be mounted (not root, no mount).
-    fn mount(dir: &Path, size: &str) -> Option<Tmpfs> {
+    /// `None`, with the reason reported as a skip of `test`, when it cannot be mounted
+    /// (not root, no mount).
+    fn mount(test: &str, dir: &Path, size: &str) -> Option<Tmpfs> {
         let path = dir.join("disk");
         std::fs::create_dir_all(&path).unwrap();
         let out = Command::new("mount")
@@ -404,14 +405,17 @@ impl Tmpfs {
         match out {
             Ok(o) if o.status.success() => Some(Tmpfs { path }),
             Ok(o) => {
-                eprintln!(
-                    "skipped: cannot mount a tmpfs (the disk-full test needs root): {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
+                crate::common::skipped(
+                    test,
+                    &format!(
+                        "cannot mount a tmpfs (the disk-full check needs root): {}",
+                        String::from_utf8_lossy(&o.stderr).trim()
+                    ),
                 );
                 None
             }
             Err(e) => {
-                eprintln!("skipped: cannot run mount: {e}");
+                crate::common::skipped(test, &format!("cannot run mount: {e}"));
                 None
             }
         }
@@ -496,12 +500,12 @@ struct Outage {
 
 /// Records 2400 samples into a tmpfs that fills up after about two files, stays full
 /// about a second, then has space again; `None` when no tmpfs can be mounted.
-fn through_a_full_disk(backlog_mb: &str) -> Option<Outage> {
+fn through_a_full_disk(test: &str, backlog_mb: &str) -> Option<Outage> {
     let dir = scratch();
     let d = dir.path();
     let file = imported(d);
     // Declared first, dropped (unmounted) last, after the processes are gone.
-    let disk = Tmpfs::mount(d, "2m")?;
+    let disk = Tmpfs::mount(test, d, "2m")?;
     let out = disk.path.join("archive");
     let site = unique_site("disk-full");
     let ready = d.join("rec.ready");
@@ -614,7 +618,10 @@ fn through_a_full_disk(backlog_mb: &str) -> Option<Outage> {
 fn the_recorders_disk_full_is_reported_and_the_samples_it_could_not_hold_are_counted() {
     let _serial = serial();
     // No backlog: every sample received while the disk is full is lost, and counted.
-    let Some(o) = through_a_full_disk("0") else {
+    let Some(o) = through_a_full_disk(
+        "the_recorders_disk_full_is_reported_and_the_samples_it_could_not_hold_are_counted",
+        "0",
+    ) else {
         return;
     };
     // Samples were lost: the recorder ends with an error that says so.
@@ -636,7 +643,10 @@ fn the_recorders_disk_full_is_reported_and_the_samples_it_could_not_hold_are_cou
 fn a_short_disk_full_loses_nothing_when_the_backlog_holds_it() {
     let _serial = serial();
     // The default backlog (64 MB) holds the second of samples until space is back.
-    let Some(o) = through_a_full_disk("64") else {
+    let Some(o) = through_a_full_disk(
+        "a_short_disk_full_loses_nothing_when_the_backlog_holds_it",
+        "64",
+    ) else {
         return;
     };
     assert_eq!(o.code, Some(0), "{}\n{}", o.stdout, o.stderr);

@@ -1,6 +1,7 @@
 //! `inclino bench --quick` runs every measurement through the real processes and writes
 //! the figures it printed; no figure is asserted (the machines are shared and noisy), only
-//! that every one was measured, nothing was lost and the ratios are what the rates say.
+//! that every one was measured, nothing was lost, each rate is within its run's counts, and
+//! the printed table and the JSON report the same figures.
 
 use crate::common::{inclino, scratch};
 
@@ -47,13 +48,66 @@ fn bench_quick_measures_everything_and_loses_nothing() {
     ] {
         assert!(rate(k) > 0.0, "{k} = {}", rate(k));
     }
-    for (ratio, of) in [
-        ("inclino_over_numpy", "numpy_samples_per_s"),
-        ("inclino_over_json_socket", "json_socket_samples_per_s"),
-        ("inclino_over_ipc_ceiling", "ipc_ceiling_samples_per_s"),
+    // Each end-to-end rate against its own run's counts: from the first result to the
+    // last, the first arrival excluded (it starts the clock), so rate x seconds is at most
+    // the results and more than none; JSON over sockets counts every sample but the first.
+    for what in ["inclino", "ipc_ceiling"] {
+        let r = rate(&format!("{what}_samples_per_s"));
+        let results = doc[what]["results"].as_f64().unwrap();
+        let seconds = doc[what]["seconds"].as_f64().unwrap();
+        assert!(seconds > 0.0 && results > 0.0, "{what}: {doc:#}");
+        assert!(
+            r * seconds <= results * (1.0 + 1e-12) && r * seconds > 0.0,
+            "{what}: {r} samples/s over {seconds} s is not within its {results} results"
+        );
+    }
+    let json_samples = doc["json_socket"]["samples"].as_f64().unwrap();
+    let json_seconds = doc["json_socket"]["seconds"].as_f64().unwrap();
+    let json_rate = rate("json_socket_samples_per_s");
+    assert!(
+        (json_rate * json_seconds - (json_samples - 1.0)).abs() <= 1e-6 * json_samples,
+        "json_socket: {json_rate} samples/s over {json_seconds} s, {json_samples} samples"
+    );
+    // The printed table and the JSON are two reports of one measurement: each row's rate
+    // and ratio as printed (rounded) must be the JSON's, and the ratios what the rates say.
+    let printed: std::collections::BTreeMap<&str, (f64, Option<f64>)> = run
+        .stdout
+        .lines()
+        .filter_map(|l| {
+            let mut cells = l.split_whitespace();
+            let name = cells.next()?;
+            let rate = cells.next()?.parse::<f64>().ok()?;
+            let ratio = cells.next()?.strip_suffix('x').and_then(|r| r.parse().ok());
+            Some((name, (rate, ratio)))
+        })
+        .collect();
+    for (row, ratio_key) in [
+        ("inclino", None),
+        ("numpy", Some("inclino_over_numpy")),
+        ("json_socket", Some("inclino_over_json_socket")),
+        ("ipc_ceiling", Some("inclino_over_ipc_ceiling")),
+        ("memcpy", None),
     ] {
-        let expected = inclino_rate / rate(of);
-        assert!((rate(ratio) - expected).abs() <= 1e-9 * expected, "{ratio}");
+        let (shown, shown_ratio) = printed
+            .get(row)
+            .copied()
+            .unwrap_or_else(|| panic!("no {row} row with a rate in:\n{}", run.stdout));
+        let r = rate(&format!("{row}_samples_per_s"));
+        assert!((shown - r).abs() <= 0.5, "{row}: printed {shown}, JSON {r}");
+        let shown_ratio = shown_ratio.unwrap_or_else(|| panic!("{row}: no ratio printed"));
+        assert!(
+            (shown_ratio - inclino_rate / r).abs() <= 0.005 + 1e-9,
+            "{row}: printed ratio {shown_ratio}, rates give {}",
+            inclino_rate / r
+        );
+        if let Some(k) = ratio_key {
+            assert!(
+                (rate(k) - inclino_rate / r).abs() <= 1e-9 * rate(k),
+                "{k} = {} in the JSON, the rates give {}",
+                rate(k),
+                inclino_rate / r
+            );
+        }
     }
     assert_eq!(doc["inclino"]["missing"], 0);
     assert_eq!(doc["inclino"]["repeated"], 0);

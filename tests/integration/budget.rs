@@ -8,7 +8,8 @@
 //!   the statistic is taken over many independently calibrated sensors.
 //! - `inclino budget`: its JSON, its analytic figures against the paper's formulas
 //!   computed here, reproducibility, its plot and its refusals.
-//! - The README's table of the paper's claims holds the figures the commands it shows give.
+//! - The table of the paper's claims in docs/accuracy.md holds the figures the commands it
+//!   shows give.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -593,17 +594,17 @@ fn budget_refuses_bad_flags_with_one_message() {
     }
 }
 
-// ---------------------------------------------------------------- the README's claims
+// ---------------------------------------------------------------- the documented claims
 
-/// The rows of the README's claims table: (angle, paper's bound, Monte Carlo max, p95,
+/// The rows of the claims table of docs/accuracy.md: (angle, paper's bound, Monte Carlo max, p95,
 /// command).
-fn readme_claims() -> Vec<(String, f64, f64, f64, String)> {
-    let readme = std::fs::read_to_string(repo().join("README.md")).unwrap();
-    let section = readme
+fn documented_claims() -> Vec<(String, f64, f64, f64, String)> {
+    let doc = std::fs::read_to_string(repo().join("docs/accuracy.md")).unwrap();
+    let section = doc
         .split("## Accuracy budget: the paper's claims checked")
         .nth(1)
         .and_then(|s| s.split("\n## ").next())
-        .expect("the README has the claims section");
+        .expect("docs/accuracy.md has the claims section");
     let mut header: Option<Vec<String>> = None;
     let mut rows = Vec::new();
     for line in section.lines() {
@@ -650,8 +651,8 @@ fn readme_claims() -> Vec<(String, f64, f64, f64, String)> {
 }
 
 #[test]
-fn readme_claims_table_holds_what_the_commands_give() {
-    let rows = readme_claims();
+fn documented_claims_table_holds_what_the_commands_give() {
+    let rows = documented_claims();
     assert!(rows.len() >= 9, "only {} rows", rows.len());
     let dir = scratch();
     let d = dir.path().to_owned();
@@ -691,7 +692,7 @@ fn readme_claims_table_holds_what_the_commands_give() {
             let got = figure(v, angle, key);
             assert!(
                 (got - shown).abs() <= 0.0005 + 1e-9,
-                "README shows {shown} for {angle} {key} of `{command}`; the command gives {got}"
+                "docs/accuracy.md shows {shown} for {angle} {key} of `{command}`; the command gives {got}"
             );
         }
     }

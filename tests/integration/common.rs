@@ -93,3 +93,23 @@ pub fn read_results(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
+
+/// Says that a check of the test `test` was not run here and why, where it is seen: the
+/// line goes straight to the process's stderr, past the test harness's capture (which
+/// hides `eprintln!` of a passing test), and, when `INCLINO_TEST_SKIPS` names a file (as
+/// `scripts/test` does), is appended there for the closing count. A skipped check is
+/// never a silent pass (docs/verification.md, "Checks that need root").
+pub fn skipped(test: &str, reason: &str) {
+    use std::io::Write as _;
+    let line = format!("skipped: {test}: {reason}\n");
+    let _ = std::io::stderr().write_all(line.as_bytes());
+    if let Some(path) = std::env::var_os("INCLINO_TEST_SKIPS") {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path);
+        if let Ok(mut f) = file {
+            let _ = f.write_all(line.as_bytes());
+        }
+    }
+}

@@ -1,6 +1,6 @@
-//! The shipped examples work as the README says: every example config loads, the
-//! calibration walk-through reproduces the committed sensor file, and `process` runs on
-//! the example site.
+//! The shipped examples work as the documentation says: every example config loads, the
+//! calibration walk-through of docs/calibration.md reproduces the committed sensor file,
+//! and `process` runs on the example site.
 
 use std::path::Path;
 
@@ -55,7 +55,7 @@ fn every_example_config_loads() {
     );
 }
 
-/// The README's five calibration steps, verbatim, in a copy of config/example.
+/// The five calibration steps of docs/calibration.md, verbatim, in a copy of config/example.
 #[test]
 fn walk_through_reproduces_the_committed_sensor_file() {
     let dir = scratch();
@@ -63,12 +63,12 @@ fn walk_through_reproduces_the_committed_sensor_file() {
     copy_dir(&repo().join("config/example"), &work.join("config/example"));
     let sensor = "config/example/sensors/INC-0001.toml";
     std::fs::remove_file(work.join(sensor)).unwrap();
-    let readme = std::fs::read_to_string(repo().join("README.md")).unwrap();
-    let section = readme
+    let doc = std::fs::read_to_string(repo().join("docs/calibration.md")).unwrap();
+    let section = doc
         .split("## A calibration walk-through")
         .nth(1)
         .and_then(|s| s.split("\n## ").next())
-        .expect("the README has the walk-through");
+        .expect("docs/calibration.md has the walk-through");
     // Each fenced `inclino calibrate ...` command, continuation lines joined.
     let mut commands = Vec::new();
     for block in section.split("```sh").skip(1) {

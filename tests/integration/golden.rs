@@ -3,7 +3,7 @@
 //! `tests/data/golden_orientation.csv` is written by `scripts/golden_orientation.py`,
 //! which builds the body vectors with scipy's `Rotation` (intrinsic 'ZYZ', applied
 //! inversely) and recovers the angles by attitude reconstruction (TRIAD + `as_euler`),
-//! not by MATH.md's matrices or atan2 formulas. Regenerate with
+//! not by the matrices or atan2 formulas of docs/math.md or atan2 formulas. Regenerate with
 //! `python3 scripts/golden_orientation.py` (deterministic) and commit the CSV.
 
 use inclino_sdk::model::{self, Orientation, Vec3};

@@ -7,6 +7,7 @@ mod bad_input;
 mod bench;
 mod budget;
 mod common;
+mod docs;
 mod examples;
 mod field;
 mod fuzz;

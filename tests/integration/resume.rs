@@ -500,7 +500,10 @@ fn bad_checkpoints_and_resume_options_are_refused_in_one_line() {
             None,
         );
     } else {
-        eprintln!("not root: the foreign-owner case is not checked");
+        crate::common::skipped(
+            "bad_checkpoints_and_resume_options_are_refused_in_one_line",
+            "chown failed (not root): the checkpoint owned by another user is not checked",
+        );
     }
     let publisher = inclino(
         d,

@@ -1,4 +1,4 @@
-//! External magnetic anomaly ("type 2", MATH.md): the baseline field checks of |g|, |T| and
+//! External magnetic anomaly ("type 2", docs/math.md): the baseline field checks of |g|, |T| and
 //! dip against the site reference, and per channel a noise-aware detector of an anomaly's
 //! onset and end, the anomaly vector `dT` (nT, north/east/down) and the azimuth corrected
 //! for it, with events for the onset, the estimate and the end.
@@ -89,7 +89,7 @@
 //!
 //! Removing `dT` in the fixed frame and asking for no east component gives, from the rotation
 //! model (`vector`), `alpha = alpha_m + asin(dT_E / r)` with `r` the horizontal field the
-//! sensor sees: the fixed point of MATH.md's iteration, in closed form. It is applied to the
+//! sensor sees: the fixed point of docs/math.md's iteration, in closed form. It is applied to the
 //! reported azimuth and heading (after the deviation stage) and flags `anomaly_corrected`.
 //! Near the vertical (no azimuth) nothing is corrected. The estimate used for a sample comes
 //! from earlier samples only.

@@ -1,5 +1,5 @@
 //! The field vector in the fixed frame, the anomaly vector and the corrected azimuth,
-//! derived from the rotation model of `inclino_sdk::model` (MATH.md, "Frames").
+//! derived from the rotation model of `inclino_sdk::model` (docs/math.md, "Frames and angles").
 //!
 //! With `v_B = A3(phi) A2(theta) A3(alpha) v_fixed`, the body field `t_B` *levelled* by the
 //! accelerometer's theta and phi is `h = A2(theta)^T A3(phi)^T t_B`; it is the fixed-frame
@@ -7,7 +7,7 @@
 //!
 //! - `t_fixed(alpha) = (cos a h1 - sin a h2, sin a h1 + cos a h2, h3)` (north, east, down);
 //! - the magnetic azimuth is the alpha that leaves no east component:
-//!   `alpha_m = atan2(-h2, h1)` (the azimuth formula of MATH.md: `h1` is its denominator,
+//!   `alpha_m = atan2(-h2, h1)` (the azimuth formula of docs/math.md: `h1` is its denominator,
 //!   `-h2` its numerator);
 //! - removing a known anomaly `dT` (fixed frame) means finding the alpha for which
 //!   `t_fixed(alpha) - dT` has no east component: `r sin(alpha - alpha_m) = dT_E` with
@@ -16,7 +16,7 @@
 //!   `sqrt(r^2 - dT_E^2) - dT_N` is positive. Only the east component of `dT` moves the
 //!   azimuth: the north and down components lie in the magnetic meridian plane.
 //!
-//! MATH.md asks for a few fixed-point iterations (`alpha_{k+1} = azimuth(t_B - C(alpha_k)
+//! docs/math.md gives the fixed-point iteration (`alpha_{k+1} = azimuth(t_B - C(alpha_k)
 //! dT)`); their fixed point satisfies exactly the equation above, so the stage uses the
 //! closed form and the tests hold it to the iteration and to the rotation model.
 
@@ -168,7 +168,7 @@ mod tests {
         }
     }
 
-    /// The closed form against MATH.md's fixed-point iteration and against the truth: a
+    /// The closed form against the fixed-point iteration (docs/math.md) and against the truth: a
     /// body field made by the rotation model from `T + dT` at a known azimuth.
     #[test]
     fn closed_form_equals_the_fixed_point_and_recovers_the_azimuth() {

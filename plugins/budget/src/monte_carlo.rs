@@ -1,4 +1,4 @@
-//! Monte Carlo over the forward model (MATH.md "Sensor model"): for each sample a sensor
+//! Monte Carlo over the forward model (docs/math.md "Sensor model"): for each sample a sensor
 //! drawn from the grade, an orientation drawn from the working range and a temperature from
 //! its range; the raw signals `u = o + o1 dT + (1 + s1 dT) (S v)` plus noise are processed
 //! as an uncompensated instrument would (nominal calibration: `v = u`) and the angles of

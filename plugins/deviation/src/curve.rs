@@ -1,4 +1,4 @@
-//! The magnetic deviation curve (MATH.md "Magnetic deviation"; the paper's formula):
+//! The magnetic deviation curve (docs/math.md "Magnetic deviation"; the paper's formula):
 //! `delta(a) = A + B sin a + C cos a + D sin 2a + E cos 2a`, `a` the measured azimuth, and the
 //! corrected azimuth `a + delta(a)`. B and C are the semicircular (hard-iron) terms, A, D and
 //! E the constant and quadrantal (soft-iron) ones. All in degrees.

@@ -1,4 +1,4 @@
-//! Hard iron (the constant, body-fixed field of the sensor's own carrier, MATH.md "Magnetic
+//! Hard iron (the constant, body-fixed field of the sensor's own carrier, docs/math.md "Magnetic
 //! deviation") from a turn about body axis 3.
 //!
 //! The raw magnetometer is first corrected with the base calibration, ignoring any hard iron
@@ -323,7 +323,7 @@ pub fn fit_hard_iron(
     }
     if circle.reversed {
         notes.push(
-            "turn_deg runs against the sighting angle (MATH.md: turning increases phi); it was \
+            "turn_deg runs against the sighting angle (docs/math.md: turning increases phi); it was \
              fitted with that sense"
                 .to_string(),
         );

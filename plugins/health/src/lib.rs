@@ -1,6 +1,6 @@
 //! Sensor health: every way a sensor or its link fails is flagged on the samples it
 //! touches and reported as rate-limited events, and nothing crashes or passes on a
-//! failed reading as a number (README, "Sensor health").
+//! failed reading as a number (docs/live.md, "Sensor health").
 //!
 //! ```toml
 //! [[stages]]

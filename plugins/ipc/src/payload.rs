@@ -1,6 +1,6 @@
 //! The shared-memory payloads. `#[repr(C)]`, fixed size, units in the field names, and a
 //! stable `type_name`, so a C, C++ or Python iceoryx2 program can subscribe. The layout
-//! is an interface: the README documents it field by field and `layout_is_stable` holds it.
+//! is an interface: docs/interfaces.md documents it field by field and `layout_is_stable` holds it.
 
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -52,7 +52,7 @@ pub struct OrientationSample {
     pub t_s: f64,
     pub seq: u64,
     pub channel: u32,
-    /// Flag bits (`inclino_sdk::FLAG_WORDS`, the README's flag table: bit 0
+    /// Flag bits (`inclino_sdk::FLAG_WORDS`, the flag table of docs/interfaces.md: bit 0
     /// near_vertical, 1 anomaly, 2 anomaly_corrected, 3 gravity, 4 gap, 5 invalid_input,
     /// 6 tilt_rate, 7 external_missed, 8 saturated, 9 stuck, 10 spike, 11 time_backwards,
     /// 12 channel_appeared; room for 32).
@@ -115,7 +115,8 @@ mod tests {
     use super::*;
     use core::mem::{align_of, offset_of, size_of};
 
-    /// The layout other languages are written against (README, "Shared memory").
+    /// The layout other languages are written against (docs/interfaces.md, "Shared-memory
+    /// services and payloads").
     #[test]
     fn layout_is_stable() {
         assert_eq!(size_of::<BatchHeader>(), 24);
@@ -164,8 +165,14 @@ mod tests {
             (offset_of!(OrientationSample, tilt1_change_deg), 144),
             (offset_of!(OrientationSample, tilt2_change_deg), 152),
             (offset_of!(OrientationSample, tilt_change_deg), 160),
-            (offset_of!(OrientationSample, tilt_change_direction_deg), 168),
-            (offset_of!(OrientationSample, tilt_change_rate_deg_per_day), 176),
+            (
+                offset_of!(OrientationSample, tilt_change_direction_deg),
+                168,
+            ),
+            (
+                offset_of!(OrientationSample, tilt_change_rate_deg_per_day),
+                176,
+            ),
             (offset_of!(OrientationSample, displacement_mm), 184),
             (offset_of!(OrientationSample, alarm_level), 192),
             (offset_of!(OrientationSample, reserved), 196),

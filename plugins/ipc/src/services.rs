@@ -1,4 +1,4 @@
-//! The three services of a site (INTERFACES.md) and the ports on them: slices of samples
+//! The three services of a site (docs/interfaces.md) and the ports on them: slices of samples
 //! with a `BatchHeader` on publish-subscribe services, each paired with an event service
 //! of the same name that wakes subscribers, so nobody busy-polls.
 //!

@@ -1,4 +1,4 @@
-//! Rotary-table fit of one triad (MATH.md "Sensor model and calibration"; the paper's
+//! Rotary-table fit of one triad (docs/math.md "Calibration"; the paper's
 //! "methods for determining the parameters"): the zero signals `o` and the matrix `S`
 //! (transfer coefficients on its diagonal, misalignments off it) from readings at known
 //! table positions.

@@ -1,5 +1,5 @@
 //! The orientation stage: angles and quality figures from ideal body components
-//! (MATH.md, "Angles from ideal (corrected) body components"), four samples at a time
+//! (docs/math.md, "Angles from corrected body components"), four samples at a time
 //! through `kernel`, then the per-sample decisions (flags, what is left empty).
 
 use inclino_sdk::{

@@ -1,6 +1,6 @@
 //! The 3D picture of a sensor: its body axes in the site frame (x north, y east, z down),
 //! from its measured angles, by the same rotation model as the pipeline
-//! (`v_body = A3(phi) A2(theta) A3(alpha) v_fixed`, MATH.md).
+//! (`v_body = A3(phi) A2(theta) A3(alpha) v_fixed`, docs/math.md).
 
 use inclino_sdk::model::{Orientation, Vec3};
 

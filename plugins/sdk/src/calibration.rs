@@ -1,7 +1,7 @@
 //! The sensor calibration of one physical sensor, as the sensor TOML file holds it
-//! (INTERFACES.md), and the runtime correction it gives.
+//! (docs/interfaces.md), and the runtime correction it gives.
 //!
-//! Forward model of one triad (MATH.md): `u = o + S v`, with temperature terms
+//! Forward model of one triad (docs/math.md): `u = o + S v`, with temperature terms
 //! `u_i = o_i + o1_i dT + o2_i dT^2 + (1 + s1_i dT + s2_i dT^2) (S v)_i`. Units: `v` in g
 //! (accelerometer), nT (magnetometer) or deg/h (gyro); `u` in the sensor's raw unit.
 
@@ -135,7 +135,7 @@ impl TriadCalibration {
         self.offset_vector() + self.sensitivity() * (v + h)
     }
 
-    /// The forward model with temperature `temp_c` (MATH.md): per axis
+    /// The forward model with temperature `temp_c` (docs/math.md): per axis
     /// `u_i = o_i + o1 dT + o2 dT^2 + (1 + s1 dT + s2 dT^2) (S (v + h))_i`.
     pub fn forward_at(&self, v: &Vec3, temp_c: f64) -> Vec3 {
         let h = Vec3::from(self.hard_iron.unwrap_or([0.0; 3]));

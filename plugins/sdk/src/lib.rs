@@ -1,6 +1,6 @@
 //! inclino's plugin SDK: the contract shared by the runtime and every stage.
 //!
-//! - `model`: frames, the Euler-Krylov rotation and the angles (MATH.md).
+//! - `model`: frames, the Euler-Krylov rotation and the angles (docs/math.md).
 //! - `calibration`: a sensor's calibration file and its forward model.
 //! - `alarm`: alarm levels, quantities and units (the `movement` stage, the notifier).
 //! - `batch`: the structure-of-arrays batch that stages work on.

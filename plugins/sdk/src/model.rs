@@ -1,4 +1,4 @@
-//! The orientation model of MATH.md: Euler-Krylov 3-2-3 rotation from the fixed frame
+//! The orientation model of docs/math.md: Euler-Krylov 3-2-3 rotation from the fixed frame
 //! (x north, y east, z down) to the body (axes 1, 2, 3), and the angles recovered from
 //! ideal body components.
 //!
@@ -11,7 +11,7 @@ pub type Vec3 = Vector3<f64>;
 /// A 3x3 matrix (rotation, sensitivity).
 pub type Mat3 = Matrix3<f64>;
 
-/// Earth rotation rate, deg/h (MATH.md).
+/// Earth rotation rate, deg/h (docs/math.md).
 pub const EARTH_RATE_DEG_PER_H: f64 = 15.041;
 
 const TAU: f64 = std::f64::consts::TAU;
@@ -127,7 +127,7 @@ pub fn sighting_rad(g: &Vec3) -> f64 {
 /// `atan2(-(t1 sin phi + t2 cos phi), (t1 cos phi - t2 sin phi) cos theta + t3 sin theta)`.
 /// The paper prints `cos phi sin theta` in the first term of the denominator; the rotation
 /// model gives `cos phi cos theta` (the denominator is the north component `F cos I cos
-/// alpha`). See MATH.md and the test `paper_misprint_gives_wrong_azimuth`.
+/// alpha`). See docs/math.md and the test `paper_misprint_gives_wrong_azimuth`.
 pub fn azimuth_rad(t: &Vec3, zenith_rad: f64, sighting_rad: f64) -> f64 {
     let (st, ct) = zenith_rad.sin_cos();
     let (sp, cp) = sighting_rad.sin_cos();

@@ -77,7 +77,7 @@ pub enum ReferenceSource {
     None,
 }
 
-/// The reference vectors at the site (MATH.md, "External stationary anomaly").
+/// The reference vectors at the site (docs/math.md, "External stationary anomaly").
 #[derive(Debug, Clone, PartialEq)]
 pub struct SiteReference {
     /// |g| in g.

@@ -1,7 +1,7 @@
 //! The temperature stage: removes each axis's second-order offset and scale drift so that
 //! the signal is what the triad would give at its reference temperature.
 //!
-//! Inverse of the model in MATH.md: `u'_i = o_i + (u_i - o_i - o1 dT - o2 dT^2) /
+//! Inverse of the model in docs/math.md: `u'_i = o_i + (u_i - o_i - o1 dT - o2 dT^2) /
 //! (1 + s1 dT + s2 dT^2)`, after which the misalignment stage's `S^-1 (u' - o)` holds.
 
 use inclino_sdk::{

@@ -1,4 +1,4 @@
-//! Thermal-run fit of one triad (MATH.md "Temperature"): second-order offset and scale drift
+//! Thermal-run fit of one triad (docs/math.md "Temperature"): second-order offset and scale drift
 //! of each sensing axis on its own, so that axes drifting with opposite signs are each
 //! compensated (the paper's point).
 //!

@@ -1,5 +1,5 @@
-//! Tilt-rate alarm: the worked example of a stage in its own crate (README, "Adding a stage
-//! in its own crate").
+//! Tilt-rate alarm: the worked example of a stage in its own crate (docs/architecture.md,
+//! "Adding a stage in its own crate").
 //!
 //! Per channel the stage estimates the rate of change of `tilt1_deg` and `tilt2_deg`, in
 //! deg/h, from the samples' own time (`Batch::t_s`), and raises an alarm when either rate

@@ -1,6 +1,6 @@
 //! Linear propagation of the corrected body vectors' covariance to the angles, through the
-//! analytic Jacobian of the angle functions of `inclino_sdk::model` (MATH.md "Angles from
-//! ideal body components"); a test holds it to central differences of those functions.
+//! analytic Jacobian of the angle functions of `inclino_sdk::model` (docs/math.md "Angles
+//! from corrected body components"); a test holds it to central differences of those functions.
 //!
 //! The corrected vector is `v = S^-1 (u - o) - h`; an error `du` of the raw signal (the
 //! fit's error in `o` and `S` seen at this field, plus the reading's noise) moves it by
