@@ -322,6 +322,50 @@ fn every_cited_document_exists_and_nothing_names_a_folder_outside_the_repository
     );
 }
 
+/// docs/math.md names, for each formula, the test that holds it: each such name (a
+/// backticked identifier of four words or more) must be a function in the repository.
+#[test]
+fn every_test_docs_math_names_exists() {
+    let root = repo();
+    let mut functions = BTreeSet::new();
+    for file in text_files(&root) {
+        if file.extension().is_some_and(|e| e == "rs") {
+            let text = std::fs::read_to_string(root.join(&file)).unwrap_or_default();
+            for part in text.split("fn ").skip(1) {
+                let name: String = part
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                functions.insert(name);
+            }
+        }
+    }
+    // Fences (three backticks) would flip the alternation of inline code spans.
+    let math = std::fs::read_to_string(root.join("docs/math.md"))
+        .unwrap()
+        .replace("```", "");
+    let named: Vec<&str> = math
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .filter(|t| {
+            t.matches('_').count() >= 3
+                && t.chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+        })
+        .collect();
+    assert!(
+        named.len() >= 30,
+        "only {} test names in docs/math.md",
+        named.len()
+    );
+    let missing: Vec<&&str> = named.iter().filter(|t| !functions.contains(**t)).collect();
+    assert!(
+        missing.is_empty(),
+        "docs/math.md names tests that do not exist: {missing:?}"
+    );
+}
+
 /// The checker itself finds each kind of dangling reference, and only those.
 #[test]
 fn the_checker_names_file_and_line_of_each_dangling_reference() {
