@@ -1,4 +1,4 @@
-//! The results CSV (INTERFACES.md). Numbers are printed in Rust's shortest form that
+//! The results CSV (docs/interfaces.md). Numbers are printed in Rust's shortest form that
 //! reads back to the same f64, so no digit the computation holds is lost; a quantity that
 //! cannot be computed is an empty cell.
 
@@ -57,7 +57,7 @@ fn number(out: &mut String, v: f64) {
     }
 }
 
-/// Significant digits every number carries at least (INTERFACES.md).
+/// Significant digits every number carries at least (docs/interfaces.md).
 pub const MIN_SIGNIFICANT_DIGITS: usize = 9;
 
 /// Appends `v` so that it reads back as the same f64 and shows at least
