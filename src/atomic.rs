@@ -86,3 +86,43 @@ pub fn write_atomic_private(target: &Path, contents: &[u8]) -> std::io::Result<(
     f.write_all(contents)?;
     f.commit()
 }
+
+/// Refuses outputs that would destroy an input or each other (docs/operating-mistakes.md):
+/// an output that is an input file (same device and inode: the same path, a hard or
+/// symbolic link), and two outputs that are one path. `inputs` and `outputs` are
+/// (option, path) pairs; the message names both options.
+pub fn refuse_clobber(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> Result<(), String> {
+    use std::os::unix::fs::MetadataExt;
+    let identity = |p: &Path| std::fs::metadata(p).ok().map(|m| (m.dev(), m.ino()));
+    // Where a path would be written: its folder resolved, and its name.
+    let resolved = |p: &Path| -> PathBuf {
+        let parent = p.parent().filter(|d| !d.as_os_str().is_empty());
+        let dir = parent
+            .map(|d| d.canonicalize().unwrap_or_else(|_| d.to_owned()))
+            .unwrap_or_else(|| std::env::current_dir().unwrap_or_default());
+        dir.join(p.file_name().unwrap_or_default())
+    };
+    for (k, (out_key, out)) in outputs.iter().enumerate() {
+        if let Some(id) = identity(out) {
+            for (in_key, input) in inputs {
+                if identity(input) == Some(id) {
+                    return Err(format!(
+                        "{out_key} {} is the same file as {in_key} {}: writing it would destroy the input; give another path",
+                        out.display(),
+                        input.display()
+                    ));
+                }
+            }
+        }
+        for (other_key, other) in &outputs[..k] {
+            if resolved(out) == resolved(other) {
+                return Err(format!(
+                    "{out_key} {} and {other_key} {} are the same file: each would overwrite the other; give two paths",
+                    out.display(),
+                    other.display()
+                ));
+            }
+        }
+    }
+    Ok(())
+}

@@ -251,6 +251,10 @@ pub enum Command {
     /// Fit calibration parameters from lab or site runs and write the sensor file.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
+    /// The results and events CSV layout of `inclino subscribe`, as JSON, for
+    /// subscribers in other languages (plugins/python/results_schema.json is its output).
+    #[command(hide = true)]
+    Schema,
     /// The Earth's magnetic field from the World Magnetic Model.
     Field {
         /// Latitude, degrees north (WGS 84).
@@ -307,11 +311,14 @@ pub struct ReferenceArgs {
 pub enum CalibrateCommand {
     /// Zero signals, transfer coefficients and misalignments from rotary-table positions.
     Rotary {
+        /// Which triad of the sensor the run calibrates.
         #[arg(long, value_enum)]
         sensor: SensorArg,
         /// CSV: sighting_deg,zenith_deg,u1,u2,u3 (+ azimuth_deg for magnetometer and gyro).
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// A sensor file to start from (its other sections are kept).
@@ -325,14 +332,18 @@ pub enum CalibrateCommand {
     },
     /// Second-order temperature coefficients per axis from a thermal run.
     Thermal {
+        /// Which triad of the sensor the run calibrates.
         #[arg(long, value_enum)]
         sensor: SensorArg,
         /// CSV: the rotary columns plus temp_c.
         #[arg(long)]
         input: PathBuf,
         /// The sensor file with the rotary calibration of this triad.
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// Reference temperature, Celsius (default: the base file's, else the rotary run's
@@ -347,8 +358,11 @@ pub enum CalibrateCommand {
         /// CSV: m1,m2,m3 (optional turn_deg; optional a1,a2,a3 for the axis-3 part from the dip).
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// Reference total field, nT.
@@ -363,8 +377,11 @@ pub enum CalibrateCommand {
         /// CSV: reference_azimuth_deg,measured_azimuth_deg.
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
     },
@@ -372,6 +389,7 @@ pub enum CalibrateCommand {
 
 /// Runs a parsed command; the error is one message for stderr.
 pub fn run(cli: Cli) -> Result<String, String> {
+    refuse_clobber(&cli.command)?;
     match cli.command {
         Command::Process {
             config,
@@ -536,6 +554,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
         })
         .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),
+        Command::Schema => Ok(crate::schema::schema_text()),
         Command::Budget(args) => budget::run(&args).map_err(|e| e.to_string()),
     }
 }
@@ -581,5 +600,45 @@ pub fn main() -> ExitCode {
             eprintln!("inclino: error: {message}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The outputs a command writes must not be its inputs nor each other.
+fn refuse_clobber(command: &Command) -> Result<(), String> {
+    use crate::atomic::refuse_clobber as refuse;
+    match command {
+        Command::Process {
+            input,
+            output,
+            events,
+            config,
+        } => {
+            let mut outputs = vec![("--output", output.as_path())];
+            if let Some(e) = events {
+                outputs.push(("--events", e.as_path()));
+            }
+            refuse(
+                &[("--input", input.as_path()), ("--config", config.as_path())],
+                &outputs,
+            )
+        }
+        Command::Subscribe {
+            output,
+            events: Some(events),
+            ..
+        } => refuse(
+            &[],
+            &[("--output", output.as_path()), ("--events", events.as_path())],
+        ),
+        Command::Calibrate(c) => {
+            let (input, output) = match c {
+                CalibrateCommand::Rotary { input, output, .. }
+                | CalibrateCommand::Thermal { input, output, .. }
+                | CalibrateCommand::HardIron { input, output, .. }
+                | CalibrateCommand::Deviation { input, output, .. } => (input, output),
+            };
+            refuse(&[("--input", input.as_path())], &[("--output", output.as_path())])
+        }
+        _ => Ok(()),
     }
 }

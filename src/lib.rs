@@ -16,6 +16,7 @@ pub mod external;
 pub mod live;
 pub mod pipeline;
 pub mod raw_csv;
+pub mod schema;
 pub mod registry;
 pub mod results_csv;
 pub mod sensor_file;

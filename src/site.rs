@@ -405,3 +405,40 @@ fn resolve_reference(s: &SiteSection) -> Result<SiteReference, Resolve> {
         source,
     })
 }
+
+/// The identity calibration of a triad: what a sensor file without one means.
+fn is_identity(t: &inclino_sdk::TriadCalibration) -> bool {
+    let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    t.offset == [0.0; 3] && t.matrix == identity
+}
+
+impl Site {
+    /// Settings that run but are probably not what was meant (docs/operating-mistakes.md):
+    /// said at the start of `run` and `process`, never refused.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let has = |t: &str| self.stages.iter().any(|s| s.type_name == t);
+        if !has("misalignment") {
+            let calibrated: Vec<String> = self
+                .context
+                .channels
+                .iter()
+                .filter(|c| {
+                    [&c.sensor.accelerometer, &c.sensor.magnetometer, &c.sensor.gyro]
+                        .into_iter()
+                        .flatten()
+                        .any(|t| !is_identity(t))
+                })
+                .map(|c| c.id.to_string())
+                .collect();
+            if !calibrated.is_empty() {
+                out.push(format!(
+                    "site file {}: there is no `misalignment` stage, so the calibrations in the sensor files of channel(s) {} (offset, matrix) are not applied: the angles come from the raw signals. Add [[stages]] type = \"misalignment\" before `orientation`",
+                    self.path.display(),
+                    calibrated.join(", ")
+                ));
+            }
+        }
+        out
+    }
+}

@@ -278,6 +278,11 @@ impl Toa5Reader {
     }
 
     /// The next sample, or `None` at the end.
+    /// The line of the file last read (1-based).
+    pub fn line(&self) -> usize {
+        self.line
+    }
+
     pub fn next_sample(&mut self) -> Result<Option<RawSample>, TableError> {
         if !self.read_line()? {
             return Ok(None);

@@ -124,6 +124,9 @@ pub fn process_file_with_events(
     events: Option<&Path>,
 ) -> Result<ProcessSummary, ProcessError> {
     let site = Site::load(config)?;
+    for w in site.warnings() {
+        eprintln!("inclino: warning: {w}");
+    }
     process_site(&site, &Registry::builtin(), input, output, events)
 }
 

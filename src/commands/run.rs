@@ -154,6 +154,25 @@ impl RerunArgs {
     }
 }
 
+/// How long the pipeline waits, before it closes its results service, for the sink to
+/// take what was published to it; and then for the sink to close its recording. A viewer
+/// that stopped reading holds the sink, and a stop must come anyway
+/// (docs/operating-mistakes.md).
+pub const SINK_DRAIN: std::time::Duration = std::time::Duration::from_secs(5);
+pub const SINK_CLOSE: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Stops the sink and waits for its recording to close: a file as long as it takes, a
+/// viewer at most `SINK_CLOSE`.
+pub fn close_sink(
+    sink: SinkThread,
+    target: &Target,
+) -> Result<inclino_rerun::SinkSummary, inclino_rerun::SinkError> {
+    match target {
+        Target::Rrd(_) => sink.finish(),
+        _ => sink.finish_within(SINK_CLOSE, target),
+    }
+}
+
 /// `inclino-<site>-<UTC time>.rrd` in the current folder: a new name each run, so a
 /// recording is never overwritten.
 pub fn default_recording(site: &str) -> PathBuf {
@@ -226,6 +245,13 @@ pub fn run(
         }
         (None, _) => None,
     };
+    if config.is_some() {
+        for w in site.warnings() {
+            eprintln!("inclino: warning: {w}");
+        }
+    }
+    // One publisher of each kind a site: refused before anything is written.
+    let _locks = live::lock_site(&site, opts.role)?;
     // The sink starts first, so a bad target is refused before anything runs, and so it
     // is subscribed before the first results.
     let sink = match &target {
@@ -252,16 +278,25 @@ pub fn run(
     if let Some(s) = &sink {
         let control = s.control();
         opts.before_close = Some(BeforeClose(Arc::new(move || {
-            control.drain(std::time::Duration::from_secs(10))
+            control.drain(SINK_DRAIN)
         })));
     }
     let result = live::run(&site, &Registry::builtin(), &opts);
     // The sink closes its recording whatever happened to the pipeline.
-    let sink_summary = sink.map(|s| s.finish()).transpose();
+    let sink_summary = match (sink, &target) {
+        (Some(s), Some(t)) => Some(close_sink(s, t)).transpose(),
+        _ => Ok(None),
+    };
     let summary: RunSummary = result?;
     let mut out = summary.to_string();
-    if let Some(s) = sink_summary? {
-        out.push_str(&s.to_string());
+    match sink_summary {
+        Ok(Some(s)) => out.push_str(&s.to_string()),
+        Ok(None) => {}
+        // The pipeline's own work is done and reported; the viewer's loss is said.
+        Err(e @ inclino_rerun::SinkError::Stalled { .. }) => {
+            out.push_str(&format!("  rerun: NOT DELIVERED: {e}\n"));
+        }
+        Err(e) => return Err(e.into()),
     }
     Ok(out)
 }

@@ -44,6 +44,9 @@ pub struct SubscribeOptions {
 /// Runs until `count` samples, the duration, or SIGINT/SIGTERM; returns a summary.
 pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
     let (node, _) = inclino_ipc::node(&format!("inclino-subscribe-{}", std::process::id()))?;
+    if let Some(w) = inclino_ipc::not_running_warning(&o.site, inclino_ipc::Publishes::Results) {
+        eprintln!("inclino: warning: {w}");
+    }
     let names = SiteServices::for_site(&o.site);
     let topic = OrientationTopic::open(&node, &names.orientation, Limits::ORIENTATION)?;
     let mut sub = topic.subscriber(o.buffer)?;
@@ -58,12 +61,7 @@ pub fn subscribe(o: &SubscribeOptions) -> Result<String, SubscribeError> {
         }
     };
     let file = AtomicFile::create(&o.output).map_err(out_error(&o.output))?;
-    let columns = ResultColumns {
-        true_azimuth: true,
-        gyro_azimuth: true,
-        uncertainty: true,
-        movement: true,
-    };
+    let columns: ResultColumns = crate::schema::SUBSCRIBE;
     let mut writer = ResultsWriter::new(file, columns).map_err(out_error(&o.output))?;
     let mut event_lines = String::from(crate::events_csv::HEADER);
     if let Some(p) = &o.ready_file {
@@ -177,7 +175,7 @@ pub struct EventRepeats {
 }
 
 /// Events remembered (far more than a checkpoint interval raises).
-const EVENT_WINDOW: usize = 1 << 16;
+pub(crate) const EVENT_WINDOW: usize = 1 << 16;
 
 impl EventRepeats {
     pub fn is_new(&mut self, e: &inclino_ipc::EventSample) -> bool {

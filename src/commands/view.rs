@@ -2,9 +2,13 @@
 
 use std::path::PathBuf;
 
-use inclino_rerun::{Channels, SinkControl, SinkOptions, Target};
+use std::time::{Duration, Instant};
 
-use crate::commands::run::{RerunArgs, announce, default_recording, default_site, sink_options};
+use inclino_rerun::{Channels, SinkOptions, SinkThread, Target};
+
+use crate::commands::run::{
+    RerunArgs, announce, close_sink, default_recording, default_site, sink_options,
+};
 use crate::site::{Site, SiteError};
 
 #[derive(Debug, thiserror::Error)]
@@ -13,6 +17,8 @@ pub enum ViewError {
     Site(#[from] SiteError),
     #[error(transparent)]
     Rerun(#[from] inclino_rerun::SinkError),
+    #[error(transparent)]
+    Open(#[from] inclino_ipc::OpenError),
 }
 
 /// What to show and where.
@@ -54,11 +60,31 @@ pub fn view(o: &ViewOptions) -> Result<String, ViewError> {
         },
     };
     opts.site = name.clone();
-    opts.duration_s = o.duration_s;
     opts.ready_file = o.ready_file.clone();
-    opts.stop_on_signal = true;
+    // The sink runs on its own thread and this one watches the clock and the signals: a
+    // sink held by a viewer that stopped reading cannot hold the stop.
+    opts.duration_s = None;
+    opts.stop_on_signal = false;
+    let target = opts.target.clone();
     eprintln!("[inclino] view: site `{name}`, services inclino/{name}/orientation and /events");
-    eprintln!("{}", announce(&opts.target));
-    let summary = inclino_rerun::run(&opts, &SinkControl::default(), &mut |_| {})?;
-    Ok(summary.to_string())
+    eprintln!("{}", announce(&target));
+    let sink = SinkThread::start(opts)?;
+    let (node, _) = inclino_ipc::node(&format!("inclino-view-{}", std::process::id()))?;
+    let started = Instant::now();
+    while !sink.is_finished() {
+        let signalled = node.wait(Duration::from_millis(50)).is_err();
+        let out_of_time = o
+            .duration_s
+            .is_some_and(|d| started.elapsed().as_secs_f64() >= d);
+        if signalled || out_of_time {
+            break;
+        }
+    }
+    match close_sink(sink, &target) {
+        Ok(summary) => Ok(summary.to_string()),
+        Err(e @ inclino_rerun::SinkError::Stalled { .. }) => {
+            Ok(format!("  rerun: NOT DELIVERED: {e}\n"))
+        }
+        Err(e) => Err(e.into()),
+    }
 }

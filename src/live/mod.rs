@@ -120,6 +120,8 @@ pub enum RunError {
     Checkpoint(#[from] CheckpointError),
     #[error("resuming from the archive: {0}")]
     Archive(#[from] crate::archive::ArchiveError),
+    #[error(transparent)]
+    SiteLock(#[from] inclino_ipc::SiteLockError),
 }
 
 /// What a run did.
@@ -190,6 +192,27 @@ pub fn open_source(site: &Site, t0_s: f64) -> Result<Option<Box<dyn Source>>, Ru
             Ok(Some(Box::new(replay)))
         }
     }
+}
+
+/// The site locks `role` needs (`inclino_ipc::site_lock`): results for a pipeline, raw
+/// samples for a publisher, both for `all` with a source of its own. Held until dropped.
+pub fn lock_site(site: &Site, role: Role) -> Result<Vec<inclino_ipc::SiteLock>, RunError> {
+    use inclino_ipc::Publishes;
+    let name = &site.context.name;
+    let own_source = site
+        .source
+        .as_ref()
+        .and_then(|t| t.get("type"))
+        .and_then(|v| v.as_str())
+        .is_some_and(|t| t != "ipc");
+    let mut locks = Vec::new();
+    if matches!(role, Role::Publisher) || (matches!(role, Role::All) && own_source) {
+        locks.push(inclino_ipc::lock_site(name, Publishes::Raw)?);
+    }
+    if matches!(role, Role::Pipeline | Role::All) {
+        locks.push(inclino_ipc::lock_site(name, Publishes::Results)?);
+    }
+    Ok(locks)
 }
 
 /// Runs `inclino run` for a site.

@@ -18,6 +18,8 @@ fn archive_files(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
+        // `import` notes what it imported beside the archive files.
+        .filter(|p| !p.ends_with(inclino::commands::import::IMPORTED_LIST))
         .collect();
     files.sort();
     for f in &files {

@@ -16,6 +16,13 @@
 //! more than any channel's horizon): every channel was silent, none is singled out, and
 //! each has its horizon again from the data time the site came back.
 //!
+//! Data time is judged per channel: a sample far behind the site's data time (more than
+//! its channel's horizon) says that channel's stream is being read from the past, as in a
+//! file sorted by channel (all of channel 1, then all of channel 2: concatenated
+//! per-logger exports). Such a channel is *behind*: present in its own time, it is not
+//! judged by the site's data time until it has caught up with it. Only its silence before
+//! its first sample can still be reported, once (docs/operating-mistakes.md).
+//!
 //! Checking every channel at every sample would cost the channel count a sample. Instead
 //! the earliest deadline of all channels is kept; only when the data time passes it are
 //! the channels swept (and the earliest recomputed). A channel's deadline only moves later
@@ -50,6 +57,8 @@ struct Channel {
     /// The times of its last `STEPS` samples (a ring; `count` of them filled).
     times: [f64; STEPS],
     count: u32,
+    /// Its stream runs behind the site's data time (read from the past): not judged by it.
+    behind: bool,
 }
 
 /// A channel that went silent.
@@ -109,6 +118,7 @@ impl Presence {
                     nominal_s: f64::INFINITY,
                     times: [f64::NAN; STEPS],
                     count: 0,
+                    behind: false,
                 })
                 .collect(),
             first_t_s: f64::NAN,
@@ -150,7 +160,7 @@ impl Presence {
         let mut earliest = f64::INFINITY;
         for slot in 0..self.channels.len() {
             let c = self.channels[slot];
-            if matches!(c.status, Status::Absent | Status::Elsewhere) {
+            if matches!(c.status, Status::Absent | Status::Elsewhere) || c.behind {
                 continue;
             }
             let deadline = self.deadline(&c);
@@ -200,6 +210,11 @@ impl Presence {
         if self.periods > 0.0 && t_s - self.newest_t_s > self.periods * step {
             self.resumed_t_s = t_s;
         }
+        let behind = {
+            let c = &self.channels[slot];
+            self.periods > 0.0 && t_s < self.newest_t_s - self.periods * self.step(c)
+        };
+        self.channels[slot].behind = behind;
         if self.newest_t_s.is_nan() || t_s > self.newest_t_s {
             self.newest_t_s = t_s;
         }
@@ -245,7 +260,9 @@ impl Presence {
             let bound = self.first_t_s + self.periods * step;
             self.earliest_deadline_s = self.earliest_deadline_s.min(bound);
         }
-        if self.periods > 0.0 {
+        // A channel behind has its deadline in the site's past: folded in, it would
+        // sweep at every sample.
+        if self.periods > 0.0 && !c.behind {
             self.earliest_deadline_s = self.earliest_deadline_s.min(self.deadline(&c));
         }
         appeared
@@ -299,6 +316,31 @@ mod tests {
                 (index(1, 16.0), "vanished 2 at 5 (last NaN)".to_string()),
                 (index(0, 35.0), "vanished 1 at 34 (last 29)".to_string()),
                 (index(1, 40.0), "appeared 1 after 11 s".to_string()),
+            ]
+        );
+    }
+
+    /// A file sorted by channel: all of channel 0, then all of 1, then all of 2. Each
+    /// later channel's silence before its first sample is reported once (it cannot be
+    /// known to come until it does), and its samples, behind the site's data time, are
+    /// not taken for vanishing again and again.
+    #[test]
+    fn a_stream_sorted_by_channel_is_not_a_flood() {
+        let mut samples = Vec::new();
+        for slot in 0..3 {
+            for t in 0..200 {
+                samples.push((slot, t as f64));
+            }
+        }
+        let got = run(3, 5.0, &samples);
+        let index = |slot: usize, t: f64| samples.iter().position(|s| *s == (slot, t)).unwrap();
+        assert_eq!(
+            got,
+            vec![
+                (index(0, 17.0), "vanished 1 at 5 (last NaN)".to_string()),
+                (index(0, 17.0), "vanished 2 at 5 (last NaN)".to_string()),
+                (index(1, 0.0), "appeared 1 after 0 s".to_string()),
+                (index(2, 0.0), "appeared 2 after 0 s".to_string()),
             ]
         );
     }

@@ -10,9 +10,13 @@ pub mod access;
 #[allow(unsafe_code)]
 pub mod payload;
 pub mod services;
+pub mod site_lock;
 
 pub use iceoryx2;
 pub use payload::{ALARM_LEVEL_NONE, BatchHeader, EventSample, OrientationSample, RawSample};
+pub use site_lock::{
+    Publishes, SiteLock, SiteLockError, lock_site, not_running_warning, running_sites,
+};
 pub use services::{
     BatchPublisher, BatchSubscriber, Delivery, DropCounter, EventTopic, Limits, OpenError,
     OrientationTopic, PUBLISHER_LINGER, PublishError, RawTopic, ReceiveError, SiteServices, Topic,

@@ -21,7 +21,7 @@ use crate::config::{RerunConfig, TimelineKind};
 use crate::decimate::{Intervals, Q, Row};
 use crate::layout::{self, Channels, QUANTITIES, TILT1, TILT2};
 use crate::structure::{AXIS_LENGTHS_M, body_axes};
-use crate::target::{self, Target, TargetError};
+use crate::target::{self, Delivery, Link, Target, TargetError};
 
 /// The timeline every row is on: the samples' own `t_s`.
 pub const TIMELINE: &str = "sample_time";
@@ -60,6 +60,10 @@ pub enum SinkError {
     Rerun(String),
     #[error("the rerun sink thread stopped unexpectedly")]
     Thread,
+    #[error(
+        "rerun: {target} did not take the recording within {waited_s} s of the stop (a viewer that accepted the connection and stopped reading); its end was not delivered"
+    )]
+    Stalled { target: Target, waited_s: u64 },
 }
 
 impl From<rerun::SerializationError> for SinkError {
@@ -136,6 +140,8 @@ pub struct SinkSummary {
     /// Whether the last flush to the target completed in time (a viewer that went away
     /// may not take the end of the recording).
     pub flushed: bool,
+    /// For `--connect`: the connection as it ended and the messages not delivered.
+    pub delivery: Option<(Link, u64)>,
 }
 
 impl std::fmt::Display for SinkSummary {
@@ -148,15 +154,26 @@ impl std::fmt::Display for SinkSummary {
                 p.display(),
                 p.display()
             ),
-            t => writeln!(
-                f,
-                "  rerun: recording sent to {t}{}",
-                if self.flushed {
-                    ""
-                } else {
-                    " (the last data may not have arrived: flush timed out)"
-                }
-            ),
+            t => match &self.delivery {
+                Some((Link::Connected, 0)) | None => writeln!(
+                    f,
+                    "  rerun: recording sent to {t}{}",
+                    if self.flushed {
+                        ""
+                    } else {
+                        " (the last data may not have arrived: flush timed out)"
+                    }
+                ),
+                Some((link, undelivered)) => writeln!(
+                    f,
+                    "  rerun: NOT DELIVERED to {t}: {undelivered} messages (chunks of rows) were not sent{}",
+                    match link {
+                        Link::Connecting => " because the viewer never answered".to_string(),
+                        Link::Disconnected(why) => format!("; the connection ended: {why}"),
+                        Link::Connected => String::new(),
+                    }
+                ),
+            },
         }
     }
 }
@@ -734,7 +751,7 @@ pub fn run(
         opts.config
             .validate(&opts.channels.ids)
             .map_err(|e| e.to_string())?;
-        let rec = target::open(&opts.target, &format!("inclino site {}", opts.site))
+        let (rec, delivery) = target::open(&opts.target, &format!("inclino site {}", opts.site))
             .map_err(|e| e.to_string())?;
         let (node, _) = inclino_ipc::node(&format!("inclino-rerun-{}", std::process::id()))
             .map_err(|e| e.to_string())?;
@@ -750,9 +767,9 @@ pub fn run(
         let event_sub = events
             .subscriber(Limits::EVENTS.subscriber_buffer)
             .map_err(|e| e.to_string())?;
-        Ok::<_, String>((rec, node, topic, sub, wakeups, events, event_sub))
+        Ok::<_, String>((rec, delivery, node, topic, sub, wakeups, events, event_sub))
     })();
-    let (rec, node, _topic, mut sub, wakeups, _events, mut event_sub) = match started {
+    let (rec, delivery, node, _topic, mut sub, wakeups, _events, mut event_sub) = match started {
         Ok(parts) => {
             ready(Ok(()));
             parts
@@ -785,6 +802,20 @@ pub fn run(
     let started = Instant::now();
     let send_every = Duration::from_secs_f64(opts.config.send_interval_s);
     let mut last_send = Instant::now();
+    // Its own thread: a viewer that stops reading blocks this one inside the SDK.
+    let watching = Arc::new(AtomicBool::new(true));
+    if let Some(d) = &delivery {
+        let (d, watching) = (d.clone(), watching.clone());
+        let _ = std::thread::Builder::new()
+            .name("inclino-rerun-watch".into())
+            .spawn(move || {
+                let mut w = Watch::new(&d);
+                while watching.load(Ordering::SeqCst) {
+                    w.tell();
+                    std::thread::sleep(Duration::from_millis(200));
+                }
+            });
+    }
     let mut failed = None;
     let mut receive = |state: &mut State,
                        sub: &mut inclino_ipc::BatchSubscriber<OrientationSample>,
@@ -862,6 +893,7 @@ pub fn run(
         .rec
         .flush_with_timeout(Duration::from_secs(30))
         .is_ok();
+    watching.store(false, Ordering::SeqCst);
     let State { rec, .. } = state;
     drop(rec);
     target::commit(&opts.target)?;
@@ -869,7 +901,68 @@ pub fn run(
         counters: c,
         target: opts.target.clone(),
         flushed,
+        delivery: delivery.map(|d| (d.link(), d.undelivered())),
     })
+}
+
+/// Says on stderr what the connection to a remote viewer does: once it has not answered
+/// for `Watch::QUIET_S`, when it connects, when it ends.
+struct Watch<'a> {
+    delivery: &'a Delivery,
+    since: Instant,
+    last: Link,
+    told_waiting: bool,
+    told_blocked: bool,
+}
+
+impl<'a> Watch<'a> {
+    const QUIET_S: f64 = 3.0;
+
+    fn new(delivery: &'a Delivery) -> Self {
+        Self {
+            delivery,
+            since: Instant::now(),
+            last: Link::Connecting,
+            told_waiting: false,
+            told_blocked: false,
+        }
+    }
+
+    fn tell(&mut self) {
+        let link = self.delivery.link();
+        let url = self.delivery.url();
+        let blocked = self.delivery.blocked_for();
+        if blocked.as_secs_f64() >= Self::QUIET_S && !self.told_blocked {
+            eprintln!(
+                "[inclino] rerun: {url} accepted the connection but has not taken data for {} s; the recording waits (the pipeline does not), and a stop will not wait for it",
+                blocked.as_secs()
+            );
+            self.told_blocked = true;
+        } else if blocked.is_zero() && self.told_blocked {
+            eprintln!("[inclino] rerun: {url} takes data again");
+            self.told_blocked = false;
+        }
+        if link != self.last {
+            match &link {
+                Link::Connected => eprintln!("[inclino] rerun: connected to {url}"),
+                Link::Disconnected(why) => eprintln!(
+                    "[inclino] rerun: the connection to {url} ended ({why}); results are no longer delivered ({} messages so far)",
+                    self.delivery.undelivered()
+                ),
+                Link::Connecting => {}
+            }
+            self.last = link;
+        } else if link == Link::Connecting
+            && !self.told_waiting
+            && self.since.elapsed().as_secs_f64() >= Self::QUIET_S
+        {
+            eprintln!(
+                "[inclino] rerun: {url} has not answered for {} s; still trying, the results meanwhile are not delivered (counted); is a Rerun viewer running there?",
+                Self::QUIET_S
+            );
+            self.told_waiting = true;
+        }
+    }
 }
 
 fn detail_channels(opts: &SinkOptions) -> Vec<u32> {
@@ -933,6 +1026,11 @@ impl SinkThread {
         }
     }
 
+    /// Whether the sink has ended (by an error, or after a stop).
+    pub fn is_finished(&self) -> bool {
+        self.handle.is_finished()
+    }
+
     /// Its control, to stop and drain it from elsewhere (the pipeline's `before_close`).
     pub fn control(&self) -> Arc<SinkControl> {
         self.control.clone()
@@ -941,6 +1039,24 @@ impl SinkThread {
     /// Stops the sink (if not yet) and waits for it to close the recording.
     pub fn finish(self) -> Result<SinkSummary, SinkError> {
         self.control.stop();
+        self.handle.join().map_err(|_| SinkError::Thread)?
+    }
+
+    /// As `finish`, but waits at most `limit`: a viewer that stopped reading blocks the
+    /// Rerun SDK's caller without end, and a stop (systemd's, an operator's) must not wait
+    /// on it. The thread is left behind; the process ends without it.
+    pub fn finish_within(self, limit: Duration, target: &Target) -> Result<SinkSummary, SinkError> {
+        self.control.stop();
+        let start = Instant::now();
+        while !self.handle.is_finished() {
+            if start.elapsed() >= limit {
+                return Err(SinkError::Stalled {
+                    target: target.clone(),
+                    waited_s: limit.as_secs(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
         self.handle.join().map_err(|_| SinkError::Thread)?
     }
 }

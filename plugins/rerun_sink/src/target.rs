@@ -1,7 +1,12 @@
 //! Where a recording goes: a file, a viewer this process starts, or a remote viewer.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
+use rerun::external::re_uri;
+use rerun::sink::{GrpcSink, GrpcSinkConnectionState, LogSink, SinkFlushError};
 use rerun::{RecordingStream, RecordingStreamBuilder, RecordingStreamError};
 
 /// Where the recording goes.
@@ -53,8 +58,118 @@ pub fn partial_path(path: &Path) -> PathBuf {
     PathBuf::from(name)
 }
 
-/// Opens a recording of `application` named `name` to `target`.
-pub fn open(target: &Target, name: &str) -> Result<RecordingStream, TargetError> {
+/// Messages handed to the gRPC client while it has not yet connected: its own queue holds
+/// 100 commands (messages and flushes) and then blocks its caller, so past this many the
+/// messages are counted as undelivered instead (docs/operating-mistakes.md).
+pub const QUEUED_WHILE_CONNECTING: u64 = 64;
+
+/// The connection to a remote viewer (`--connect`), watched: the Rerun SDK's gRPC client
+/// blocks whoever logs once its queue is full, for as long as the viewer does not answer,
+/// and blocks its drop on a flush without end. So nothing is handed to it beyond what its
+/// queue holds until it has connected; what could not be delivered is counted.
+pub struct Delivery {
+    grpc: GrpcSink,
+    url: String,
+    queued_while_connecting: AtomicU64,
+    undelivered: AtomicU64,
+    /// Milliseconds since `epoch` at which the send under way began (0: none under way):
+    /// a viewer that accepted the connection and does not read holds a send for ever.
+    sending_since_ms: AtomicU64,
+    epoch: Instant,
+}
+
+/// What the connection is doing, in words for the operator.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Link {
+    Connecting,
+    Connected,
+    Disconnected(String),
+}
+
+impl Delivery {
+    /// The state of the connection.
+    pub fn link(&self) -> Link {
+        match self.grpc.status() {
+            GrpcSinkConnectionState::Connecting { .. } => Link::Connecting,
+            GrpcSinkConnectionState::Connected => Link::Connected,
+            GrpcSinkConnectionState::Disconnected(Ok(())) => {
+                Link::Disconnected("the viewer closed the connection".into())
+            }
+            GrpcSinkConnectionState::Disconnected(Err(e)) => Link::Disconnected(e.to_string()),
+        }
+    }
+
+    /// Messages (chunks of rows, blueprint parts) that were not handed to the viewer.
+    pub fn undelivered(&self) -> u64 {
+        self.undelivered.load(Ordering::SeqCst)
+    }
+
+    /// The address given.
+    pub fn url(&self) -> &str {
+        &self.url
+    }
+
+    /// How long the send under way has been blocked (zero when none is).
+    pub fn blocked_for(&self) -> Duration {
+        match self.sending_since_ms.load(Ordering::SeqCst) {
+            0 => Duration::ZERO,
+            since => self
+                .epoch
+                .elapsed()
+                .saturating_sub(Duration::from_millis(since)),
+        }
+    }
+
+    fn may_send(&self) -> bool {
+        match self.grpc.status() {
+            GrpcSinkConnectionState::Connected => true,
+            GrpcSinkConnectionState::Connecting { .. } => {
+                self.queued_while_connecting.fetch_add(1, Ordering::SeqCst)
+                    < QUEUED_WHILE_CONNECTING
+            }
+            GrpcSinkConnectionState::Disconnected(_) => false,
+        }
+    }
+}
+
+/// The `LogSink` the recording stream writes to: the watched gRPC client.
+struct Watched(Arc<Delivery>);
+
+impl LogSink for Watched {
+    fn send(&self, msg: rerun::log::LogMsg) {
+        if self.0.may_send() {
+            let now_ms = (self.0.epoch.elapsed().as_millis() as u64).max(1);
+            self.0.sending_since_ms.store(now_ms, Ordering::SeqCst);
+            self.0.grpc.send(msg);
+            self.0.sending_since_ms.store(0, Ordering::SeqCst);
+        } else {
+            self.0.undelivered.fetch_add(1, Ordering::SeqCst);
+        }
+    }
+
+    fn flush_blocking(&self, timeout: Duration) -> Result<(), SinkFlushError> {
+        // A flush while not connected would wait for a connection that may never come.
+        match self.0.link() {
+            Link::Connected => self.0.grpc.flush_blocking(timeout),
+            Link::Connecting => Err(SinkFlushError::failed(format!(
+                "{}: the viewer has not answered",
+                self.0.url
+            ))),
+            Link::Disconnected(why) => Err(SinkFlushError::failed(format!("{}: {why}", self.0.url))),
+        }
+    }
+
+    fn default_batcher_config(&self) -> rerun::log::ChunkBatcherConfig {
+        self.0.grpc.default_batcher_config()
+    }
+}
+
+/// Opens a recording of `application` named `name` to `target`; for `--connect`, also
+/// the watched connection.
+pub fn open(
+    target: &Target,
+    name: &str,
+) -> Result<(RecordingStream, Option<Arc<Delivery>>), TargetError> {
     // `enabled(true)`: an explicit request beats a stray `RERUN=off` in the environment.
     let builder = RecordingStreamBuilder::new("inclino")
         .recording_name(name)
@@ -70,26 +185,45 @@ pub fn open(target: &Target, name: &str) -> Result<RecordingStream, TargetError>
                 });
             }
             let partial = partial_path(path);
-            builder.save(&partial).map_err(|e| TargetError::File {
+            let rec = builder.save(&partial).map_err(|e| TargetError::File {
                 path: partial.clone(),
                 reason: e.to_string(),
-            })
+            })?;
+            Ok((rec, None))
         }
-        Target::Viewer => builder.spawn().map_err(|e| match e {
-            RecordingStreamError::SpawnViewer(rerun::SpawnError::ExecutableNotFoundInPath {
-                ..
-            }) => TargetError::NoViewer,
-            other => TargetError::Spawn(one_line(&other.to_string())),
-        }),
-        Target::Connect(url) => builder.connect_grpc_opts(url.clone()).map_err(|e| match e {
-            RecordingStreamError::UriError(_) | RecordingStreamError::NotAProxyEndpoint => {
-                TargetError::BadUrl {
-                    url: url.clone(),
-                    reason: one_line(&e.to_string()),
-                }
-            }
-            other => TargetError::Other(one_line(&other.to_string())),
-        }),
+        Target::Viewer => builder
+            .spawn()
+            .map(|rec| (rec, None))
+            .map_err(|e| match e {
+                RecordingStreamError::SpawnViewer(
+                    rerun::SpawnError::ExecutableNotFoundInPath { .. },
+                ) => TargetError::NoViewer,
+                other => TargetError::Spawn(one_line(&other.to_string())),
+            }),
+        Target::Connect(url) => {
+            let bad = |reason: String| TargetError::BadUrl {
+                url: url.clone(),
+                reason,
+            };
+            let uri = match url.parse::<re_uri::RedapUri>() {
+                Ok(re_uri::RedapUri::Proxy(uri)) => uri,
+                Ok(_) => return Err(bad(one_line(&RecordingStreamError::NotAProxyEndpoint.to_string()))),
+                Err(e) => return Err(bad(one_line(&e.to_string()))),
+            };
+            let delivery = Arc::new(Delivery {
+                grpc: GrpcSink::new(uri),
+                url: url.clone(),
+                queued_while_connecting: AtomicU64::new(0),
+                undelivered: AtomicU64::new(0),
+                sending_since_ms: AtomicU64::new(0),
+                epoch: Instant::now(),
+            });
+            let rec = builder
+                .buffered()
+                .map_err(|e| TargetError::Other(one_line(&e.to_string())))?;
+            rec.set_sink(Box::new(Watched(delivery.clone())));
+            Ok((rec, Some(delivery)))
+        }
     }
 }
 
