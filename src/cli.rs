@@ -559,6 +559,22 @@ pub fn run(cli: Cli) -> Result<String, String> {
     }
 }
 
+/// `inclino <subcommand>...` as far as the arguments name subcommands: where the help
+/// for a bad argument is.
+fn help_path() -> String {
+    use clap::CommandFactory;
+    let mut cmd = Cli::command();
+    let mut path = vec!["inclino".to_string()];
+    for a in std::env::args().skip(1) {
+        let Some(sub) = cmd.find_subcommand(&a).cloned() else {
+            continue;
+        };
+        path.push(a);
+        cmd = sub;
+    }
+    path.join(" ")
+}
+
 /// The binary's entry point.
 pub fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
@@ -587,7 +603,7 @@ pub fn main() -> ExitCode {
                 t if t.is_empty() => "bad arguments".to_string(),
                 t => t.trim_start_matches("error: ").to_string(),
             };
-            eprintln!("inclino: error: {first} (see `inclino --help`)");
+            eprintln!("inclino: error: {first} (see `{} --help`)", help_path());
             return ExitCode::from(2);
         }
     };

@@ -191,8 +191,13 @@ impl TableReader {
                 return Err(self.line_error("a quoted field is not closed".into()));
             }
             if !self.header.is_empty() && self.fields.len() != self.header.len() {
+                let hint = if self.fields.len() > self.header.len() {
+                    "; a decimal comma? numbers take a decimal point (1.5, not 1,5)"
+                } else {
+                    ""
+                };
                 return Err(self.line_error(format!(
-                    "{} fields, but the header has {} columns",
+                    "{} fields, but the header has {} columns{hint}",
                     self.fields.len(),
                     self.header.len()
                 )));
@@ -234,10 +239,25 @@ impl TableReader {
     pub fn required_column(&self, name: &str) -> Result<usize, TableError> {
         self.column(name)?.ok_or_else(|| {
             self.header_error(format!(
-                "required column `{name}` is missing (found: {})",
-                listed(&self.header)
+                "required column `{name}` is missing (found: {}){}",
+                listed(&self.header),
+                self.header_hint()
             ))
         })
+    }
+
+    /// What a header that is not ours probably is (docs/operating-mistakes.md).
+    fn header_hint(&self) -> &'static str {
+        let first = self.header.first().map(String::as_str).unwrap_or("");
+        if first.trim_matches('"') == "TOA5" {
+            "; this is a Campbell Scientific TOA5 file: import it with `inclino import --format toa5 --map ...`"
+        } else if self.header.len() == 1 && first.contains(';') {
+            "; the file is separated by `;`: inclino reads comma-separated values with a decimal point"
+        } else if self.header.len() == 1 && first.contains('\t') {
+            "; the file is separated by tabs: inclino reads comma-separated values"
+        } else {
+            ""
+        }
     }
 
     /// Refuses any column not in `known` (columns prefixed `x_` are always allowed).
@@ -245,9 +265,10 @@ impl TableReader {
         for h in &self.header {
             if !h.starts_with("x_") && !known.contains(&h.as_str()) {
                 return Err(self.header_error(format!(
-                    "unknown column `{}` (known: {}; prefix a column with `x_` to carry it along unread)",
+                    "unknown column `{}` (known: {}; prefix a column with `x_` to carry it along unread){}",
                     shown(h),
-                    known.join(", ")
+                    known.join(", "),
+                    self.header_hint()
                 )));
             }
         }
@@ -282,10 +303,19 @@ impl TableReader {
 
     /// An error naming the current line, the column and the cell's text.
     pub fn cell_error(&self, col: usize, what: &str) -> TableError {
+        let text = &self.fields[col];
+        let hint = if crate::toa5::parse_timestamp(text.trim_matches('"')).is_some()
+            || crate::toa5::parse_timestamp(&text.replace('T', " ").trim_end_matches('Z').to_string())
+                .is_some()
+        {
+            "; a date and time: t_s is seconds (Unix time, or since any start), not a calendar time"
+        } else {
+            ""
+        };
         self.line_error(format!(
-            "column `{}`: `{}` {what}",
+            "column `{}`: `{}` {what}{hint}",
             shown(&self.header[col]),
-            shown(&self.fields[col])
+            shown(text)
         ))
     }
 }

@@ -288,6 +288,10 @@ fn rotary(
         })
         .collect();
     let fit = fit_rotary(kind, &positions, reference_fixed).map_err(|e| fit_error(input, e))?;
+    let warnings = rotary_warnings(input, &fit);
+    for w in &warnings {
+        eprintln!("inclino: warning: {w}");
+    }
     let mut doc = load_or_new(base, serial)?;
     let slot = doc.calibration.triad_mut(kind);
     let mut triad = slot.take().unwrap_or_default();
@@ -306,6 +310,68 @@ fn rotary(
         );
     }
     finish(&doc, output, fit.report())
+}
+
+/// A rotary fit whose residual is more than this part of the signal (the transfer
+/// coefficient times the reference field) does not describe the triad: the wrong triad's
+/// file, a table that moved, a sensor that saturated (docs/operating-mistakes.md).
+pub const RESIDUAL_WARN_FRACTION: f64 = 0.01;
+/// A condition number above this: the table positions barely separate the parameters, so
+/// noise moves the fitted ones by that much more.
+pub const CONDITION_WARN: f64 = 100.0;
+/// The axes of one triad are the same kind of sensor: transfer coefficients that differ
+/// by more than this factor are a wiring or a file mix-up more often than a sensor.
+pub const K_SPREAD_WARN: f64 = 1.5;
+
+/// What in a rotary fit looks wrong, in words; empty when nothing does.
+fn rotary_warnings(input: &Path, fit: &inclino_misalignment::RotaryFit) -> Vec<String> {
+    let mut out = Vec::new();
+    let k: Vec<f64> = fit
+        .matrix
+        .iter()
+        .map(|row| row.iter().map(|x| x * x).sum::<f64>().sqrt())
+        .collect();
+    let unit = fit.kind.field_unit();
+    for (axis, (stats, k_axis)) in fit.axes.iter().zip(&k).enumerate() {
+        let signal = k_axis * fit.reference_magnitude;
+        let fraction = stats.residual_rms / signal;
+        if !(fraction <= RESIDUAL_WARN_FRACTION) {
+            out.push(format!(
+                "{}: axis {}: the fit's residual is {:.1} % of the signal (RMS {:.4e} raw for K = {:.4e} raw/{unit}; more than {} % means the file is not this triad's rotary run, or the run went wrong)",
+                input.display(),
+                axis + 1,
+                100.0 * fraction,
+                stats.residual_rms,
+                k_axis,
+                100.0 * RESIDUAL_WARN_FRACTION
+            ));
+        }
+        if !(stats.condition_number <= CONDITION_WARN) {
+            out.push(format!(
+                "{}: axis {}: condition number {:.0} (over {CONDITION_WARN}): the {} positions barely separate the parameters; use more, better spread positions",
+                input.display(),
+                axis + 1,
+                stats.condition_number,
+                fit.positions
+            ));
+        }
+    }
+    let (lo, hi) = k
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+    if !(hi <= K_SPREAD_WARN * lo) {
+        out.push(format!(
+            "{}: the axes' transfer coefficients K differ by a factor {:.2} ({}; over {K_SPREAD_WARN}): one triad's axes should agree; is this the {} run?",
+            input.display(),
+            hi / lo,
+            k.iter()
+                .map(|v| format!("{v:.4e} raw/{unit}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            fit.kind.name()
+        ));
+    }
+    out
 }
 
 fn thermal(

@@ -42,6 +42,8 @@ pub enum ProcessError {
     },
     #[error("{0}")]
     Stage2(#[from] inclino_sdk::StageError),
+    #[error("{path}: no rows after the header: nothing to process (an export that failed?)")]
+    Empty { path: PathBuf },
     #[error("{path}: cannot write: {source}")]
     Output {
         path: PathBuf,
@@ -261,6 +263,11 @@ pub fn process_site(
     }
     if !batch.is_empty() {
         flush(&mut batch, &mut writer, &mut events_file, &mut summary)?;
+    }
+    if summary.samples == 0 {
+        return Err(ProcessError::Empty {
+            path: input.to_owned(),
+        });
     }
     let mut file = writer.into_inner();
     file.flush().map_err(out_error)?;

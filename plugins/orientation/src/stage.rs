@@ -18,22 +18,35 @@ pub struct OrientationConfig {
     /// they are left empty, the sample is flagged `near_vertical`, and heading is reported.
     #[serde(default = "default_near_vertical_deg")]
     pub near_vertical_deg: f64,
+    /// A |g| further than this from 1 g is flagged `gravity`: a coarse check that every
+    /// site has, tilt-only ones included (the anomaly stage's is against a measured
+    /// reference and needs a magnetometer); a wrong calibration gives |g| of 0.4 or 2.
+    /// 0 turns it off (docs/operating-mistakes.md).
+    #[serde(default = "default_gravity_limit_g")]
+    pub gravity_limit_g: f64,
 }
 
 fn default_near_vertical_deg() -> f64 {
     0.5
 }
 
+fn default_gravity_limit_g() -> f64 {
+    0.2
+}
+
 impl Default for OrientationConfig {
     fn default() -> Self {
         Self {
             near_vertical_deg: default_near_vertical_deg(),
+            gravity_limit_g: default_gravity_limit_g(),
         }
     }
 }
 
 pub struct OrientationStage {
     near_vertical_rad: f64,
+    /// Infinite when off.
+    gravity_limit_g: f64,
 }
 
 impl StagePlugin for OrientationStage {
@@ -49,8 +62,17 @@ impl StagePlugin for OrientationStage {
                 reason: format!("{limit} is not in [0, 90) degrees"),
             });
         }
+        let gravity = config.gravity_limit_g;
+        if !(gravity.is_finite() && gravity >= 0.0) {
+            return Err(BuildError::BadOption {
+                stage: Self::TYPE,
+                key: "gravity_limit_g",
+                reason: format!("{gravity} is not a |g| tolerance in g, 0 (off) or more"),
+            });
+        }
         Ok(Box::new(OrientationStage {
             near_vertical_rad: limit.to_radians(),
+            gravity_limit_g: if gravity == 0.0 { f64::INFINITY } else { gravity },
         }))
     }
 }
@@ -129,6 +151,9 @@ impl Stage for OrientationStage {
                 r.tilt1_deg[s] = tilt1[j].to_degrees();
                 r.tilt2_deg[s] = tilt2[j].to_degrees();
                 r.gravity[s] = gravity[j];
+                if (gravity[j] - 1.0).abs() > self.gravity_limit_g {
+                    batch.flags[s] |= Flag::GRAVITY.0;
+                }
                 if has_field {
                     r.field_nt[s] = field[j];
                     r.dip_deg[s] = dip[j].to_degrees();

@@ -25,7 +25,7 @@ pub const FLAG_WORDS: &[(Flag, &str, &str)] = &[
     (
         Flag::GRAVITY,
         "gravity",
-        "|g| differs from the site reference by more than the tolerance (vibration, shock or accelerometer fault)",
+        "|g| differs from 1 g by more than the orientation stage's gravity_limit_g (a wrong calibration, a failed accelerometer), or from the site reference by more than the anomaly stage's tolerance (vibration, shock or accelerometer fault)",
     ),
     (
         Flag::GAP,
