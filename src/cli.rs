@@ -644,7 +644,10 @@ fn refuse_clobber(command: &Command) -> Result<(), String> {
             ..
         } => refuse(
             &[],
-            &[("--output", output.as_path()), ("--events", events.as_path())],
+            &[
+                ("--output", output.as_path()),
+                ("--events", events.as_path()),
+            ],
         ),
         Command::Calibrate(c) => {
             let (input, output) = match c {
@@ -653,7 +656,10 @@ fn refuse_clobber(command: &Command) -> Result<(), String> {
                 | CalibrateCommand::HardIron { input, output, .. }
                 | CalibrateCommand::Deviation { input, output, .. } => (input, output),
             };
-            refuse(&[("--input", input.as_path())], &[("--output", output.as_path())])
+            refuse(
+                &[("--input", input.as_path())],
+                &[("--output", output.as_path())],
+            )
         }
         _ => Ok(()),
     }

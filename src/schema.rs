@@ -41,7 +41,11 @@ pub const SUBSCRIBE_COLUMNS: &[(&str, &str, &str)] = &[
     ("tilt_change_deg", "tilt_change_deg", "number"),
     ("tilt_change_arcsec", "tilt_change_deg", "arcsec"),
     ("tilt_change_mm_per_m", "tilt_change_deg", "mm_per_m"),
-    ("tilt_change_direction_deg", "tilt_change_direction_deg", "number"),
+    (
+        "tilt_change_direction_deg",
+        "tilt_change_direction_deg",
+        "number",
+    ),
     (
         "tilt_change_rate_mm_per_m_per_day",
         "tilt_change_rate_deg_per_day",
@@ -117,7 +121,10 @@ mod tests {
 
     #[test]
     fn the_committed_python_schema_is_the_generated_one() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/plugins/python/results_schema.json");
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/plugins/python/results_schema.json"
+        );
         let committed = std::fs::read_to_string(path).unwrap_or_default();
         assert!(
             committed == schema_text(),

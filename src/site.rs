@@ -424,10 +424,14 @@ impl Site {
                 .channels
                 .iter()
                 .filter(|c| {
-                    [&c.sensor.accelerometer, &c.sensor.magnetometer, &c.sensor.gyro]
-                        .into_iter()
-                        .flatten()
-                        .any(|t| !is_identity(t))
+                    [
+                        &c.sensor.accelerometer,
+                        &c.sensor.magnetometer,
+                        &c.sensor.gyro,
+                    ]
+                    .into_iter()
+                    .flatten()
+                    .any(|t| !is_identity(t))
                 })
                 .map(|c| c.id.to_string())
                 .collect();

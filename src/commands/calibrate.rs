@@ -356,9 +356,9 @@ fn rotary_warnings(input: &Path, fit: &inclino_misalignment::RotaryFit) -> Vec<S
             ));
         }
     }
-    let (lo, hi) = k
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+    let (lo, hi) = k.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+        (lo.min(*v), hi.max(*v))
+    });
     if !(hi <= K_SPREAD_WARN * lo) {
         out.push(format!(
             "{}: the axes' transfer coefficients K differ by a factor {:.2} ({}; over {K_SPREAD_WARN}): one triad's axes should agree; is this the {} run?",

@@ -108,9 +108,6 @@ pub fn record(o: &RecordOptions) -> Result<String, RecordError> {
         );
     }
     let (node, _) = inclino_ipc::node(&format!("inclino-record-{}", std::process::id()))?;
-    if let Some(w) = inclino_ipc::not_running_warning(&o.site, inclino_ipc::Publishes::Raw) {
-        eprintln!("inclino: warning: {w}");
-    }
     let names = SiteServices::for_site(&o.site);
     let topic = RawTopic::open(&node, &names.raw, Limits::RAW)?;
     let mut sub = topic.subscriber(Limits::RAW.subscriber_buffer)?;

@@ -292,14 +292,6 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
     // One raw publisher a site: a replay into a running acquisition would mix the streams.
     let _lock = inclino_ipc::lock_site(&o.site, inclino_ipc::Publishes::Raw)?;
     let (node, _) = inclino_ipc::node(&format!("inclino-replay-{}", std::process::id()))?;
-    // Replayed samples reach no one without a pipeline on the site: said, not refused (a
-    // recorder alone may be the point).
-    if let Some(w) = inclino_ipc::not_running_warning(&o.site, inclino_ipc::Publishes::Results) {
-        eprintln!(
-            "inclino: warning: {}",
-            w.replace("; waiting for it.", ": the replayed samples may reach no pipeline.")
-        );
-    }
     let names = SiteServices::for_site(&o.site);
     let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
     let wall_per_s = o.speed.wall_per_source_s();

@@ -277,9 +277,7 @@ pub fn run(
     let mut opts = opts.clone();
     if let Some(s) = &sink {
         let control = s.control();
-        opts.before_close = Some(BeforeClose(Arc::new(move || {
-            control.drain(SINK_DRAIN)
-        })));
+        opts.before_close = Some(BeforeClose(Arc::new(move || control.drain(SINK_DRAIN))));
     }
     let result = live::run(&site, &Registry::builtin(), &opts);
     // The sink closes its recording whatever happened to the pipeline.

@@ -67,6 +67,9 @@ pub fn view(o: &ViewOptions) -> Result<String, ViewError> {
     opts.stop_on_signal = false;
     let target = opts.target.clone();
     eprintln!("[inclino] view: site `{name}`, services inclino/{name}/orientation and /events");
+    if let Some(w) = inclino_ipc::not_running_warning(&name, inclino_ipc::Publishes::Results) {
+        eprintln!("inclino: warning: {w}");
+    }
     eprintln!("{}", announce(&target));
     let sink = SinkThread::start(opts)?;
     let (node, _) = inclino_ipc::node(&format!("inclino-view-{}", std::process::id()))?;

@@ -15,6 +15,7 @@ mod health;
 mod hot_path;
 mod live;
 mod mistakes;
+mod mistakes_settings;
 mod plugins;
 mod record;
 mod rerun;

@@ -14,11 +14,11 @@ pub mod site_lock;
 
 pub use iceoryx2;
 pub use payload::{ALARM_LEVEL_NONE, BatchHeader, EventSample, OrientationSample, RawSample};
-pub use site_lock::{
-    Publishes, SiteLock, SiteLockError, lock_site, not_running_warning, running_sites,
-};
 pub use services::{
     BatchPublisher, BatchSubscriber, Delivery, DropCounter, EventTopic, Limits, OpenError,
     OrientationTopic, PUBLISHER_LINGER, PublishError, RawTopic, ReceiveError, SiteServices, Topic,
     Wakeups, cleanup_dead_nodes, dead_node_names, linger, node,
+};
+pub use site_lock::{
+    Publishes, SiteLock, SiteLockError, lock_site, not_running_warning, running_sites,
 };

@@ -69,7 +69,11 @@ pub fn lock_dir() -> PathBuf {
 
 fn lock_path(dir: &Path, site: &str, what: Publishes) -> PathBuf {
     // A site name is an iceoryx2 service-name part; '/' cannot be in a file name.
-    dir.join(format!("{}.{}.lock", site.replace('/', "%2F"), what.suffix()))
+    dir.join(format!(
+        "{}.{}.lock",
+        site.replace('/', "%2F"),
+        what.suffix()
+    ))
 }
 
 /// Takes the lock for publishing `what` on `site`, or says who holds it.
@@ -78,16 +82,38 @@ pub fn lock_site(site: &str, what: Publishes) -> Result<SiteLock, SiteLockError>
     let path = lock_path(&dir, site, what);
     let io = |e: std::io::Error| SiteLockError::Io {
         path: path.clone(),
-        reason: e.to_string(),
+        reason: match crate::access::foreign_owner(&dir) {
+            Some(owner) => format!(
+                "{e}: {} belongs to user id {owner}, and inclino's shared memory is owner-only: \
+                 run as the user that runs the site",
+                dir.display()
+            ),
+            None => e.to_string(),
+        },
     };
-    std::fs::create_dir_all(&dir).map_err(io)?;
-    let mut file = std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(&path)
-        .map_err(io)?;
+    // Owner-only, as everything inclino keeps in the iceoryx2 root (crate::access).
+    {
+        use std::os::unix::fs::DirBuilderExt;
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(&dir)
+            .map_err(io)?;
+        // Made by an older inclino with the default mode: ours, so tightened.
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+    }
+    let mut file = {
+        use std::os::unix::fs::OpenOptionsExt;
+        std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .mode(0o600)
+            .open(&path)
+            .map_err(io)?
+    };
     if file.try_lock().is_err() {
         let mut holder = String::new();
         let _ = file.read_to_string(&mut holder);

@@ -72,7 +72,11 @@ impl StagePlugin for OrientationStage {
         }
         Ok(Box::new(OrientationStage {
             near_vertical_rad: limit.to_radians(),
-            gravity_limit_g: if gravity == 0.0 { f64::INFINITY } else { gravity },
+            gravity_limit_g: if gravity == 0.0 {
+                f64::INFINITY
+            } else {
+                gravity
+            },
         }))
     }
 }

@@ -21,7 +21,7 @@ use crate::config::{RerunConfig, TimelineKind};
 use crate::decimate::{Intervals, Q, Row};
 use crate::layout::{self, Channels, QUANTITIES, TILT1, TILT2};
 use crate::structure::{AXIS_LENGTHS_M, body_axes};
-use crate::target::{self, Delivery, Link, Target, TargetError};
+use crate::target::{self, Link, Target, TargetError};
 
 /// The timeline every row is on: the samples' own `t_s`.
 pub const TIMELINE: &str = "sample_time";
@@ -803,19 +803,7 @@ pub fn run(
     let send_every = Duration::from_secs_f64(opts.config.send_interval_s);
     let mut last_send = Instant::now();
     // Its own thread: a viewer that stops reading blocks this one inside the SDK.
-    let watching = Arc::new(AtomicBool::new(true));
-    if let Some(d) = &delivery {
-        let (d, watching) = (d.clone(), watching.clone());
-        let _ = std::thread::Builder::new()
-            .name("inclino-rerun-watch".into())
-            .spawn(move || {
-                let mut w = Watch::new(&d);
-                while watching.load(Ordering::SeqCst) {
-                    w.tell();
-                    std::thread::sleep(Duration::from_millis(200));
-                }
-            });
-    }
+    let watching = delivery.clone().map(target::watch);
     let mut failed = None;
     let mut receive = |state: &mut State,
                        sub: &mut inclino_ipc::BatchSubscriber<OrientationSample>,
@@ -893,7 +881,9 @@ pub fn run(
         .rec
         .flush_with_timeout(Duration::from_secs(30))
         .is_ok();
-    watching.store(false, Ordering::SeqCst);
+    if let Some(w) = &watching {
+        w.store(false, Ordering::SeqCst);
+    }
     let State { rec, .. } = state;
     drop(rec);
     target::commit(&opts.target)?;
@@ -903,66 +893,6 @@ pub fn run(
         flushed,
         delivery: delivery.map(|d| (d.link(), d.undelivered())),
     })
-}
-
-/// Says on stderr what the connection to a remote viewer does: once it has not answered
-/// for `Watch::QUIET_S`, when it connects, when it ends.
-struct Watch<'a> {
-    delivery: &'a Delivery,
-    since: Instant,
-    last: Link,
-    told_waiting: bool,
-    told_blocked: bool,
-}
-
-impl<'a> Watch<'a> {
-    const QUIET_S: f64 = 3.0;
-
-    fn new(delivery: &'a Delivery) -> Self {
-        Self {
-            delivery,
-            since: Instant::now(),
-            last: Link::Connecting,
-            told_waiting: false,
-            told_blocked: false,
-        }
-    }
-
-    fn tell(&mut self) {
-        let link = self.delivery.link();
-        let url = self.delivery.url();
-        let blocked = self.delivery.blocked_for();
-        if blocked.as_secs_f64() >= Self::QUIET_S && !self.told_blocked {
-            eprintln!(
-                "[inclino] rerun: {url} accepted the connection but has not taken data for {} s; the recording waits (the pipeline does not), and a stop will not wait for it",
-                blocked.as_secs()
-            );
-            self.told_blocked = true;
-        } else if blocked.is_zero() && self.told_blocked {
-            eprintln!("[inclino] rerun: {url} takes data again");
-            self.told_blocked = false;
-        }
-        if link != self.last {
-            match &link {
-                Link::Connected => eprintln!("[inclino] rerun: connected to {url}"),
-                Link::Disconnected(why) => eprintln!(
-                    "[inclino] rerun: the connection to {url} ended ({why}); results are no longer delivered ({} messages so far)",
-                    self.delivery.undelivered()
-                ),
-                Link::Connecting => {}
-            }
-            self.last = link;
-        } else if link == Link::Connecting
-            && !self.told_waiting
-            && self.since.elapsed().as_secs_f64() >= Self::QUIET_S
-        {
-            eprintln!(
-                "[inclino] rerun: {url} has not answered for {} s; still trying, the results meanwhile are not delivered (counted); is a Rerun viewer running there?",
-                Self::QUIET_S
-            );
-            self.told_waiting = true;
-        }
-    }
 }
 
 fn detail_channels(opts: &SinkOptions) -> Vec<u32> {

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use rerun::external::re_uri;
@@ -155,7 +155,9 @@ impl LogSink for Watched {
                 "{}: the viewer has not answered",
                 self.0.url
             ))),
-            Link::Disconnected(why) => Err(SinkFlushError::failed(format!("{}: {why}", self.0.url))),
+            Link::Disconnected(why) => {
+                Err(SinkFlushError::failed(format!("{}: {why}", self.0.url)))
+            }
         }
     }
 
@@ -191,15 +193,12 @@ pub fn open(
             })?;
             Ok((rec, None))
         }
-        Target::Viewer => builder
-            .spawn()
-            .map(|rec| (rec, None))
-            .map_err(|e| match e {
-                RecordingStreamError::SpawnViewer(
-                    rerun::SpawnError::ExecutableNotFoundInPath { .. },
-                ) => TargetError::NoViewer,
-                other => TargetError::Spawn(one_line(&other.to_string())),
-            }),
+        Target::Viewer => builder.spawn().map(|rec| (rec, None)).map_err(|e| match e {
+            RecordingStreamError::SpawnViewer(rerun::SpawnError::ExecutableNotFoundInPath {
+                ..
+            }) => TargetError::NoViewer,
+            other => TargetError::Spawn(one_line(&other.to_string())),
+        }),
         Target::Connect(url) => {
             let bad = |reason: String| TargetError::BadUrl {
                 url: url.clone(),
@@ -207,7 +206,11 @@ pub fn open(
             };
             let uri = match url.parse::<re_uri::RedapUri>() {
                 Ok(re_uri::RedapUri::Proxy(uri)) => uri,
-                Ok(_) => return Err(bad(one_line(&RecordingStreamError::NotAProxyEndpoint.to_string()))),
+                Ok(_) => {
+                    return Err(bad(one_line(
+                        &RecordingStreamError::NotAProxyEndpoint.to_string(),
+                    )));
+                }
                 Err(e) => return Err(bad(one_line(&e.to_string()))),
             };
             let delivery = Arc::new(Delivery {
@@ -223,6 +226,83 @@ pub fn open(
                 .map_err(|e| TargetError::Other(one_line(&e.to_string())))?;
             rec.set_sink(Box::new(Watched(delivery.clone())));
             Ok((rec, Some(delivery)))
+        }
+    }
+}
+
+/// Starts the thread that says what the connection does; it ends when the flag returned
+/// is cleared.
+pub fn watch(delivery: Arc<Delivery>) -> Arc<AtomicBool> {
+    let watching = Arc::new(AtomicBool::new(true));
+    let flag = watching.clone();
+    let _ = std::thread::Builder::new()
+        .name("inclino-rerun-watch".into())
+        .spawn(move || {
+            let mut w = Watch::new(&delivery);
+            while flag.load(Ordering::SeqCst) {
+                w.tell();
+                std::thread::sleep(Duration::from_millis(200));
+            }
+        });
+    watching
+}
+
+/// Says on stderr what the connection to a remote viewer does: once it has not answered
+/// for `Watch::QUIET_S`, when it connects, when it ends.
+struct Watch<'a> {
+    delivery: &'a Delivery,
+    since: Instant,
+    last: Link,
+    told_waiting: bool,
+    told_blocked: bool,
+}
+
+impl<'a> Watch<'a> {
+    const QUIET_S: f64 = 3.0;
+
+    fn new(delivery: &'a Delivery) -> Self {
+        Self {
+            delivery,
+            since: Instant::now(),
+            last: Link::Connecting,
+            told_waiting: false,
+            told_blocked: false,
+        }
+    }
+
+    fn tell(&mut self) {
+        let link = self.delivery.link();
+        let url = self.delivery.url();
+        let blocked = self.delivery.blocked_for();
+        if blocked.as_secs_f64() >= Self::QUIET_S && !self.told_blocked {
+            eprintln!(
+                "[inclino] rerun: {url} accepted the connection but has not taken data for {} s; the recording waits (the pipeline does not), and a stop will not wait for it",
+                blocked.as_secs()
+            );
+            self.told_blocked = true;
+        } else if blocked.is_zero() && self.told_blocked {
+            eprintln!("[inclino] rerun: {url} takes data again");
+            self.told_blocked = false;
+        }
+        if link != self.last {
+            match &link {
+                Link::Connected => eprintln!("[inclino] rerun: connected to {url}"),
+                Link::Disconnected(why) => eprintln!(
+                    "[inclino] rerun: the connection to {url} ended ({why}); results are no longer delivered ({} messages so far)",
+                    self.delivery.undelivered()
+                ),
+                Link::Connecting => {}
+            }
+            self.last = link;
+        } else if link == Link::Connecting
+            && !self.told_waiting
+            && self.since.elapsed().as_secs_f64() >= Self::QUIET_S
+        {
+            eprintln!(
+                "[inclino] rerun: {url} has not answered for {} s; still trying, the results meanwhile are not delivered (counted); is a Rerun viewer running there?",
+                Self::QUIET_S
+            );
+            self.told_waiting = true;
         }
     }
 }
