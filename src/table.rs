@@ -305,10 +305,7 @@ impl TableReader {
     pub fn cell_error(&self, col: usize, what: &str) -> TableError {
         let text = &self.fields[col];
         let hint = if crate::toa5::parse_timestamp(text.trim_matches('"')).is_some()
-            || crate::toa5::parse_timestamp(
-                &text.replace('T', " ").trim_end_matches('Z').to_string(),
-            )
-            .is_some()
+            || crate::toa5::parse_timestamp(text.replace('T', " ").trim_end_matches('Z')).is_some()
         {
             "; a date and time: t_s is seconds (Unix time, or since any start), not a calendar time"
         } else {

@@ -335,7 +335,7 @@ fn rotary_warnings(input: &Path, fit: &inclino_misalignment::RotaryFit) -> Vec<S
     for (axis, (stats, k_axis)) in fit.axes.iter().zip(&k).enumerate() {
         let signal = k_axis * fit.reference_magnitude;
         let fraction = stats.residual_rms / signal;
-        if !(fraction <= RESIDUAL_WARN_FRACTION) {
+        if fraction.is_nan() || fraction > RESIDUAL_WARN_FRACTION {
             out.push(format!(
                 "{}: axis {}: the fit's residual is {:.1} % of the signal (RMS {:.4e} raw for K = {:.4e} raw/{unit}; more than {} % means the file is not this triad's rotary run, or the run went wrong)",
                 input.display(),
@@ -346,7 +346,7 @@ fn rotary_warnings(input: &Path, fit: &inclino_misalignment::RotaryFit) -> Vec<S
                 100.0 * RESIDUAL_WARN_FRACTION
             ));
         }
-        if !(stats.condition_number <= CONDITION_WARN) {
+        if stats.condition_number.is_nan() || stats.condition_number > CONDITION_WARN {
             out.push(format!(
                 "{}: axis {}: condition number {:.0} (over {CONDITION_WARN}): the {} positions barely separate the parameters; use more, better spread positions",
                 input.display(),
@@ -359,7 +359,7 @@ fn rotary_warnings(input: &Path, fit: &inclino_misalignment::RotaryFit) -> Vec<S
     let (lo, hi) = k.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
         (lo.min(*v), hi.max(*v))
     });
-    if !(hi <= K_SPREAD_WARN * lo) {
+    if hi.is_nan() || hi > K_SPREAD_WARN * lo {
         out.push(format!(
             "{}: the axes' transfer coefficients K differ by a factor {:.2} ({}; over {K_SPREAD_WARN}): one triad's axes should agree; is this the {} run?",
             input.display(),

@@ -131,7 +131,7 @@ pub fn import(o: &ImportOptions) -> Result<String, ImportError> {
     let written = (|| -> Result<(), ImportError> {
         while let Some((s, line)) = next()? {
             if let Some(&before) = previous.get(&s.channel)
-                && !(s.t_s > before)
+                && s.t_s.partial_cmp(&before) != Some(std::cmp::Ordering::Greater)
             {
                 return Err(ImportError::TimeOrder {
                     path: o.input.clone(),
