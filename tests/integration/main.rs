@@ -16,6 +16,7 @@ mod hot_path;
 mod live;
 mod mistakes;
 mod mistakes_settings;
+mod monitoring;
 mod plugins;
 mod record;
 mod rerun;

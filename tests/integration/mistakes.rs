@@ -200,16 +200,15 @@ fn a_second_run_on_a_running_site_is_refused() {
     );
 }
 
+/// Results rows by (channel, t_s).
+type ByKey = std::collections::BTreeMap<(u32, String), Vec<String>>;
+
 /// Runs `process` on the example site; returns the run and the results by (channel, t_s).
 fn process_example(
     dir: &std::path::Path,
     input: &std::path::Path,
     tag: &str,
-) -> (
-    crate::common::Run,
-    Vec<String>,
-    std::collections::BTreeMap<(u32, String), Vec<String>>,
-) {
+) -> (crate::common::Run, Vec<String>, ByKey) {
     let out = dir.join(format!("{tag}-results.csv"));
     let events = dir.join(format!("{tag}-events.csv"));
     let run = inclino(
