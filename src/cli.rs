@@ -716,6 +716,23 @@ fn refuse_clobber(command: &Command) -> Result<(), String> {
                 &outputs,
             )
         }
+        Command::Baseline {
+            config,
+            input,
+            output,
+            previous_config,
+            previous_input,
+            ..
+        } => {
+            let mut inputs = vec![("--input", input.as_path()), ("--config", config.as_path())];
+            if let Some(p) = previous_config {
+                inputs.push(("--previous-config", p.as_path()));
+            }
+            if let Some(p) = previous_input {
+                inputs.push(("--previous-input", p.as_path()));
+            }
+            refuse(&inputs, &[("--output", output.as_path())])
+        }
         Command::Subscribe {
             output,
             events: Some(events),

@@ -326,6 +326,29 @@ fn an_output_that_is_an_input_or_another_output_is_refused() {
             "{output}: input changed"
         );
     }
+    // baseline: its file is not written over the raw data.
+    let r = inclino(
+        d,
+        &[
+            "baseline",
+            "--config",
+            site,
+            "--input",
+            "raw.csv",
+            "--start",
+            "0",
+            "--duration",
+            "10",
+            "--output",
+            "raw.csv",
+        ],
+    );
+    crate::common::assert_refused(&r, &["--output raw.csv is the same file as --input"], None);
+    assert_eq!(
+        std::fs::read(&raw).unwrap(),
+        before,
+        "baseline: input changed"
+    );
     // --output X --events X: one message, no X.
     let r = inclino(
         d,
