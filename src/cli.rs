@@ -297,6 +297,10 @@ pub enum Command {
     /// Fit calibration parameters from lab or site runs and write the sensor file.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
+    /// The results and events CSV layout of `inclino subscribe`, as JSON, for
+    /// subscribers in other languages (plugins/python/results_schema.json is its output).
+    #[command(hide = true)]
+    Schema,
     /// The Earth's magnetic field from the World Magnetic Model.
     Field {
         /// Latitude, degrees north (WGS 84).
@@ -353,11 +357,14 @@ pub struct ReferenceArgs {
 pub enum CalibrateCommand {
     /// Zero signals, transfer coefficients and misalignments from rotary-table positions.
     Rotary {
+        /// Which triad of the sensor the run calibrates.
         #[arg(long, value_enum)]
         sensor: SensorArg,
         /// CSV: sighting_deg,zenith_deg,u1,u2,u3 (+ azimuth_deg for magnetometer and gyro).
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// A sensor file to start from (its other sections are kept).
@@ -371,14 +378,18 @@ pub enum CalibrateCommand {
     },
     /// Second-order temperature coefficients per axis from a thermal run.
     Thermal {
+        /// Which triad of the sensor the run calibrates.
         #[arg(long, value_enum)]
         sensor: SensorArg,
         /// CSV: the rotary columns plus temp_c.
         #[arg(long)]
         input: PathBuf,
         /// The sensor file with the rotary calibration of this triad.
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// Reference temperature, Celsius (default: the base file's, else the rotary run's
@@ -393,8 +404,11 @@ pub enum CalibrateCommand {
         /// CSV: m1,m2,m3 (optional turn_deg; optional a1,a2,a3 for the axis-3 part from the dip).
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// Reference total field, nT.
@@ -409,8 +423,11 @@ pub enum CalibrateCommand {
         /// CSV: reference_azimuth_deg,measured_azimuth_deg.
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
     },
@@ -418,6 +435,7 @@ pub enum CalibrateCommand {
 
 /// Runs a parsed command; the error is one message for stderr.
 pub fn run(cli: Cli) -> Result<String, String> {
+    refuse_clobber(&cli.command)?;
     match cli.command {
         Command::Process {
             config,
@@ -623,8 +641,25 @@ pub fn run(cli: Cli) -> Result<String, String> {
         })
         .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),
+        Command::Schema => Ok(crate::schema::schema_text()),
         Command::Budget(args) => budget::run(&args).map_err(|e| e.to_string()),
     }
+}
+
+/// `inclino <subcommand>...` as far as the arguments name subcommands: where the help
+/// for a bad argument is.
+fn help_path() -> String {
+    use clap::CommandFactory;
+    let mut cmd = Cli::command();
+    let mut path = vec!["inclino".to_string()];
+    for a in std::env::args().skip(1) {
+        let Some(sub) = cmd.find_subcommand(&a).cloned() else {
+            continue;
+        };
+        path.push(a);
+        cmd = sub;
+    }
+    path.join(" ")
 }
 
 /// The binary's entry point.
@@ -655,7 +690,7 @@ pub fn main() -> ExitCode {
                 t if t.is_empty() => "bad arguments".to_string(),
                 t => t.trim_start_matches("error: ").to_string(),
             };
-            eprintln!("inclino: error: {first} (see `inclino --help`)");
+            eprintln!("inclino: error: {first} (see `{} --help`)", help_path());
             return ExitCode::from(2);
         }
     };
@@ -668,5 +703,68 @@ pub fn main() -> ExitCode {
             eprintln!("inclino: error: {message}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The outputs a command writes must not be its inputs nor each other.
+fn refuse_clobber(command: &Command) -> Result<(), String> {
+    use crate::atomic::refuse_clobber as refuse;
+    match command {
+        Command::Process {
+            input,
+            output,
+            events,
+            config,
+        } => {
+            let mut outputs = vec![("--output", output.as_path())];
+            if let Some(e) = events {
+                outputs.push(("--events", e.as_path()));
+            }
+            refuse(
+                &[("--input", input.as_path()), ("--config", config.as_path())],
+                &outputs,
+            )
+        }
+        Command::Baseline {
+            config,
+            input,
+            output,
+            previous_config,
+            previous_input,
+            ..
+        } => {
+            let mut inputs = vec![("--input", input.as_path()), ("--config", config.as_path())];
+            if let Some(p) = previous_config {
+                inputs.push(("--previous-config", p.as_path()));
+            }
+            if let Some(p) = previous_input {
+                inputs.push(("--previous-input", p.as_path()));
+            }
+            refuse(&inputs, &[("--output", output.as_path())])
+        }
+        Command::Subscribe {
+            output,
+            events: Some(events),
+            ..
+        } => refuse(
+            &[],
+            &[
+                ("--output", output.as_path()),
+                ("--events", events.as_path()),
+            ],
+        ),
+        Command::Calibrate(c) => {
+            let (input, output) = match c {
+                CalibrateCommand::Rotary { input, output, .. }
+                | CalibrateCommand::Thermal { input, output, .. }
+                | CalibrateCommand::HardIron { input, output, .. }
+                | CalibrateCommand::Deviation { input, output, .. } => (input, output),
+            };
+            refuse(
+                &[("--input", input.as_path())],
+                &[("--output", output.as_path())],
+            )
+        }
+        _ => Ok(()),
     }
 }

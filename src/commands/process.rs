@@ -42,6 +42,8 @@ pub enum ProcessError {
     },
     #[error("{0}")]
     Stage2(#[from] inclino_sdk::StageError),
+    #[error("{path}: no rows after the header: nothing to process (an export that failed?)")]
+    Empty { path: PathBuf },
     #[error("{path}: cannot write: {source}")]
     Output {
         path: PathBuf,
@@ -124,6 +126,9 @@ pub fn process_file_with_events(
     events: Option<&Path>,
 ) -> Result<ProcessSummary, ProcessError> {
     let site = Site::load(config)?;
+    for w in site.warnings() {
+        eprintln!("inclino: warning: {w}");
+    }
     process_site(&site, &Registry::builtin(), input, output, events)
 }
 
@@ -240,6 +245,11 @@ pub fn process_site(
     drive_csv(&mut reader, input, &mut intake, &mut batch, |batch| {
         flush(batch, &mut writer, &mut events_file, &mut summary)
     })?;
+    if summary.samples == 0 {
+        return Err(ProcessError::Empty {
+            path: input.to_owned(),
+        });
+    }
     let mut file = writer.into_inner();
     file.flush().map_err(out_error)?;
     file.commit().map_err(out_error)?;

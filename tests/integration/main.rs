@@ -15,6 +15,8 @@ mod golden;
 mod health;
 mod hot_path;
 mod live;
+mod mistakes;
+mod mistakes_settings;
 mod monitoring;
 mod plugins;
 mod record;
