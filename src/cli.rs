@@ -69,6 +69,72 @@ pub enum Command {
         /// No Rerun recording (without --config, the embedded site writes one by default).
         #[arg(long = "no-rerun", conflicts_with_all = ["rrd", "viewer", "connect"])]
         no_rerun: bool,
+        /// Run the notifier of this file (docs/notifications.md) on a thread of this
+        /// process, as `inclino notify` would.
+        #[arg(long, value_name = "NOTIFY.toml")]
+        notify: Option<PathBuf>,
+    },
+    /// Deliver a site's alarm events to a webhook and/or a command, through a persistent
+    /// spool, each exactly once (at least once, with an idempotency key); repeat an
+    /// unacknowledged action alarm (docs/notifications.md).
+    Notify {
+        /// The site name (`[site] name`): listens on `inclino/<site>/events`.
+        #[arg(long)]
+        site: String,
+        /// The notifier's file (TOML): spool, webhook, command, retry, repeat_action_s.
+        #[arg(long, value_name = "NOTIFY.toml")]
+        config: PathBuf,
+        /// Stop after this many seconds (default: until SIGINT or SIGTERM).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Keep the counters in this JSON file (rewritten every status interval and at exit).
+        #[arg(long = "status-json", value_name = "FILE")]
+        status_json: Option<PathBuf>,
+        /// Create this file once subscribed and the spool is read.
+        #[arg(long = "ready-file")]
+        ready_file: Option<PathBuf>,
+        /// No status lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Acknowledge a channel's alarm: appended to the ack journal and published as an
+    /// `alarm_acknowledged` event (stops the repeats of an action alarm).
+    Ack {
+        /// The site name.
+        #[arg(long)]
+        site: String,
+        #[arg(long)]
+        channel: u32,
+        /// The level acknowledged: alert, alarm or action.
+        #[arg(long)]
+        level: String,
+        /// Who acknowledges.
+        #[arg(long)]
+        by: String,
+        #[arg(long)]
+        note: Option<String>,
+        /// The notifier's file, whose `ack_journal` is appended to.
+        #[arg(long, value_name = "NOTIFY.toml", required_unless_present = "journal")]
+        config: Option<PathBuf>,
+        /// The journal to append to (instead of the notifier file's).
+        #[arg(long, value_name = "FILE", conflicts_with = "config")]
+        journal: Option<PathBuf>,
+    },
+    /// Publish the rows of an events CSV on a site's events service (a drill of the
+    /// notification chain).
+    PublishEvents {
+        /// The site name: publishes on `inclino/<site>/events`.
+        #[arg(long)]
+        site: String,
+        /// Events CSV: t_s,seq,channel,kind,level,v1,...,v6 (as `process --events` writes).
+        #[arg(long)]
+        input: PathBuf,
+        /// Wait this many ms between rows (0: all at once).
+        #[arg(long = "interval-ms", default_value_t = 0)]
+        interval_ms: u64,
+        /// Wait until the events service has this many subscribers.
+        #[arg(long = "wait-for-subscribers", default_value_t = 1)]
+        wait_for_subscribers: usize,
     },
     /// Show a running site in Rerun: subscribe to its results and events from another
     /// process and write a recording (a file by default) or stream it to a viewer.
@@ -398,6 +464,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             resume,
             rerun,
             no_rerun,
+            notify,
         } => {
             let opts = crate::live::LiveOptions {
                 role,
@@ -409,9 +476,66 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 before_close: None,
                 resume: resume.options(role).map_err(|e| e.to_string())?,
             };
-            crate::commands::run::run(config.as_ref(), &opts, &rerun, no_rerun)
+            crate::commands::run::run(config.as_ref(), &opts, &rerun, no_rerun, notify.as_deref())
                 .map_err(|e| e.to_string())
         }
+        Command::Notify {
+            site,
+            config,
+            duration,
+            status_json,
+            ready_file,
+            quiet,
+        } => {
+            let config = crate::notify::config::load(&config).map_err(|e| e.to_string())?;
+            crate::notify::notify(
+                &crate::notify::NotifyOptions {
+                    site,
+                    config,
+                    duration_s: duration,
+                    status_json,
+                    ready_file,
+                    quiet,
+                },
+                None,
+            )
+            .map(|s| format!("{s}\n"))
+            .map_err(|e| e.to_string())
+        }
+        Command::Ack {
+            site,
+            channel,
+            level,
+            by,
+            note,
+            config,
+            journal,
+        } => crate::notify::ack::ack(&crate::notify::ack::AckOptions {
+            request: crate::notify::ack::AckRequest {
+                site,
+                channel,
+                level,
+                by,
+                note,
+            },
+            config,
+            journal,
+        })
+        .map_err(|e| e.to_string()),
+        Command::PublishEvents {
+            site,
+            input,
+            interval_ms,
+            wait_for_subscribers,
+        } => crate::commands::publish_events::publish_events(
+            &crate::commands::publish_events::PublishEventsOptions {
+                site,
+                input,
+                interval_ms,
+                wait_for_subscribers,
+            },
+        )
+        .map_err(|e| e.to_string()),
         Command::Bench {
             quick,
             json,

@@ -14,6 +14,7 @@ pub mod commands;
 pub mod events_csv;
 pub mod external;
 pub mod live;
+pub mod notify;
 pub mod pipeline;
 pub mod raw_csv;
 pub mod registry;

@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod field;
 pub mod import;
 pub mod process;
+pub mod publish_events;
 pub mod record;
 pub mod replay;
 pub mod run;

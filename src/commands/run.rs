@@ -58,6 +58,16 @@ pub enum RunCommandError {
     Run(#[from] RunError),
     #[error(transparent)]
     Rerun(#[from] inclino_rerun::SinkError),
+    #[error(transparent)]
+    NotifyConfig(#[from] crate::notify::config::NotifyConfigError),
+    #[error(transparent)]
+    Notify(#[from] crate::notify::NotifyError),
+    #[error("--notify: cannot start the notifier thread: {0}")]
+    NotifyThread(std::io::Error),
+    #[error(
+        "--notify: the publisher role raises no alarms; give it to the pipeline (--role pipeline or all), or run `inclino notify`"
+    )]
+    PublisherNotify,
     #[error(
         "--role publisher has no results to record; give --rrd, --viewer or --connect to the pipeline (--role pipeline or all), or run `inclino view`"
     )]
@@ -211,10 +221,16 @@ pub fn run(
     opts: &LiveOptions,
     rerun: &RerunArgs,
     no_rerun: bool,
+    notify: Option<&Path>,
 ) -> Result<String, RunCommandError> {
     let site = match config {
         Some(p) => Site::load(p)?,
         None => default_site()?,
+    };
+    let notify_config = match notify {
+        Some(_) if opts.role == Role::Publisher => return Err(RunCommandError::PublisherNotify),
+        Some(p) => Some(crate::notify::config::load(p)?),
+        None => None,
     };
     let target = match (rerun.target(), opts.role) {
         (Some(_), Role::Publisher) => return Err(RunCommandError::PublisherRecording),
@@ -248,20 +264,49 @@ pub fn run(
             eprintln!("{}", announce(t));
         }
     }
+    // Like the sink, the notifier subscribes before the first events.
+    let notifier = match notify_config {
+        Some(config) => Some(
+            crate::notify::NotifierThread::start(crate::notify::NotifyOptions {
+                site: site.context.name.clone(),
+                config,
+                duration_s: None,
+                status_json: None,
+                ready_file: None,
+                quiet: opts.quiet,
+            })
+            .map_err(RunCommandError::NotifyThread)?,
+        ),
+        None => None,
+    };
     let mut opts = opts.clone();
-    if let Some(s) = &sink {
-        let control = s.control();
+    let sink_control = sink.as_ref().map(|s| s.control());
+    let notify_control = notifier.as_ref().map(|n| n.control());
+    if sink_control.is_some() || notify_control.is_some() {
         opts.before_close = Some(BeforeClose(Arc::new(move || {
-            control.drain(std::time::Duration::from_secs(10))
+            if let Some(c) = &sink_control {
+                c.drain(std::time::Duration::from_secs(10));
+            }
+            // The pipeline's events are gone once its ports close: taken before that.
+            if let Some(c) = &notify_control {
+                c.sync(std::time::Duration::from_secs(5));
+            }
         })));
     }
     let result = live::run(&site, &Registry::builtin(), &opts);
-    // The sink closes its recording whatever happened to the pipeline.
+    // The sink closes its recording and the notifier delivers what it holds (for a
+    // while; the rest stays in its spool) whatever happened to the pipeline.
     let sink_summary = sink.map(|s| s.finish()).transpose();
+    let notify_summary = notifier
+        .map(|n| n.finish(std::time::Duration::from_secs(10)))
+        .transpose();
     let summary: RunSummary = result?;
     let mut out = summary.to_string();
     if let Some(s) = sink_summary? {
         out.push_str(&s.to_string());
+    }
+    if let Some(s) = notify_summary? {
+        out.push_str(&format!("{s}\n"));
     }
     Ok(out)
 }
