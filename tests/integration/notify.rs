@@ -381,7 +381,67 @@ fn a_notifier_killed_mid_delivery_delivers_nothing_twice() {
     assert_eq!(duplicates, vec![accepted[2].0.clone()]);
     let s = status(d, "notify2");
     assert_eq!(s["targets"][0]["delivered"].as_u64(), Some(4), "{s}");
-    assert_eq!(s["duplicates_dropped"].as_u64(), Some(0));
+    assert_eq!(
+        s["taken"].as_u64(),
+        Some(0),
+        "the restarted notifier took nothing new"
+    );
+}
+
+#[test]
+fn the_notifier_runs_as_a_thread_of_the_pipeline() {
+    let dir = scratch();
+    let d = dir.path();
+    let site = unique_site("notify-run");
+    let (_rx, port) = receiver(d, 0, &[]);
+    let config = notify_file(d, port, 0.0, 5.0);
+    let site_file = crate::live::example_site(d, &site, "1.0");
+    let run = Bg::spawn(
+        "run",
+        d,
+        bin()
+            .args(["run", "--quiet", "--config"])
+            .arg(&site_file)
+            .arg("--notify")
+            .arg(&config)
+            .arg("--ready-file")
+            .arg(d.join("run.ready")),
+    );
+    wait_until("the pipeline runs", Duration::from_secs(60), || {
+        d.join("run.ready").exists()
+    });
+    // The pipeline's own events service carries the acknowledgement to its notifier.
+    let ack = inclino(
+        d,
+        &[
+            "ack",
+            "--site",
+            &site,
+            "--config",
+            config.to_str().unwrap(),
+            "--channel",
+            "1",
+            "--level",
+            "alarm",
+            "--by",
+            "shift lead",
+        ],
+    );
+    assert!(ack.ok(), "{}", ack.stderr);
+    wait_until(
+        "the acknowledgement delivered",
+        Duration::from_secs(60),
+        || received(d).0.len() == 1,
+    );
+    let (code, log) = run.stop();
+    assert_eq!(code, Some(0), "{log}");
+    let (accepted, _) = received(d);
+    assert_eq!(accepted[0].1["kind"], "alarm_acknowledged");
+    assert_eq!(accepted[0].1["ack"]["by"], "shift lead");
+    assert!(
+        log.contains(&format!("notify {site}: taken 1")) && log.contains("webhook: delivered 1"),
+        "the run's summary has the notifier's: {log}"
+    );
 }
 
 #[test]
