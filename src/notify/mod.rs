@@ -606,6 +606,8 @@ fn take_loop(
     let mut last_checkpoint = Instant::now();
     let mut batch: Vec<EventSample> = Vec::new();
     let mut ready = o.ready_file.clone();
+    let mut last_line = String::new();
+    let mut last_line_at = Instant::now();
     loop {
         wakeups.wait(Duration::from_millis(100));
         batch.clear();
@@ -629,8 +631,14 @@ fn take_loop(
         if last_status.elapsed() >= o.config.status_interval {
             let mut s = taker.summary(names);
             s.event_batches_missed = sub.batches_missed;
-            if !o.quiet {
-                eprintln!("[inclino notify] {s}");
+            // The line when something changed, else once a minute (a quiet site's log
+            // is not filled with the same line).
+            let line = s.to_string();
+            if !o.quiet && (line != last_line || last_line_at.elapsed() >= Duration::from_secs(60))
+            {
+                eprintln!("[inclino notify] {line}");
+                last_line = line;
+                last_line_at = Instant::now();
             }
             write_status(&o.status_json, &s)?;
             last_status = Instant::now();
