@@ -424,6 +424,7 @@ fn deliver_loop(
             }
         };
         let mut attempt = 0u32;
+        let mut last_why = String::new();
         loop {
             attempt += 1;
             let Err(why) = target.send(&entry.body, attempt) else {
@@ -443,13 +444,15 @@ fn deliver_loop(
             }
             counters.retried.fetch_add(1, Ordering::SeqCst);
             let wait = policy.delay(attempt - 1, fastrand::f64());
-            if !quiet && (attempt == 1 || attempt.is_multiple_of(10)) {
+            // Said the first time, when the reason changes, and every tenth attempt.
+            if !quiet && (attempt == 1 || last_why != why || attempt.is_multiple_of(10)) {
                 eprintln!(
                     "[inclino notify] {name}: {}: {why}; attempt {attempt}, next in {:.1} s",
                     entry.body.idempotency_key,
                     wait.as_secs_f64()
                 );
             }
+            last_why = why;
             if shared.sleep(wait) {
                 // Stopped: it stays in the spool, delivered on the next start.
                 return;

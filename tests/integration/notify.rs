@@ -668,3 +668,58 @@ fn bad_notifier_files_are_refused_in_one_line_naming_file_line_and_key() {
     );
     assert_refused(&run, &["--level normal"], Some(&journal));
 }
+
+#[test]
+fn a_command_gets_the_body_on_stdin_and_in_its_environment_and_is_retried_until_it_succeeds() {
+    let dir = scratch();
+    let d = dir.path();
+    let site = unique_site("notify-command");
+    // First attempt: hangs past the timeout (killed); second: exits 3; third: delivered.
+    let script = put(
+        d,
+        "page.sh",
+        "cd \"$1\"\nn=$(cat count 2>/dev/null || echo 0); n=$((n+1)); echo $n > count\n\
+         if [ $n -eq 1 ]; then exec sleep 60; fi\nif [ $n -eq 2 ]; then exit 3; fi\n\
+         cat > stdin.json\n\
+         echo \"$INCLINO_IDEMPOTENCY_KEY $INCLINO_KIND $INCLINO_LEVEL $INCLINO_VALUE $INCLINO_UNIT $INCLINO_ATTEMPT\" >> delivered.txt\n",
+    );
+    let config = put(
+        d,
+        "notify.toml",
+        &format!(
+            "spool = \"spool\"\nstatus_interval_s = 0.2\n[command]\nargv = [\"sh\", \"{}\", \"{}\"]\n\
+             timeout_s = 1\n[retry]\ninitial_s = 0.1\nmax_s = 0.5\n",
+            script.display(),
+            d.display()
+        ),
+    );
+    let n = notifier(d, &site, &config, "notify");
+    let alarms = [(3, 77, "alarm_raised", 2, 0, 1.2, 1.0)];
+    publish(d, &site, &events_csv(d, "a.csv", &alarms), 0);
+    wait_until("the command succeeded", Duration::from_secs(60), || {
+        status(d, "notify")["targets"][0]["delivered"].as_u64() == Some(1)
+    });
+    let (code, log) = n.stop();
+    assert_eq!(code, Some(0), "{log}");
+    assert!(log.contains("did not finish within 1.0 s"), "{log}");
+    assert!(log.contains("exit status: 3"), "{log}");
+    let lines = std::fs::read_to_string(d.join("delivered.txt")).unwrap();
+    let body: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("stdin.json")).unwrap()).unwrap();
+    let key = body["idempotency_key"].as_str().unwrap();
+    assert_eq!(lines, format!("{key} alarm_raised alarm 1.2 mm_per_m 3\n"));
+    assert_eq!(body["channel"], 3);
+    assert_eq!(body["seq"], 77);
+    let s = status(d, "notify");
+    let t = &s["targets"][0];
+    assert_eq!(t["name"], "command");
+    assert_eq!(
+        (
+            t["delivered"].as_u64(),
+            t["retried"].as_u64(),
+            t["failed"].as_u64()
+        ),
+        (Some(1), Some(2), Some(0)),
+        "{s}"
+    );
+}
