@@ -18,7 +18,7 @@ const SMOOTHING: usize = 61;
 const DT_S: f64 = 10.0;
 
 /// Copies the test site into `dir` and writes the structure's raw samples there.
-fn structure(dir: &Path, swap: bool) -> PathBuf {
+pub(crate) fn structure(dir: &Path, swap: bool) -> PathBuf {
     let data = repo().join("tests/data/monitoring");
     std::fs::create_dir_all(dir.join("sensors")).unwrap();
     for entry in std::fs::read_dir(data.join("sensors")).unwrap() {
@@ -41,7 +41,14 @@ fn structure(dir: &Path, swap: bool) -> PathBuf {
     dir.join("site.toml")
 }
 
-fn baseline(dir: &Path, site: &str, input: &str, start: f64, duration: f64, extra: &[&str]) {
+pub(crate) fn baseline(
+    dir: &Path,
+    site: &str,
+    input: &str,
+    start: f64,
+    duration: f64,
+    extra: &[&str],
+) {
     let (start, duration) = (start.to_string(), duration.to_string());
     let mut args = vec![
         "baseline",

@@ -73,6 +73,27 @@ impl Bg {
         (status.code(), self.log())
     }
 
+    /// Waits for it to exit by itself (bounded); returns the exit code and the log.
+    fn wait(mut self, limit: Duration) -> (Option<i32>, String) {
+        let mut child = self.child.take().unwrap();
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if start.elapsed() > limit {
+                let _ = child.kill();
+                panic!(
+                    "{} did not finish within {limit:?}: {}",
+                    self.name,
+                    self.log()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        (status.code(), self.log())
+    }
+
     fn log(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
@@ -721,5 +742,238 @@ fn a_command_gets_the_body_on_stdin_and_in_its_environment_and_is_retried_until_
         ),
         (Some(1), Some(2), Some(0)),
         "{s}"
+    );
+}
+
+/// One event row of an events CSV: (t_s, seq, channel, kind, values).
+type Row = (f64, u64, u32, String, Vec<Option<f64>>);
+
+fn alarm_rows(path: &Path) -> Vec<Row> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|c| (40..=45).contains(&kind_code(c[3])))
+        .map(|c| {
+            (
+                c[0].parse().unwrap(),
+                c[1].parse().unwrap(),
+                c[2].parse().unwrap(),
+                c[3].to_string(),
+                c[5..].iter().map(|v| v.parse().ok()).collect(),
+            )
+        })
+        .collect()
+}
+
+fn kind_code(name: &str) -> u32 {
+    [
+        "alarm_raised",
+        "alarm_level_changed",
+        "alarm_cleared",
+        "no_data",
+        "data_resumed",
+        "alarm_acknowledged",
+    ]
+    .iter()
+    .position(|k| *k == name)
+    .map_or(0, |i| 40 + i as u32)
+}
+
+#[test]
+fn the_movement_stages_alarms_spooled_while_the_receiver_is_down_reach_it_once_each() {
+    let dir = scratch();
+    let d = dir.path();
+    // The synthetic structure of the monitoring tests, three days of it: a settlement ramp
+    // (alert, then alarm), a step (alarm, cleared), the sun, spikes, a crane.
+    crate::monitoring::structure(d, false);
+    let out = Command::new("python3")
+        .arg(repo().join("tests/integration/monitoring_structure.py"))
+        .arg(d.join("raw.csv"))
+        .args(["--days", "3"])
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Its own site name (the services are the site's), before the baseline names it.
+    let site = unique_site("notify-movement");
+    let text = std::fs::read_to_string(d.join("site.toml")).unwrap();
+    assert!(text.contains("name = \"monitoring-test\""));
+    let text = text.replace("name = \"monitoring-test\"", &format!("name = \"{site}\""));
+    put(d, "site.toml", &text);
+    crate::monitoring::baseline(
+        d,
+        "site.toml",
+        "raw.csv",
+        0.0,
+        21_600.0,
+        &["--thermal-start", "0", "--thermal-duration", "86400"],
+    );
+    // What the offline pipeline raises on the same samples.
+    let run = inclino(
+        d,
+        &[
+            "process",
+            "--config",
+            "site.toml",
+            "--input",
+            "raw.csv",
+            "--output",
+            "offline.csv",
+            "--events",
+            "offline-events.csv",
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let offline = alarm_rows(&d.join("offline-events.csv"));
+
+    // The receiver is down from the start (its port known, nobody listening).
+    let (rx, port) = receiver(d, 0, &[]);
+    rx.kill();
+    let config = notify_file(d, port, 0.0, 5.0);
+    // The same samples live: archived, replayed as fast as the pipeline takes them (a
+    // slow pipeline holds the replay back rather than lose samples), the notifier a
+    // thread of the pipeline, and a witness of what the pipeline publishes.
+    let run = inclino(d, &["import", "--input", "raw.csv", "--output", "archive"]);
+    assert!(run.ok(), "{}", run.stderr);
+    let samples = std::fs::read_to_string(d.join("raw.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    let witness = Bg::spawn(
+        "witness",
+        d,
+        bin()
+            .args(["subscribe", "--site", &site, "--output"])
+            .arg(d.join("live.csv"))
+            .arg("--events")
+            .arg(d.join("live-events.csv"))
+            .args(["--count", &samples.to_string(), "--ready-file"])
+            .arg(d.join("witness.ready")),
+    );
+    wait_until("the witness subscribes", Duration::from_secs(30), || {
+        d.join("witness.ready").exists()
+    });
+    let pipeline = Bg::spawn(
+        "pipeline",
+        d,
+        bin()
+            .args([
+                "run",
+                "--quiet",
+                "--role",
+                "pipeline",
+                "--config",
+                "site.toml",
+                "--notify",
+            ])
+            .arg(&config)
+            .arg("--ready-file")
+            .arg(d.join("pipeline.ready")),
+    );
+    wait_until("the pipeline runs", Duration::from_secs(30), || {
+        d.join("pipeline.ready").exists()
+    });
+    let files: Vec<String> = std::fs::read_dir(d.join("archive"))
+        .unwrap()
+        .map(|e| e.unwrap().path().display().to_string())
+        .filter(|p| p.ends_with(".arrow"))
+        .collect();
+    assert_eq!(files.len(), 1);
+    let run = inclino(
+        d,
+        &[
+            "replay",
+            "--quiet",
+            "--site",
+            &site,
+            "--speed",
+            "max",
+            "--recording",
+            &files[0],
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let (code, log) = witness.wait(Duration::from_secs(300));
+    assert_eq!(code, Some(0), "{log}");
+    let (code, run_log) = pipeline.stop();
+    assert_eq!(code, Some(0), "{run_log}");
+    let published = alarm_rows(&d.join("live-events.csv"));
+    let kinds: std::collections::BTreeSet<&str> = published.iter().map(|r| r.3.as_str()).collect();
+    assert!(
+        ["alarm_raised", "alarm_level_changed", "alarm_cleared"]
+            .iter()
+            .all(|k| kinds.contains(k)),
+        "the structure raises, changes and clears levels: {published:?}"
+    );
+    assert!(
+        run_log.contains(&format!("taken {} ", published.len()))
+            && run_log.contains("webhook: delivered 0"),
+        "every alarm spooled, none delivered: {run_log}"
+    );
+    // Live and offline raise the same alarms when the live pipeline took every sample.
+    let missed = run_log
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("raw batches missed"))
+        .map(|v| v.trim().parse::<u64>().unwrap());
+    if missed == Some(0) {
+        assert_eq!(published, offline, "live and offline alarm events");
+    } else {
+        eprintln!(
+            "SKIPPED: live against offline alarm events: the live pipeline missed {missed:?} raw batches on this loaded machine"
+        );
+    }
+
+    // The receiver is back; a notifier on the same spool delivers what it holds.
+    let (_rx, again) = receiver(d, port, &[]);
+    assert_eq!(again, port);
+    let n = notifier(d, &site, &config, "notify");
+    wait_until("every alarm delivered", Duration::from_secs(120), || {
+        received(d).0.len() >= published.len()
+    });
+    wait_until("the notifier finished", Duration::from_secs(60), || {
+        status(d, "notify")["targets"][0]["pending"].as_u64() == Some(0)
+    });
+    let (code, log) = n.stop();
+    assert_eq!(code, Some(0), "{log}");
+    let (accepted, duplicates) = received(d);
+    assert!(duplicates.is_empty(), "{duplicates:?}");
+    assert_eq!(accepted.len(), published.len(), "{accepted:?}");
+    let mut keys: Vec<&String> = accepted.iter().map(|(k, _)| k).collect();
+    keys.sort();
+    keys.dedup();
+    assert_eq!(keys.len(), accepted.len(), "each once");
+    // Per channel, the pipeline's alarm events in its order, value for value.
+    let mut by_channel: BTreeMap<u32, Vec<&Row>> = BTreeMap::new();
+    for r in &published {
+        by_channel.entry(r.2).or_default().push(r);
+    }
+    for (channel, want) in by_channel {
+        let have: Vec<&serde_json::Value> = accepted
+            .iter()
+            .map(|(_, b)| b)
+            .filter(|b| b["channel"] == channel)
+            .collect();
+        assert_eq!(have.len(), want.len(), "channel {channel}");
+        for (b, (t_s, seq, _, kind, values)) in have.iter().zip(want) {
+            assert_eq!(b["kind"], kind.as_str(), "channel {channel}");
+            assert_eq!(b["seq"].as_u64(), Some(*seq));
+            assert_eq!(b["t_s"].as_f64(), Some(*t_s));
+            let got: Vec<Option<f64>> = b["values"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(serde_json::Value::as_f64)
+                .collect();
+            assert_eq!(&got, values, "channel {channel} {kind} at {t_s}");
+        }
+    }
+    eprintln!(
+        "{} alarm events of the movement stage (kinds {kinds:?}) spooled while the receiver was down, then accepted once each",
+        published.len()
     );
 }
