@@ -15,6 +15,7 @@ pub mod events_csv;
 pub mod external;
 pub mod live;
 pub mod monitoring;
+pub mod notify;
 pub mod pipeline;
 pub mod raw_csv;
 pub mod registry;

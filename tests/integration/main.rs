@@ -18,6 +18,7 @@ mod live;
 mod mistakes;
 mod mistakes_settings;
 mod monitoring;
+mod notify;
 mod plugins;
 mod record;
 mod rerun;
