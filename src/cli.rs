@@ -268,6 +268,16 @@ pub enum Command {
     },
     /// Accuracy budget of a sensor grade at a site: the paper's bounds and a Monte Carlo.
     Budget(budget::BudgetArgs),
+    /// Modbus tools (docs/modbus.md).
+    #[command(subcommand)]
+    Modbus(ModbusCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ModbusCommand {
+    /// Read registers from one unit and print them raw and decoded as every data type and
+    /// word order (to find a sensor's register map on site).
+    Probe(crate::live::modbus::probe::ProbeArgs),
 }
 
 /// Which triad a rotary or thermal run calibrates.
@@ -537,6 +547,9 @@ pub fn run(cli: Cli) -> Result<String, String> {
         .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),
         Command::Budget(args) => budget::run(&args).map_err(|e| e.to_string()),
+        Command::Modbus(ModbusCommand::Probe(args)) => {
+            crate::live::modbus::probe::run(&args).map_err(|e| e.to_string())
+        }
     }
 }
 

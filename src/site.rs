@@ -92,6 +92,9 @@ pub struct Site {
     pub positions: Vec<Option<[f64; 3]>>,
     /// The `[source]` table for `inclino run`, when given.
     pub source: Option<toml::Table>,
+    /// The site file's text when it has a `[source]`: sources that read their table with
+    /// spans (a Modbus register map) name the line of a mistake.
+    pub source_text: Option<String>,
     /// The `[rerun]` table, when given (checked against the channels).
     pub rerun: Option<inclino_rerun::RerunConfig>,
 }
@@ -184,6 +187,7 @@ impl Site {
                 .collect(),
             gap_factor: 0.0,
             source: None,
+            source_text: None,
             rerun: None,
         }
     }
@@ -331,6 +335,7 @@ impl Site {
             stages,
             gap_factor,
             positions: file.channels.iter().map(|c| c.position_m).collect(),
+            source_text: file.source.as_ref().map(|_| text.to_string()),
             source: file.source,
             rerun: file.rerun,
         })

@@ -7,6 +7,7 @@
 //! samples; the wall clock only paces sources, prints status and ends a `--duration`.
 
 pub mod convert;
+pub mod modbus;
 pub mod resume;
 pub mod source;
 pub mod status;
@@ -120,6 +121,8 @@ pub enum RunError {
     Checkpoint(#[from] CheckpointError),
     #[error("resuming from the archive: {0}")]
     Archive(#[from] crate::archive::ArchiveError),
+    #[error(transparent)]
+    Modbus(#[from] modbus::ModbusError),
 }
 
 /// What a run did.
@@ -171,13 +174,14 @@ pub fn open_source(site: &Site, t0_s: f64) -> Result<Option<Box<dyn Source>>, Ru
         message,
     };
     let Some(table) = site.source.clone() else {
-        return Err(config_error("no [source] table: say where raw samples come from (type = \"simulator\", \"csv\" or \"ipc\")".into()));
+        return Err(config_error("no [source] table: say where raw samples come from (type = \"simulator\", \"csv\", \"modbus\" or \"ipc\")".into()));
     };
     let config: SourceConfig = table
         .try_into()
         .map_err(|e: toml::de::Error| config_error(e.message().trim().to_string()))?;
     match config {
         SourceConfig::Ipc {} => Ok(None),
+        SourceConfig::Modbus(_) => Ok(Some(Box::new(modbus::open(site)?))),
         SourceConfig::Simulator(c) => {
             let sim =
                 Simulator::new(c, &site.context, &site.positions, t0_s).map_err(config_error)?;
@@ -206,7 +210,7 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
         Role::Publisher => {
             let source = open_source(site, t0_s)?.ok_or_else(|| RunError::SourceConfig {
                 path: site.path.clone(),
-                message: "type = \"ipc\" has nothing to publish; run the publisher role with a simulator or csv source".into(),
+                message: "type = \"ipc\" has nothing to publish; run the publisher role with a simulator, csv or modbus source".into(),
             })?;
             let (published, report, cleaned) =
                 publisher_loop(source, &site.context.name, opts, &stop, &source_done)?;
@@ -281,6 +285,15 @@ fn publisher_loop(
         1024,
         Delivery::WaitForSlowSubscriber(RAW_GRACE),
     )?;
+    // A source that raises events of its own (a Modbus poller's failed polls) says them
+    // on the events service, beside the pipeline's.
+    let mut source_events = if source.emits_events() {
+        let topic = EventTopic::open(&node, &names.events, Limits::EVENTS)?;
+        Some(topic.publisher(pid_source_id(3), 64, Delivery::DropForSlowSubscriber)?)
+    } else {
+        None
+    };
+    let mut events_buffer: Vec<Event> = Vec::new();
     touch(&opts.ready_file);
     let started = Instant::now();
     let out_of_time = |started: Instant| {
@@ -308,6 +321,14 @@ fn publisher_loop(
         for chunk in buffer.chunks(4096) {
             publisher.publish_with(chunk.len(), |i| convert::raw_sample(&chunk[i]))?;
             published += chunk.len() as u64;
+        }
+        if let Some(events) = source_events.as_mut() {
+            source.take_events(&mut events_buffer);
+            if !events_buffer.is_empty() {
+                let batch = &events_buffer;
+                events.publish_with(batch.len(), |i| convert::event_sample(&batch[i]))?;
+                events_buffer.clear();
+            }
         }
         ticks += 1;
         if !pacer.wait_for(&node, ticks) {

@@ -371,6 +371,8 @@ pub enum SourceConfig {
     Csv(CsvSourceConfig),
     /// Raw samples come from other processes on the raw service.
     Ipc {},
+    /// Modbus TCP or RTU devices (`modbus`: read from the site file's text, with spans).
+    Modbus(serde::de::IgnoredAny),
 }
 
 /// Produces the raw samples of one tick at a time.
@@ -384,6 +386,12 @@ pub trait Source: Send {
     fn report(&self) -> String {
         String::new()
     }
+    /// Whether the source raises events of its own (published on the events service).
+    fn emits_events(&self) -> bool {
+        false
+    }
+    /// The events raised since the last call.
+    fn take_events(&mut self, _out: &mut Vec<inclino_sdk::Event>) {}
 }
 
 /// One simulated sensor: its true attitude and site position.

@@ -94,11 +94,21 @@ pub enum EventKind {
     /// acknowledged, the acknowledgement's number in the site's journal (who and why are
     /// there).
     AlarmAcknowledged = 45,
+    /// Acquisition (a Modbus source, docs/modbus.md): published by the source, not the
+    /// pipeline, on the same events service. One event at the first failed poll of a
+    /// device's fault episode, one `PollRecovered` at its next answered poll, never one a
+    /// poll. `values`: the device's unit id, why (1 timeout, 2 exception response, 3 CRC
+    /// error, 4 connection lost or not open, 5 malformed response), the exception code
+    /// (NaN otherwise), failed polls of the device so far.
+    PollFailed = 50,
+    /// A device answered again. `values`: the unit id, polls failed in the episode, how
+    /// long it lasted s.
+    PollRecovered = 51,
 }
 
 impl EventKind {
     /// Every kind, in numeric order.
-    pub const ALL: [EventKind; 24] = [
+    pub const ALL: [EventKind; 26] = [
         EventKind::AnomalyOnset,
         EventKind::AnomalyEstimate,
         EventKind::AnomalyCleared,
@@ -123,6 +133,8 @@ impl EventKind {
         EventKind::NoData,
         EventKind::DataResumed,
         EventKind::AlarmAcknowledged,
+        EventKind::PollFailed,
+        EventKind::PollRecovered,
     ];
 
     /// The name used in logs and files.
@@ -152,6 +164,8 @@ impl EventKind {
             EventKind::NoData => "no_data",
             EventKind::DataResumed => "data_resumed",
             EventKind::AlarmAcknowledged => "alarm_acknowledged",
+            EventKind::PollFailed => "poll_failed",
+            EventKind::PollRecovered => "poll_recovered",
         }
     }
 
@@ -182,6 +196,8 @@ impl EventKind {
             43 => EventKind::NoData,
             44 => EventKind::DataResumed,
             45 => EventKind::AlarmAcknowledged,
+            50 => EventKind::PollFailed,
+            51 => EventKind::PollRecovered,
             _ => return None,
         })
     }
