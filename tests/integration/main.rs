@@ -14,6 +14,7 @@ mod golden;
 mod health;
 mod hot_path;
 mod live;
+mod modbus;
 mod plugins;
 mod record;
 mod rerun;

@@ -236,9 +236,9 @@ def serve(units, args):
                 ignore_missing_devices=True,
                 trace_packet=trace_packet,
             )
-        await server.listen()
+        await server.serve_forever(background=True)
         print("ready", flush=True)
-        await server.serve_forever()
+        await asyncio.Event().wait()
 
     asyncio.run(main())
 

@@ -126,11 +126,7 @@ mod tests {
         assert_eq!(f, 1.0);
         let f = decode(&[0x0000, 0x3F80], DataType::Float32, WordOrder::Little);
         assert_eq!(f, 1.0);
-        let d = decode(
-            &[0xC000, 0, 0, 0],
-            DataType::Float64,
-            WordOrder::Big,
-        );
+        let d = decode(&[0xC000, 0, 0, 0], DataType::Float64, WordOrder::Big);
         assert_eq!(d, -2.0);
         assert_eq!(decode(&[0xFFFF], DataType::Int16, WordOrder::Big), -1.0);
         assert_eq!(decode(&[0xFFFF], DataType::Uint16, WordOrder::Big), 65535.0);
@@ -150,7 +146,7 @@ mod tests {
 
     #[test]
     fn every_type_and_order_round_trips() {
-        let values = [0.0, 1.0, -1.0, 1234.0, -32768.0, 32767.0, 0.1, -9.80665e3];
+        let values: [f64; 8] = [0.0, 1.0, -1.0, 1234.0, -32768.0, 32767.0, 0.1, -9.80665e3];
         for ty in DataType::ALL {
             for order in [WordOrder::Big, WordOrder::Little] {
                 for v in values {
@@ -167,7 +163,11 @@ mod tests {
                     }
                     let w = encode(v, ty, order);
                     assert_eq!(w.len(), usize::from(ty.words()));
-                    assert_eq!(decode(&w, ty, order).to_bits(), v.to_bits(), "{ty:?} {order:?} {v}");
+                    assert_eq!(
+                        decode(&w, ty, order).to_bits(),
+                        v.to_bits(),
+                        "{ty:?} {order:?} {v}"
+                    );
                 }
             }
         }

@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use toml::Spanned;
 
+use super::ModbusError;
 use super::codec::{DataType, WordOrder};
 use super::plan::{self, Column, DevicePlan, SerialFrame};
-use super::ModbusError;
 
 /// The `[source]` table of a Modbus source, as written.
 #[derive(Debug, Deserialize)]
@@ -166,13 +166,8 @@ fn one() -> f64 {
 /// Where the source reaches its devices.
 #[derive(Debug, Clone)]
 pub(crate) enum Link {
-    Tcp {
-        address: String,
-    },
-    Rtu {
-        device: PathBuf,
-        frame: SerialFrame,
-    },
+    Tcp { address: String },
+    Rtu { device: PathBuf, frame: SerialFrame },
 }
 
 /// A checked Modbus source: its link, timing and the devices' request plans.
@@ -424,7 +419,11 @@ fn devices(
             fields.push((column, *r, spec.span().start));
         }
         let (_, has_mag, has_gyro) = channels[slot];
-        let mapped = |c: &[Column]| c.iter().filter(|c| fields.iter().any(|f| f.0 == **c)).count();
+        let mapped = |c: &[Column]| {
+            c.iter()
+                .filter(|c| fields.iter().any(|f| f.0 == **c))
+                .count()
+        };
         let triads = [
             ("a1, a2, a3", [Column::A1, Column::A2, Column::A3], true),
             ("m1, m2, m3", [Column::M1, Column::M2, Column::M3], has_mag),

@@ -48,7 +48,13 @@ pub fn open(site: &Site) -> Result<ModbusSource, ModbusError> {
         .context
         .channels
         .iter()
-        .map(|c| (c.id, c.sensor.magnetometer.is_some(), c.sensor.gyro.is_some()))
+        .map(|c| {
+            (
+                c.id,
+                c.sensor.magnetometer.is_some(),
+                c.sensor.gyro.is_some(),
+            )
+        })
         .collect();
     let config = config::parse(&site.path, text, &channels)?;
     let mut budget = String::new();

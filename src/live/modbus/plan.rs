@@ -307,7 +307,10 @@ mod tests {
         ];
         let r = group(&f).ok().unwrap();
         assert_eq!(r.len(), 3);
-        assert_eq!((r[0].table, r[0].address, r[0].count), (Table::Holding, 12, 1));
+        assert_eq!(
+            (r[0].table, r[0].address, r[0].count),
+            (Table::Holding, 12, 1)
+        );
         assert_eq!((r[1].table, r[1].address, r[1].count), (Table::Input, 0, 6));
         let words: Vec<usize> = r[1].fields.iter().map(|f| f.word).collect();
         assert_eq!(words, [0, 2, 4]);
@@ -329,7 +332,11 @@ mod tests {
         ];
         let e = group(&f).err().unwrap();
         assert_eq!(e.offset, 7);
-        assert!(e.what.contains("a2 registers 3..3 overlap a1's 0..3"), "{}", e.what);
+        assert!(
+            e.what.contains("a2 registers 3..3 overlap a1's 0..3"),
+            "{}",
+            e.what
+        );
     }
 
     #[test]

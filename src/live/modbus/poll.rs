@@ -99,6 +99,9 @@ pub(crate) struct Poller {
     conn: Connection,
     devices: Vec<Device>,
     events: Vec<Event>,
+    /// When the current poll's first request went out.
+    sent_at: Option<Instant>,
+    started: bool,
 }
 
 fn now_s() -> f64 {
@@ -141,12 +144,25 @@ impl Poller {
             },
             devices,
             events: Vec::new(),
+            sent_at: None,
+            started: false,
         })
     }
 
     /// Waits (at most `max_wait`) for the next poll due, then polls every device due;
     /// answered polls are appended to `out`.
     pub(crate) fn poll_due(&mut self, out: &mut Vec<RawInput>, max_wait: Duration) {
+        if !self.started {
+            // The schedule starts with the first poll (the publisher may have waited for
+            // its subscribers since the poller was made).
+            self.started = true;
+            let now = Instant::now();
+            for d in &mut self.devices {
+                d.next_due = now;
+                d.next_attempt = now;
+            }
+            self.conn.next_try = now;
+        }
         let Some(earliest) = self.devices.iter().map(|d| d.next_due).min() else {
             return;
         };
@@ -174,17 +190,22 @@ impl Poller {
             d.stats.polls += behind;
             d.stats.skipped_late += behind;
             d.seq += behind;
-            d.next_due += d.period * behind as u32;
         }
         let seq = d.seq;
         d.seq += 1;
-        d.next_due += d.period;
         d.stats.polls += 1;
+        self.sent_at = None;
         let outcome = if d.episode.is_some_and(|e| e.silent) && now < d.next_attempt {
             Outcome::NotAnswering
         } else {
             self.attempt(i, seq)
         };
+        // The next poll is one period after this one's first request went out (not after
+        // a connection it had to open first), so the steps between samples are the
+        // period plus the jitter of the answers, never a connection's time shorter: the
+        // pipeline takes the shortest step as the nominal one.
+        let d = &mut self.devices[i];
+        d.next_due = self.sent_at.unwrap_or(now) + d.period;
         self.account(i, seq, outcome, out);
     }
 
@@ -222,6 +243,7 @@ impl Poller {
             flags: 0,
         };
         ctx.set_slave(Slave(plan.unit));
+        self.sent_at = Some(Instant::now());
         let mut failed = None;
         for r in &plan.requests {
             let read = async {
@@ -230,7 +252,7 @@ impl Poller {
                     Table::Input => ctx.read_input_registers(r.address, r.count).await,
                 }
             };
-            failed = match rt.block_on(tokio::time::timeout(timeout, read)) {
+            failed = match rt.block_on(async { tokio::time::timeout(timeout, read).await }) {
                 Ok(Ok(Ok(words))) if words.len() == usize::from(r.count) => {
                     for f in &r.fields {
                         f.column.set(&mut sample, f.value(&words));
@@ -269,11 +291,10 @@ impl Poller {
 
     fn link_lost(&mut self, was_open: bool) {
         if let Some(mut ctx) = self.conn.ctx.take() {
-            let _ = self
-                .rt
-                .block_on(tokio::time::timeout(Duration::from_millis(100), async {
-                    tokio_modbus::client::Client::disconnect(&mut ctx).await
-                }));
+            let _ = self.rt.block_on(async {
+                let close = tokio_modbus::client::Client::disconnect(&mut ctx);
+                tokio::time::timeout(Duration::from_millis(100), close).await
+            });
         }
         if was_open {
             self.conn.lost += 1;
@@ -297,8 +318,18 @@ impl Poller {
                 d.last_t_s = s.t_s;
                 if let Some(e) = d.episode.take() {
                     self.events.push(
-                        Event::new(EventKind::PollRecovered, EventLevel::Info, channel, seq, s.t_s)
-                            .with_values(&[unit, e.polls as f64, s.t_s - e.start_t_s]),
+                        Event::new(
+                            EventKind::PollRecovered,
+                            EventLevel::Info,
+                            channel,
+                            seq,
+                            s.t_s,
+                        )
+                        .with_values(&[
+                            unit,
+                            e.polls as f64,
+                            s.t_s - e.start_t_s,
+                        ]),
                     );
                 }
                 out.push(s);
@@ -308,7 +339,10 @@ impl Poller {
                     Failure::Timeout => d.stats.timeouts += 1,
                     Failure::Exception => {
                         d.stats.exceptions += 1;
-                        *d.stats.exception_codes.entry(code.unwrap_or(0)).or_default() += 1;
+                        *d.stats
+                            .exception_codes
+                            .entry(code.unwrap_or(0))
+                            .or_default() += 1;
                     }
                     Failure::Crc => d.stats.crc += 1,
                     Failure::Connection => d.stats.connection += 1,
@@ -331,25 +365,58 @@ impl Poller {
                             silent,
                         });
                         self.events.push(
-                            Event::new(EventKind::PollFailed, EventLevel::Warning, channel, seq, t_s)
-                                .with_values(&[
-                                    unit,
-                                    why as u32 as f64,
-                                    code.map_or(f64::NAN, f64::from),
-                                    d.stats.failed() as f64,
-                                ]),
+                            Event::new(
+                                EventKind::PollFailed,
+                                EventLevel::Warning,
+                                channel,
+                                seq,
+                                t_s,
+                            )
+                            .with_values(&[
+                                unit,
+                                why as u32 as f64,
+                                code.map_or(f64::NAN, f64::from),
+                                d.stats.failed() as f64,
+                            ]),
                         );
                     }
                 }
             }
-            Outcome::LinkDown | Outcome::NotAnswering => {
-                if matches!(outcome, Outcome::LinkDown) {
-                    d.stats.skipped_link_down += 1;
-                } else {
-                    d.stats.skipped_not_answering += 1;
-                }
+            Outcome::NotAnswering => {
+                d.stats.skipped_not_answering += 1;
                 if let Some(e) = &mut d.episode {
                     e.polls += 1;
+                }
+            }
+            Outcome::LinkDown => {
+                // Not attempted, but the device is not heard from: an episode of its own
+                // (said once, as a connection failure) if it was answering until now.
+                d.stats.skipped_link_down += 1;
+                match &mut d.episode {
+                    Some(e) => e.polls += 1,
+                    None => {
+                        let t_s = now_s();
+                        d.episode = Some(Episode {
+                            start_t_s: t_s,
+                            polls: 1,
+                            silent: false,
+                        });
+                        self.events.push(
+                            Event::new(
+                                EventKind::PollFailed,
+                                EventLevel::Warning,
+                                channel,
+                                seq,
+                                t_s,
+                            )
+                            .with_values(&[
+                                unit,
+                                Failure::Connection as u32 as f64,
+                                f64::NAN,
+                                d.stats.failed() as f64,
+                            ]),
+                        );
+                    }
                 }
             }
         }
@@ -364,7 +431,9 @@ impl Poller {
     pub(crate) fn report(&self) -> String {
         let link = match &self.config.link {
             Link::Tcp { address } => format!("tcp {address}"),
-            Link::Rtu { device, frame } => format!("rtu {} at {} baud", device.display(), frame.baud),
+            Link::Rtu { device, frame } => {
+                format!("rtu {} at {} baud", device.display(), frame.baud)
+            }
         };
         let c = &self.conn;
         let mut s = format!(

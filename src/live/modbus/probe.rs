@@ -103,10 +103,9 @@ pub fn run(args: &ProbeArgs) -> Result<String, ProbeError> {
     let (first, count) = parse_range(&args.registers)?;
     let link = match args.transport {
         TransportArg::Tcp => Link::Tcp {
-            address: args
-                .address
-                .clone()
-                .ok_or_else(|| ProbeError::Args("--transport tcp needs --address host:port".into()))?,
+            address: args.address.clone().ok_or_else(|| {
+                ProbeError::Args("--transport tcp needs --address host:port".into())
+            })?,
         },
         TransportArg::Rtu => Link::Rtu {
             device: args
@@ -201,7 +200,7 @@ pub(crate) fn format_table(unit: u8, table: Table, first: u16, words: &[u16]) ->
                 }
                 let n = usize::from(ty.words());
                 let cell = if i + n <= words.len() {
-                    format!("{}", decode(&words[i..i + n], ty, order))
+                    number(decode(&words[i..i + n], ty, order))
                 } else {
                     String::new()
                 };
@@ -212,6 +211,16 @@ pub(crate) fn format_table(unit: u8, table: Table, first: u16, words: &[u16]) ->
         out.push('\n');
     }
     out
+}
+
+/// Short enough for a column: plain where it reads well, in exponent form otherwise
+/// (a float read from the wrong registers is often tiny or huge).
+fn number(v: f64) -> String {
+    if v == 0.0 || (1e-4..1e15).contains(&v.abs()) || !v.is_finite() {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
 }
 
 #[cfg(test)]
