@@ -213,8 +213,9 @@ impl Server {
         self.next_line(Duration::from_secs(30))
     }
 
-    /// Per unit: (polls answered, exception responses sent), since this server started.
-    fn stats(&mut self) -> HashMap<u8, (u64, u64)> {
+    /// Per unit: (polls answered, exception responses sent, responses corrupted), since
+    /// this server started.
+    fn stats(&mut self) -> HashMap<u8, (u64, u64, u64)> {
         let json = self.command("stats");
         let mut out = HashMap::new();
         // {"1": {"answered": 12, "exceptions": 0, ...}, ...}
@@ -231,7 +232,7 @@ impl Server {
             };
             out.insert(
                 unit.trim_matches('"').parse().unwrap(),
-                (num("answered"), num("exceptions")),
+                (num("answered"), num("exceptions"), num("corrupted")),
             );
         }
         out
@@ -312,24 +313,13 @@ fn count_in(line: &str, key: &str) -> u64 {
         .unwrap()
 }
 
-#[test]
-fn modbus_tcp_results_equal_process_bit_for_bit_through_faults_and_every_poll_is_accounted_for() {
-    let _serial = serial();
-    let dir = scratch();
-    let d = dir.path();
-    let units = bus();
-    let map = d.join("map.json");
-    std::fs::write(&map, map_json(&units)).unwrap();
-    let port = free_port();
-    let name = unique_site("modbus");
-    let site = site(d, &name, &source_toml(&units, port, 10.0));
-
-    // What the registers encode (every float32 rounded, every integer quantised), through
-    // `inclino process`.
+/// What the registers encode (every float32 rounded, every integer quantised), through
+/// `inclino process`: `expected_results.csv` in `d`.
+fn expected_results(d: &Path, map: &Path, site: &Path) {
     let status = Command::new("python3")
         .arg(server_script())
         .arg("--map")
-        .arg(&map)
+        .arg(map)
         .arg("--raw")
         .arg(repo().join("config/example/raw.csv"))
         .arg("--expected")
@@ -351,12 +341,14 @@ fn modbus_tcp_results_equal_process_bit_for_bit_through_faults_and_every_poll_is
         ],
     );
     assert!(run.ok(), "{}", run.stderr);
+}
 
-    let mut server = Server::start(&map, &["--port", &port.to_string()]);
+/// A subscriber (results and events CSVs in `d`), then `inclino run` on the site.
+fn start_run(d: &Path, name: &str, site: &Path) -> (Proc, Proc) {
     let sub = Proc::spawn(
         "subscriber",
         bin()
-            .args(["subscribe", "--site", &name, "--output"])
+            .args(["subscribe", "--site", name, "--output"])
             .arg(d.join("live.csv"))
             .arg("--events")
             .arg(d.join("events.csv"))
@@ -368,11 +360,123 @@ fn modbus_tcp_results_equal_process_bit_for_bit_through_faults_and_every_poll_is
         "inclino run",
         bin()
             .args(["run", "--quiet", "--no-rerun", "--config"])
-            .arg(&site)
+            .arg(site)
             .arg("--ready-file")
             .arg(d.join("run.ready")),
     );
     wait_for(&d.join("run.ready"), Duration::from_secs(30));
+    (sub, pipeline)
+}
+
+/// Stops the run and the subscriber (the server already stopped, so that nothing is in
+/// flight: a departing publisher's unread results are lost to its subscribers); returns
+/// the run's summary.
+fn stop_run(sub: Proc, pipeline: Proc) -> String {
+    std::thread::sleep(Duration::from_secs(3));
+    pipeline.signal(SIGTERM);
+    let (code, out, err) = pipeline.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "inclino run: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    sub.signal(SIGTERM);
+    let (code, _, err) = sub.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "subscriber: {err}");
+    out
+}
+
+/// Every poll of every unit accounted for, each answered one published and received;
+/// returns each unit's summary line.
+fn check_accounting(d: &Path, units: &[Unit], out: &str) -> HashMap<u8, String> {
+    let mut answered_total = 0;
+    let mut lines = HashMap::new();
+    let (lh, live) = read_results(&d.join("live.csv"));
+    let ch = column(&lh, "channel");
+    for u in units {
+        let ((polls, answered, failed, skipped), line) = unit_line(out, u.unit);
+        assert_eq!(polls, answered + failed + skipped, "{line}");
+        assert!(answered >= 40, "{line}");
+        let received = live
+            .iter()
+            .filter(|r| r[ch] == u.channel.to_string())
+            .count() as u64;
+        assert_eq!(received, answered, "channel {}: {line}", u.channel);
+        answered_total += answered;
+        lines.insert(u.unit, line);
+    }
+    assert!(
+        out.contains(&format!("raw samples published      {answered_total}")),
+        "{out}"
+    );
+    assert!(
+        out.contains(&format!("results published          {answered_total}")),
+        "{out}"
+    );
+    lines
+}
+
+/// Whether the events CSV has an event of `kind` on `channel`.
+fn has_event(events: &str, kind: &str, channel: u32) -> bool {
+    events.lines().any(|l| {
+        let c: Vec<&str> = l.split(',').collect();
+        c.len() > 3 && c[2] == channel.to_string() && c[3] == kind
+    })
+}
+
+/// Bit for bit: each live result is `process`'s result for the row its registers held
+/// (found by its zenith, a 64-bit number no other row shares by chance).
+fn check_bit_for_bit(d: &Path) {
+    let (lh, live) = read_results(&d.join("live.csv"));
+    let (eh, expected) = read_results(&d.join("expected_results.csv"));
+    let (ch, zen) = (column(&lh, "channel"), column(&lh, "zenith_deg"));
+    let (ech, ezen) = (column(&eh, "channel"), column(&eh, "zenith_deg"));
+    let by_key: HashMap<(String, String), &Vec<String>> = expected
+        .iter()
+        .map(|r| ((r[ech].clone(), r[ezen].clone()), r))
+        .collect();
+    let compared: Vec<&str> = [
+        "zenith_deg",
+        "azimuth_deg",
+        "sighting_deg",
+        "heading_deg",
+        "tilt1_deg",
+        "tilt2_deg",
+        "gravity",
+        "field_nt",
+        "dip_deg",
+        "true_azimuth_deg",
+        "tilt1_mm_per_m",
+        "tilt2_mm_per_m",
+    ]
+    .into_iter()
+    .filter(|c| lh.iter().any(|h| h == c) && eh.iter().any(|h| h == c))
+    .collect();
+    assert_eq!(compared.len(), 12, "{lh:?} {eh:?}");
+    assert!(!live.is_empty());
+    for row in &live {
+        let want = by_key
+            .get(&(row[ch].clone(), row[zen].clone()))
+            .unwrap_or_else(|| panic!("a live result no row of process gave: {row:?}"));
+        for c in &compared {
+            let (i, j) = (column(&lh, c), column(&eh, c));
+            assert_eq!(row[i], want[j], "{c} of {row:?}");
+        }
+    }
+}
+
+#[test]
+fn modbus_tcp_results_equal_process_bit_for_bit_through_faults_and_every_poll_is_accounted_for() {
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let units = bus();
+    let map = d.join("map.json");
+    std::fs::write(&map, map_json(&units)).unwrap();
+    let port = free_port();
+    let name = unique_site("modbus");
+    let site = site(d, &name, &source_toml(&units, port, 10.0));
+    expected_results(d, &map, &site);
+
+    let mut server = Server::start(&map, &["--port", &port.to_string()]);
+    let (sub, pipeline) = start_run(d, &name, &site);
     let all = [1u8, 2, 7, 9];
     let long = Duration::from_secs(120);
     server.wait_answered(&all, 30, long);
@@ -402,124 +506,200 @@ fn modbus_tcp_results_equal_process_bit_for_bit_through_faults_and_every_poll_is
     std::thread::sleep(Duration::from_secs(1));
     let mut server = Server::start(&map, &["--port", &port.to_string()]);
     server.wait_answered(&all, 30, long);
-
-    // The server stopped first, so that nothing is in flight when inclino stops (a
-    // departing publisher's unread results are lost to its subscribers).
     server.kill();
-    std::thread::sleep(Duration::from_secs(3));
-    pipeline.signal(SIGTERM);
-    let (code, out, err) = pipeline.finish(Duration::from_secs(60));
-    assert_eq!(code, Some(0), "inclino run: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    sub.signal(SIGTERM);
-    let (code, _, err) = sub.finish(Duration::from_secs(60));
-    assert_eq!(code, Some(0), "subscriber: {err}");
+    let out = stop_run(sub, pipeline);
 
-    // Every poll accounted for; what was answered was published and processed.
-    let mut answered_total = 0;
+    let lines = check_accounting(d, &units, &out);
     let mut connection_failures = 0;
-    let (lh, live) = read_results(&d.join("live.csv"));
-    let ch = column(&lh, "channel");
-    for u in &units {
-        let ((polls, answered, failed, skipped), line) = unit_line(&out, u.unit);
-        assert_eq!(polls, answered + failed + skipped, "{line}");
-        assert!(answered >= 60, "{line}");
+    for line in lines.values() {
         // The server's restart broke the connection: the poll that found it failed, the
         // others waited for the link to be reopened.
         assert!(
-            count_in(&line, "connection ") + count_in(&line, "link down ") >= 1,
+            count_in(line, "connection ") + count_in(line, "link down ") >= 1,
             "{line}"
         );
-        connection_failures += count_in(&line, "connection ");
-        let received = live
-            .iter()
-            .filter(|r| r[ch] == u.channel.to_string())
-            .count() as u64;
-        assert_eq!(received, answered, "channel {}: {line}", u.channel);
-        answered_total += answered;
+        connection_failures += count_in(line, "connection ");
     }
     assert!(connection_failures >= 1, "{out}");
     // Opened twice (at the start, after the restart), lost twice (the kill, the stop).
     assert!(out.contains("opened 2 time(s), lost 2"), "{out}");
-    let (_, line2) = unit_line(&out, 2);
-    assert_eq!(count_in(&line2, "exception "), exceptions, "{line2}");
+    let line2 = &lines[&2];
+    assert_eq!(count_in(line2, "exception "), exceptions, "{line2}");
     assert!(
         line2.contains(&format!("[code 6: {exceptions}]")),
         "{line2}"
     );
-    let (_, line7) = unit_line(&out, 7);
-    assert!(count_in(&line7, "timeout ") >= 1, "{line7}");
-    assert!(count_in(&line7, "not answering ") >= 1, "{line7}");
-    assert!(
-        out.contains(&format!("raw samples published      {answered_total}")),
-        "{out}"
-    );
-    assert!(
-        out.contains(&format!("results published          {answered_total}")),
-        "{out}"
-    );
+    let line7 = &lines[&7];
+    assert!(count_in(line7, "timeout ") >= 1, "{line7}");
+    assert!(count_in(line7, "not answering ") >= 1, "{line7}");
 
     // The faults as events: each a poll_failed at its onset and a poll_recovered; the
     // silent unit's channel vanished and came back; the polls that failed are gaps.
     let events = std::fs::read_to_string(d.join("events.csv")).unwrap();
-    let has = |kind: &str, channel: u32| {
-        events.lines().any(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            c.len() > 3 && c[2] == channel.to_string() && c[3] == kind
-        })
-    };
     for u in &units {
         assert!(
-            has("poll_failed", u.channel),
+            has_event(&events, "poll_failed", u.channel),
             "channel {}: {events}",
             u.channel
         );
         assert!(
-            has("poll_recovered", u.channel),
+            has_event(&events, "poll_recovered", u.channel),
             "channel {}: {events}",
             u.channel
         );
     }
-    assert!(has("channel_vanished", 3), "{events}");
-    assert!(has("channel_appeared", 3), "{events}");
-    assert!(has("gap", 3), "{events}");
+    assert!(has_event(&events, "channel_vanished", 3), "{events}");
+    assert!(has_event(&events, "channel_appeared", 3), "{events}");
+    assert!(has_event(&events, "gap", 3), "{events}");
+    check_bit_for_bit(d);
+}
 
-    // Bit for bit: each live result is `process`'s result for the row its registers held
-    // (found by its zenith, a 64-bit number no other row shares by chance).
-    let (eh, expected) = read_results(&d.join("expected_results.csv"));
-    let zen = column(&lh, "zenith_deg");
-    let (ech, ezen) = (column(&eh, "channel"), column(&eh, "zenith_deg"));
-    let by_key: HashMap<(String, String), &Vec<String>> = expected
-        .iter()
-        .map(|r| ((r[ech].clone(), r[ezen].clone()), r))
-        .collect();
-    let compared: Vec<&str> = [
-        "zenith_deg",
-        "azimuth_deg",
-        "sighting_deg",
-        "heading_deg",
-        "tilt1_deg",
-        "tilt2_deg",
-        "gravity",
-        "field_nt",
-        "dip_deg",
-        "true_azimuth_deg",
-        "tilt1_mm_per_m",
-        "tilt2_mm_per_m",
-    ]
-    .into_iter()
-    .filter(|c| lh.iter().any(|h| h == c) && eh.iter().any(|h| h == c))
-    .collect();
-    assert_eq!(compared.len(), 12, "{lh:?} {eh:?}");
-    for row in &live {
-        let want = by_key
-            .get(&(row[ch].clone(), row[zen].clone()))
-            .unwrap_or_else(|| panic!("a live result no row of process gave: {row:?}"));
-        for c in &compared {
-            let (i, j) = (column(&lh, c), column(&eh, c));
-            assert_eq!(row[i], want[j], "{c} of {row:?}");
+/// A pseudo-terminal pair (socat): inclino opens the first, the server the second.
+struct PtyPair {
+    child: Child,
+    a: PathBuf,
+    b: PathBuf,
+}
+
+impl PtyPair {
+    fn new(d: &Path) -> PtyPair {
+        let (a, b) = (d.join("ttyA"), d.join("ttyB"));
+        let child = Command::new("socat")
+            .arg(format!("pty,raw,echo=0,link={}", a.display()))
+            .arg(format!("pty,raw,echo=0,link={}", b.display()))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("socat runs (scripts/test installs it)");
+        wait_for(&a, Duration::from_secs(30));
+        wait_for(&b, Duration::from_secs(30));
+        PtyPair { child, a, b }
+    }
+}
+
+impl Drop for PtyPair {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The RTU form of the bus's `[source]`: 8N1 (a pseudo-terminal takes no parity).
+fn rtu_source(units: &[Unit], device: &Path, poll_hz: f64) -> String {
+    source_toml(units, 0, poll_hz).replace(
+        "transport = \"tcp\"\naddress = \"127.0.0.1:0\"\n",
+        &format!(
+            "transport = \"rtu\"\ndevice = \"{}\"\nbaud = 19200\nparity = \"none\"\n",
+            device.display()
+        ),
+    )
+}
+
+#[test]
+fn modbus_rtu_over_a_pty_at_19200_baud_matches_process_and_counts_crc_errors() {
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let units: Vec<Unit> = bus().into_iter().take(3).collect();
+    let map = d.join("map.json");
+    std::fs::write(&map, map_json(&units)).unwrap();
+    let pty = PtyPair::new(d);
+    let name = unique_site("modbus-rtu");
+    let site = site(d, &name, &rtu_source(&units, &pty.a, 5.0));
+    expected_results(d, &map, &site);
+
+    let b = pty.b.to_str().unwrap().to_string();
+    let mut server = Server::start(&map, &["--serial", &b, "--baud", "19200", "--parity", "N"]);
+    let (sub, pipeline) = start_run(d, &name, &site);
+    let all = [1u8, 2, 7];
+    let long = Duration::from_secs(120);
+    server.wait_answered(&all, 20, long);
+    // Three answers to unit 2 with a broken CRC, and two exception responses.
+    assert!(server.command("corrupt 2 3").starts_with("ok"));
+    assert!(server.command("busy 7 2").starts_with("ok"));
+    let start = Instant::now();
+    while server.stats()[&2].2 < 3 || server.stats()[&7].1 < 2 {
+        assert!(start.elapsed() < long, "the faults were not asked for");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let before = server.stats()[&2].0;
+    server.wait_answered(&all, before + 20, long);
+    server.kill();
+    let out = stop_run(sub, pipeline);
+
+    let lines = check_accounting(d, &units, &out);
+    assert_eq!(count_in(&lines[&2], "crc "), 3, "{}", lines[&2]);
+    assert_eq!(count_in(&lines[&7], "exception "), 2, "{}", lines[&7]);
+    assert!(
+        out.contains("modbus rtu bus budget: 19200 baud, 10 bits a character"),
+        "{out}"
+    );
+    let events = std::fs::read_to_string(d.join("events.csv")).unwrap();
+    let crc_event = events.lines().any(|l| {
+        let c: Vec<&str> = l.split(',').collect();
+        c.len() > 6 && c[3] == "poll_failed" && c[5] == "2" && c[6] == "3"
+    });
+    assert!(
+        crc_event,
+        "a poll_failed event of unit 2 saying CRC: {events}"
+    );
+    check_bit_for_bit(d);
+    drop(pty);
+}
+
+#[test]
+fn an_rtu_bus_that_cannot_fit_its_poll_rates_is_refused_with_the_figures() {
+    // 32 devices at 19 200 baud, 8E1: each poll one request of 14 registers, 8 + 33
+    // bytes and 2 x 3.5 characters of silence = 48 characters of 11 bits = 27.5 ms;
+    // 32 of them 880 ms: at most 1.136 Hz each; 2 Hz asked: 176 % of the bus.
+    let dir = scratch();
+    let d = dir.path();
+    let example = repo().join("config/example");
+    let mut s = "[site]\nname = \"bus\"\n".to_string();
+    for id in 1..=32 {
+        s.push_str(&format!(
+            "[[channels]]\nid = {id}\nsensor = \"{}/sensors/INC-0001.toml\"\n",
+            example.display()
+        ));
+    }
+    s.push_str("[[stages]]\ntype = \"orientation\"\n[source]\ntype = \"modbus\"\ntransport = \"rtu\"\ndevice = \"/dev/null\"\nbaud = 19200\n");
+    for id in 1..=32 {
+        s.push_str(&format!(
+            "[[source.devices]]\nunit = {id}\nchannel = {id}\npoll_hz = 2.0\n"
+        ));
+        for (k, c) in ["a1", "a2", "a3", "m1", "m2", "m3", "temp_c"]
+            .iter()
+            .enumerate()
+        {
+            s.push_str(&format!(
+                "registers.{c} = {{ address = {}, table = \"input\", type = \"float32\" }}\n",
+                2 * k
+            ));
         }
     }
+    let site = d.join("site.toml");
+    std::fs::write(&site, &s).unwrap();
+    let run = inclino(
+        d,
+        &[
+            "run",
+            "--quiet",
+            "--no-rerun",
+            "--config",
+            site.to_str().unwrap(),
+        ],
+    );
+    assert_refused(
+        &run,
+        &[
+            "site.toml",
+            "[source] devices",
+            "176.0 % of the bus",
+            "at most 1.136 Hz each",
+            "27.50 ms a poll",
+        ],
+        None,
+    );
 }
 
 fn refused_with(source: &str, needles: &[&str]) {

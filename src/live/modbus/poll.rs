@@ -76,6 +76,8 @@ struct Device {
 /// The link's connection and its reopening.
 struct Connection {
     ctx: Option<Context>,
+    /// RTU: the bytes received since the last request.
+    seen: Option<super::serial::Seen>,
     next_try: Instant,
     backoff_s: f64,
     opened: u64,
@@ -136,6 +138,7 @@ impl Poller {
             rt,
             conn: Connection {
                 ctx: None,
+                seen: None,
                 next_try: start,
                 backoff_s: FIRST_BACKOFF_S,
                 opened: 0,
@@ -217,8 +220,9 @@ impl Poller {
                 return Outcome::LinkDown;
             }
             match self.rt.block_on(open(&self.config.link, timeout)) {
-                Ok(ctx) => {
+                Ok((ctx, seen)) => {
                     self.conn.ctx = Some(ctx);
+                    self.conn.seen = seen;
                     self.conn.opened += 1;
                     self.conn.backoff_s = FIRST_BACKOFF_S;
                 }
@@ -261,10 +265,6 @@ impl Poller {
                 }
                 Ok(Ok(Ok(_))) => Some((Failure::Malformed, None)),
                 Ok(Ok(Err(code))) => Some((Failure::Exception, Some(u8::from(code)))),
-                // tokio-modbus reports a bad RTU checksum as invalid data saying "CRC".
-                Ok(Err(tokio_modbus::Error::Transport(e))) if e.to_string().contains("CRC") => {
-                    Some((Failure::Crc, None))
-                }
                 Ok(Err(tokio_modbus::Error::Transport(_))) => Some((Failure::Connection, None)),
                 Ok(Err(tokio_modbus::Error::Protocol(_))) => Some((Failure::Malformed, None)),
                 Err(_elapsed) => Some((Failure::Timeout, None)),
@@ -276,12 +276,21 @@ impl Poller {
                 sample.t_s = now_s();
                 Outcome::Answered(sample)
             }
+            Some((Failure::Timeout, _))
+                if self.conn.seen.as_ref().is_some_and(|s| {
+                    let seen = s.lock().unwrap_or_else(|e| e.into_inner());
+                    super::serial::corrupted_answer(&seen, self.devices[i].plan.unit)
+                }) =>
+            {
+                // An answer came, but its CRC was wrong.
+                Outcome::Failed(Failure::Crc, None)
+            }
             Some((why, code)) => {
                 // After a broken or unreadable answer the stream may hold the rest of it
                 // (or the codec has given up): a new connection starts clean. A timeout
                 // keeps it (the RTU client clears its buffer before each request; on TCP a
                 // late answer is caught by its transaction id, as malformed).
-                if matches!(why, Failure::Crc | Failure::Connection | Failure::Malformed) {
+                if matches!(why, Failure::Connection | Failure::Malformed) {
                     self.link_lost(true);
                 }
                 Outcome::Failed(why, code)
@@ -471,7 +480,11 @@ impl Poller {
 }
 
 /// Opens the link.
-pub(crate) async fn open(link: &Link, timeout: Duration) -> std::io::Result<Context> {
+/// Opens the link; on a serial line, with the tap on what it receives.
+pub(crate) async fn open(
+    link: &Link,
+    timeout: Duration,
+) -> std::io::Result<(Context, Option<super::serial::Seen>)> {
     match link {
         Link::Tcp { address } => {
             let addr = tokio::net::lookup_host(address.as_str())
@@ -482,11 +495,11 @@ pub(crate) async fn open(link: &Link, timeout: Duration) -> std::io::Result<Cont
                 .await
                 .map_err(|_| std::io::Error::from(std::io::ErrorKind::TimedOut))??;
             let _ = stream.set_nodelay(true);
-            Ok(tokio_modbus::client::tcp::attach(stream))
+            Ok((tokio_modbus::client::tcp::attach(stream), None))
         }
         Link::Rtu { device, frame } => {
-            let port = super::serial::open(device, frame)?;
-            Ok(tokio_modbus::client::rtu::attach(port))
+            let (port, seen) = super::serial::Tapped::new(super::serial::open(device, frame)?);
+            Ok((tokio_modbus::client::rtu::attach(port), Some(seen)))
         }
     }
 }

@@ -134,7 +134,7 @@ pub fn run(args: &ProbeArgs) -> Result<String, ProbeError> {
         .enable_time()
         .build()?;
     let words = rt.block_on(async {
-        let mut ctx = super::poll::open(&link, timeout).await?;
+        let (mut ctx, _) = super::poll::open(&link, timeout).await?;
         ctx.set_slave(Slave(args.unit));
         let read = async {
             match table {
