@@ -431,7 +431,7 @@ fn devices(
         ];
         for (names, cols, needed) in triads {
             let n = mapped(&cols);
-            if (needed && n != 3) || (n != 0 && n != 3) {
+            if (n != 0 || needed) && n != 3 {
                 return Err(error(
                     d.registers.span().start,
                     &key("registers"),
