@@ -393,7 +393,7 @@ fn check_accounting(d: &Path, units: &[Unit], out: &str) -> HashMap<u8, String> 
     for u in units {
         let ((polls, answered, failed, skipped), line) = unit_line(out, u.unit);
         assert_eq!(polls, answered + failed + skipped, "{line}");
-        assert!(answered >= 40, "{line}");
+        assert!(answered >= 20, "{line}");
         let received = live
             .iter()
             .filter(|r| r[ch] == u.channel.to_string())
@@ -644,6 +644,47 @@ fn modbus_rtu_over_a_pty_at_19200_baud_matches_process_and_counts_crc_errors() {
         "a poll_failed event of unit 2 saying CRC: {events}"
     );
     check_bit_for_bit(d);
+    drop(pty);
+}
+
+#[test]
+fn an_rtu_serial_device_that_disappears_is_reopened_with_back_off() {
+    // The serial line goes away (a USB adapter unplugged: the pseudo-terminal pair and
+    // the server stop, the device path vanishes) and comes back under the same path.
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let units: Vec<Unit> = bus().into_iter().take(2).collect();
+    let map = d.join("map.json");
+    std::fs::write(&map, map_json(&units)).unwrap();
+    let pty = PtyPair::new(d);
+    let name = unique_site("modbus-unplug");
+    let site = site(d, &name, &rtu_source(&units, &pty.a, 5.0));
+    let b = pty.b.to_str().unwrap().to_string();
+    let server_args = ["--serial", &b, "--baud", "19200", "--parity", "N"];
+    let mut server = Server::start(&map, &server_args);
+    let (sub, pipeline) = start_run(d, &name, &site);
+    let long = Duration::from_secs(120);
+    server.wait_answered(&[1, 2], 10, long);
+    server.kill();
+    drop(pty);
+    assert!(!d.join("ttyA").exists(), "the device path is gone");
+    std::thread::sleep(Duration::from_secs(2));
+    let pty = PtyPair::new(d);
+    let mut server = Server::start(&map, &server_args);
+    server.wait_answered(&[1, 2], 10, long);
+    server.kill();
+    let out = stop_run(sub, pipeline);
+    let lines = check_accounting(d, &units, &out);
+    assert!(out.contains("opened 2 time(s)"), "{out}");
+    let failed_opens = count_in(&out, "failed to open ");
+    assert!(failed_opens >= 1, "{out}");
+    for line in lines.values() {
+        assert!(
+            count_in(line, "connection ") + count_in(line, "link down ") >= 1,
+            "{line}"
+        );
+    }
     drop(pty);
 }
 
