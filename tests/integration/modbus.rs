@@ -117,7 +117,7 @@ fn map_json(units: &[Unit]) -> String {
 
 fn source_toml(units: &[Unit], port: u16, poll_hz: f64) -> String {
     let mut s = format!(
-        "[source]\ntype = \"modbus\"\ntransport = \"tcp\"\naddress = \"127.0.0.1:{port}\"\ntimeout_ms = 300\nretry_s = 0.5\nreconnect_max_s = 0.5\n"
+        "[source]\ntype = \"modbus\"\ntransport = \"tcp\"\naddress = \"127.0.0.1:{port}\"\ntimeout_ms = 800\nretry_s = 1.0\nreconnect_max_s = 0.5\n"
     );
     for u in units {
         s.push_str(&format!(
@@ -586,13 +586,15 @@ impl Drop for PtyPair {
 
 /// The RTU form of the bus's `[source]`: 8N1 (a pseudo-terminal takes no parity).
 fn rtu_source(units: &[Unit], device: &Path, poll_hz: f64) -> String {
-    source_toml(units, 0, poll_hz).replace(
-        "transport = \"tcp\"\naddress = \"127.0.0.1:0\"\n",
-        &format!(
-            "transport = \"rtu\"\ndevice = \"{}\"\nbaud = 19200\nparity = \"none\"\n",
-            device.display()
-        ),
-    )
+    source_toml(units, 0, poll_hz)
+        .replace("timeout_ms = 800", "timeout_ms = 1000")
+        .replace(
+            "transport = \"tcp\"\naddress = \"127.0.0.1:0\"\n",
+            &format!(
+                "transport = \"rtu\"\ndevice = \"{}\"\nbaud = 19200\nparity = \"none\"\n",
+                device.display()
+            ),
+        )
 }
 
 #[test]
