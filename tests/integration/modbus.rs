@@ -691,6 +691,90 @@ fn an_rtu_serial_device_that_disappears_is_reopened_with_back_off() {
 }
 
 #[test]
+fn modbus_probe_prints_the_registers_decoded_as_each_type_and_word_order() {
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let units = bus();
+    let map = d.join("map.json");
+    std::fs::write(&map, map_json(&units)).unwrap();
+    let port = free_port();
+    let site = site(d, "probe", &source_toml(&units, port, 10.0));
+    expected_results(d, &map, &site);
+    // Row 0 of each channel, as the server's script encodes it.
+    let text = std::fs::read_to_string(d.join("expected.csv")).unwrap();
+    let row0 = |channel: &str| -> Vec<String> {
+        text.lines()
+            .find(|l| l.starts_with(&format!("{channel},")))
+            .unwrap()
+            .split(',')
+            .map(String::from)
+            .collect()
+    };
+    let (r1, r2) = (row0("1"), row0("2"));
+    let server = Server::start(&map, &["--port", &port.to_string()]);
+    let address = format!("127.0.0.1:{port}");
+    let probe = |unit: &str, registers: &str, table: &str| {
+        let run = inclino(
+            d,
+            &[
+                "modbus",
+                "probe",
+                "--transport",
+                "tcp",
+                "--address",
+                &address,
+                "--unit",
+                unit,
+                "--registers",
+                registers,
+                "--table",
+                table,
+            ],
+        );
+        assert!(run.ok(), "{}", run.stderr);
+        run.stdout
+    };
+    // Unit 1: a1 is a float32, big word order, at input register 0 (its first request:
+    // row 0). Header: address hex int16 uint16 int32/big int32/little uint32/big
+    // uint32/little float32/big float32/little float64/big float64/little.
+    let out = probe("1", "0..5", "input");
+    let header: Vec<&str> = out.lines().nth(1).unwrap().split_whitespace().collect();
+    let at = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let line0: Vec<&str> = out.lines().nth(2).unwrap().split_whitespace().collect();
+    assert_eq!(line0[at("float32/big")], r1[2], "{out}");
+    assert_eq!(out.lines().count(), 2 + 6, "{out}");
+    // Unit 2: a1 float32 with the little word order at holding 10; m1 a float64, big,
+    // at input 0.
+    let out = probe("2", "10..11", "holding");
+    let line: Vec<&str> = out.lines().nth(2).unwrap().split_whitespace().collect();
+    assert_eq!(line[at("float32/little")], r2[2], "{out}");
+    let out = probe("2", "0..3", "input");
+    let line: Vec<&str> = out.lines().nth(2).unwrap().split_whitespace().collect();
+    assert_eq!(line[at("float64/big")], r2[5], "{out}");
+    // An address the unit does not have: its exception, one line.
+    let run = inclino(
+        d,
+        &[
+            "modbus",
+            "probe",
+            "--transport",
+            "tcp",
+            "--address",
+            &address,
+            "--unit",
+            "1",
+            "--registers",
+            "100..101",
+            "--table",
+            "input",
+        ],
+    );
+    assert_refused(&run, &["unit 1 answered with exception 2"], None);
+    drop(server);
+}
+
+#[test]
 fn an_rtu_bus_that_cannot_fit_its_poll_rates_is_refused_with_the_figures() {
     // 32 devices at 19 200 baud, 8E1: each poll one request of 14 registers, 8 + 33
     // bytes and 2 x 3.5 characters of silence = 48 characters of 11 bits = 27.5 ms;
