@@ -15,6 +15,7 @@ mod health;
 mod hot_path;
 mod live;
 mod modbus;
+mod modbus_rig;
 mod monitoring;
 mod plugins;
 mod record;
