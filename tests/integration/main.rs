@@ -17,6 +17,8 @@ mod hot_path;
 mod live;
 mod mistakes;
 mod mistakes_settings;
+mod modbus;
+mod modbus_rig;
 mod monitoring;
 mod notify;
 mod plugins;
