@@ -870,7 +870,10 @@ fn refuse_clobber(command: &Command) -> Result<(), String> {
             previous_input,
             ..
         } => {
-            let mut inputs = vec![("--input", input.as_path()), ("--config", config.as_path())];
+            let mut inputs = vec![("--config", config.as_path())];
+            if let Some(p) = input {
+                inputs.push(("--input", p.as_path()));
+            }
             if let Some(p) = previous_config {
                 inputs.push(("--previous-config", p.as_path()));
             }

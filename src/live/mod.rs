@@ -123,6 +123,7 @@ pub enum RunError {
     Archive(#[from] crate::archive::ArchiveError),
     #[error(transparent)]
     SiteLock(#[from] inclino_ipc::SiteLockError),
+    #[error(transparent)]
     Modbus(#[from] modbus::ModbusError),
 }
 

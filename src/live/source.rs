@@ -132,6 +132,11 @@ pub struct SimulatorConfig {
     /// Settlement: zenith change per simulated hour, degrees (sped up for a demo).
     #[serde(default = "default_settlement")]
     pub settlement_deg_per_h: f64,
+    /// Every sensor stands upright (axis 3 vertical: a dual-axis tiltmeter on a floor, whose
+    /// tilt1 and tilt2 follow the settlement one to one). Default: most lie along the
+    /// structure's beams and every eighth stands upright.
+    #[serde(default)]
+    pub upright: bool,
     #[serde(default = "default_temp_mean")]
     pub temperature_mean_c: f64,
     #[serde(default = "default_temp_amp")]
@@ -451,7 +456,7 @@ impl Simulator {
             .map(|(slot, c)| {
                 // Most sensors lie along the structure's beams (axis 3 horizontal); every
                 // eighth stands upright, within the near-vertical zone.
-                let upright = slot % 8 == 7;
+                let upright = config.upright || slot % 8 == 7;
                 SimChannel {
                     id: c.id,
                     azimuth_deg: c

@@ -20,6 +20,7 @@ mod mistakes_settings;
 mod modbus;
 mod modbus_rig;
 mod monitoring;
+mod monitoring_example;
 mod notify;
 mod plugins;
 mod record;

@@ -10,8 +10,8 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
-use crate::common::{assert_refused, inclino, read_results, repo, scratch};
-use crate::live::{Proc, SIGTERM, bin, column, serial, unique_site, wait_for};
+use crate::common::{inclino, read_results, repo};
+use crate::live::{Proc, SIGTERM, bin, column, wait_for};
 
 /// One device of the test bus: unit, channel, and its register map as TOML entries
 /// (`column = { ... }`), each also given to the server as JSON.
