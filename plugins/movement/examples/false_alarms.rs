@@ -2,7 +2,7 @@
 //! default settings (docs/monitoring.md, "False alarms"):
 //!
 //! ```sh
-//! cargo run --release --example false_alarms -- --channel-days 1000
+//! cargo run --release -p inclino-movement --example false_alarms -- --channel-days 1000
 //! ```
 //!
 //! What is simulated: channels that do not move, read as tilts the way `orientation` leaves
