@@ -295,7 +295,7 @@ fn an_rtu_bus_that_cannot_fit_its_poll_rates_is_refused_with_the_figures() {
             example.display()
         ));
     }
-    s.push_str("[[stages]]\ntype = \"orientation\"\n[source]\ntype = \"modbus\"\ntransport = \"rtu\"\ndevice = \"/dev/null\"\nbaud = 19200\n");
+    s.push_str("[[stages]]\ntype = \"misalignment\"\n[[stages]]\ntype = \"orientation\"\n[source]\ntype = \"modbus\"\ntransport = \"rtu\"\ndevice = \"/dev/null\"\nbaud = 19200\n");
     for id in 1..=32 {
         s.push_str(&format!(
             "[[source.devices]]\nunit = {id}\nchannel = {id}\npoll_hz = 2.0\n"

@@ -465,7 +465,8 @@ print("ok")
         ],
     );
     assert_refused(&run, &["bad.dat:7:", "TIMESTAMP", "25:00:01"], None);
-    assert!(archive_files(&out).is_empty(), "a failed import left files");
+    // Not even the folder: a failed import leaves nothing behind (docs/operating-mistakes.md).
+    assert!(!out.exists(), "a failed import left {}", out.display());
 
     // Not a TOA5 file at all.
     let run = inclino(

@@ -88,6 +88,12 @@ pub fn lock_site(site: &str, what: Publishes) -> Result<SiteLock, SiteLockError>
                  run as the user that runs the site",
                 dir.display()
             ),
+            // The folder cannot even be looked at: another user's, owner-only.
+            None if e.kind() == std::io::ErrorKind::PermissionDenied => format!(
+                "{e}: {} belongs to another user, and inclino's shared memory is owner-only: \
+                 run as the user that runs the site",
+                dir.display()
+            ),
             None => e.to_string(),
         },
     };
