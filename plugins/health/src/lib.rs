@@ -79,7 +79,9 @@
 //! - `clear_samples = 100` (10 s at 10 Hz, 1 s at 100 Hz): an intermittent fault stays one
 //!   episode instead of an event pair each time it comes back.
 
+pub mod axis;
 pub mod episode;
+pub mod learn;
 pub mod presence;
 pub mod saturation;
 pub mod spike;

@@ -1,18 +1,28 @@
 //! Spikes on one axis, causally (each sample is judged when it arrives: a stage cannot
 //! wait for the next one).
 //!
-//! A reading `x` is a spike when it is more than `T` noise sigmas away from *both*
+//! A reading `x` is a spike when it is beyond a threshold `D` away from *both*
 //!
-//! - `a`, the axis's last accepted reading: `|x - a| > T sigma` (it jumped), and
-//! - `m`, the median of the axis's last `W` readings: `|x - m| > T max(s_W, sigma)`, `s_W`
-//!   the window's own scale `MAD / 0.6745` (it is an outlier against the recent level).
+//! - `a`, the axis's last accepted reading: `|x - a| > D_jump` (it jumped), and
+//! - `m`, the median of the axis's last `W` readings: `|x - m| > D_window` (it is an
+//!   outlier against the recent level),
+//!
+//! with `D_jump = max(T sigma, K q) + M motion` and `D_window = max(T max(s_W, sigma),
+//! K q) + M motion`: `sigma` the axis's noise, `s_W` the window's own scale
+//! `MAD / 0.6745`, `q` its quantum and `motion` how far it moved over its last update
+//! (both learned, `learn`), `K = 2.5` (`QUANTUM_FLOOR`: a step of one or two quanta is
+//! never a spike) and `M = 2` (`MOTION_FACTOR`: a held output that moves steps by its
+//! speed times its update period at each update). See docs/health-on-real-signals.md.
 //!
 //! `sigma` is the axis's white-noise level, learned from second differences of accepted
-//! readings (`x - 2 a_1 + a_2` has a standard deviation of `sqrt(6) sigma` for white noise
-//! and none from a steady drift or ramp, so settlement, a temperature cycle or an
-//! anomaly's ramp do not raise it): an exponential mean of `|d2|` over about 1000 accepted
-//! readings, each clipped at `T sqrt(6)` sigmas so that no single reading moves it much.
-//! It starts from the median `|d2|` of the first `W` readings, which are all accepted.
+//! readings at the axis's lag `L` (`learn::SignalModel::lag`: 1 for an output updated
+//! every sample, one more than its hold for a held one, so that the readings compared are
+//! of different updates): `x - 2 a_L + a_2L` has a standard deviation of `sqrt(6) sigma`
+//! for white noise and none from a steady drift or ramp, so settlement, a temperature
+//! cycle or an anomaly's ramp do not raise it. An exponential mean of `|d2|` over about
+//! 1000 of them, each clipped at `T sqrt(6)` sigmas so that no single reading moves it
+//! much. It starts from the median of the first `NOISE_START` once the axis's hold is
+//! known (`SignalModel::known`); until then every reading is accepted, not judged.
 //!
 //! Why two conditions. The jump alone would also flag the sample after a spike (it jumps
 //! back) and every sample of a fast but genuine change; the window alone flags the first
@@ -21,16 +31,22 @@
 //! - a spike of any length up to `(W - 1) / 2` samples is flagged on every sample (they
 //!   are measured from the last accepted reading and the median ignores them), and the
 //!   reading after it is not (the median never moved);
-//! - a ramp, however long, is not flagged unless it moves more than `T sigma` in one
-//!   sample; a step or ramp that does is flagged on its first samples until the window's
-//!   median and scale follow it, at most `(W + 1) / 2` samples (no causal test can tell the
-//!   start of a real fast change from a spike);
+//! - a ramp, however long, is not flagged unless it moves more than `D` in one sample; a
+//!   step or ramp that does is flagged on its first samples until the window's median and
+//!   scale follow it, at most `(W + 1) / 2` samples (no causal test can tell the start of
+//!   a real fast change from a spike);
 //! - noise that grows (vibration) raises `s_W` within half a window, so it is not flagged.
+//!
+//! After a gap or a restarted source the reference (the window, the last accepted
+//! readings) starts again (`restart`): what came before an outage says nothing about the
+//! first reading after it. The learned noise, quantum and hold are kept.
 //!
 //! On white Gaussian noise a false spike needs two deviations of `T = 20` sigmas: never, in
 //! any run there will be. State is fixed-size: a few numbers, and a ring of `W` readings
 //! the caller allocates once (`W` at most `MAX_SPIKE_WINDOW`); the median and scale are
 //! computed only for a reading that jumped, so a quiet axis costs a comparison a sample.
+
+use crate::learn::SignalModel;
 
 /// The longest window.
 pub const MAX_SPIKE_WINDOW: usize = 31;
@@ -41,6 +57,12 @@ const NOISE_SAMPLES: f64 = 1000.0;
 const D2_MEAN_ABS_PER_SIGMA: f64 = 1.954_410_047_611_245;
 /// Median |N(0, 1)|.
 const MAD_PER_SIGMA: f64 = 0.674_489_750_196_081_7;
+/// Second differences the first noise level is the median of.
+const NOISE_START: usize = 9;
+/// K: no change below this many quanta is a spike.
+pub const QUANTUM_FLOOR: f64 = 2.5;
+/// M: the last update's movement, this many times, is added to the threshold.
+pub const MOTION_FACTOR: f64 = 2.0;
 
 /// The detector's parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,10 +85,17 @@ pub struct Spike {
 /// many axes' rings sit in one allocation).
 #[derive(Debug, Clone, Copy)]
 pub struct SpikeAxis {
-    /// The last two accepted readings, newest first.
-    accepted: [f64; 2],
-    /// Exponential mean of |d2|, raw units (NaN until the window first fills).
+    /// The last accepted reading.
+    accepted: f64,
+    /// The readings at lag `L` and `2 L` before the newest noise sample, newest first.
+    lagged: [f64; 2],
+    /// Accepted readings since the newest noise sample.
+    since_lagged: u32,
+    /// Exponential mean of |d2|, raw units (NaN until it starts).
     mean_abs_d2: f64,
+    /// The first |d2|, for the start.
+    first: [f64; NOISE_START],
+    firsts: u32,
     /// Readings in the ring (up to `W`) and where the next goes.
     len: u32,
     next: u32,
@@ -75,8 +104,12 @@ pub struct SpikeAxis {
 impl Default for SpikeAxis {
     fn default() -> Self {
         Self {
-            accepted: [f64::NAN; 2],
+            accepted: f64::NAN,
+            lagged: [f64::NAN; 2],
+            since_lagged: 0,
             mean_abs_d2: f64::NAN,
+            first: [0.0; NOISE_START],
+            firsts: 0,
             len: 0,
             next: 0,
         }
@@ -90,9 +123,20 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 impl SpikeAxis {
-    /// Forgets everything (a channel that comes back after a silence starts afresh).
+    /// Forgets everything.
     pub fn reset(&mut self) {
         *self = Self::default();
+    }
+
+    /// Starts the reference again (after a gap, a restarted source, a silence): the
+    /// window and the accepted readings; the noise level is kept.
+    pub fn restart(&mut self) {
+        *self = Self {
+            mean_abs_d2: self.mean_abs_d2,
+            first: self.first,
+            firsts: self.firsts,
+            ..Self::default()
+        };
     }
 
     /// The learned noise sigma, raw units (NaN while warming up).
@@ -116,10 +160,20 @@ impl SpikeAxis {
     }
 
     #[inline]
-    fn accept(&mut self, p: &SpikeParams, x: f64) {
-        let [a1, a2] = self.accepted;
-        if self.mean_abs_d2.is_finite() && a2.is_finite() {
-            let d2 = (x - 2.0 * a1 + a2).abs();
+    fn accept(&mut self, p: &SpikeParams, model: &SignalModel, x: f64) {
+        self.accepted = x;
+        self.since_lagged += 1;
+        if !model.known() || (self.since_lagged < model.lag() && self.lagged[0].is_finite()) {
+            return;
+        }
+        self.since_lagged = 0;
+        let [l1, l2] = self.lagged;
+        self.lagged = [x, l1];
+        if !l2.is_finite() {
+            return;
+        }
+        let d2 = (x - 2.0 * l1 + l2).abs();
+        if self.mean_abs_d2.is_finite() {
             let sigma = self.sigma();
             // A steady signal's first noise is taken whole, else it could never be learned.
             let d2 = if sigma > 0.0 {
@@ -128,39 +182,47 @@ impl SpikeAxis {
                 d2
             };
             self.mean_abs_d2 += (d2 - self.mean_abs_d2) * (1.0 / NOISE_SAMPLES);
+        } else {
+            self.first[self.firsts as usize] = d2;
+            self.firsts += 1;
+            if self.firsts as usize == NOISE_START {
+                let med = median(&mut self.first);
+                self.mean_abs_d2 = med / (MAD_PER_SIGMA * 6f64.sqrt()) * D2_MEAN_ABS_PER_SIGMA;
+            }
         }
-        self.accepted = [x, a1];
     }
 
-    /// The first noise level: median |d2| over the full window.
-    fn start_noise(&mut self, p: &SpikeParams, ring: &[f64]) {
-        let n = p.window;
-        let mut d2 = [0.0; MAX_SPIKE_WINDOW];
-        // The ring in time order starts at `next` once full.
-        let next = self.next as usize;
-        let at = |k: usize| ring[(next + k) % n];
-        for (k, d) in d2.iter_mut().enumerate().take(n - 2) {
-            *d = (at(k + 2) - 2.0 * at(k + 1) + at(k)).abs();
-        }
-        let med = median(&mut d2[..n - 2]);
-        self.mean_abs_d2 = med / (MAD_PER_SIGMA * 6f64.sqrt()) * D2_MEAN_ABS_PER_SIGMA;
+    /// How far the accepted readings moved over the last update, raw units.
+    #[inline]
+    fn motion(&self) -> f64 {
+        let [l1, l2] = self.lagged;
+        let m = (self.accepted - l1).abs().max((l1 - l2).abs());
+        if m.is_finite() { m } else { 0.0 }
     }
 
     /// Judges a finite reading and records it; `Some` when it is a spike. `ring` is this
-    /// axis's, `p.window` long, untouched by anyone else.
-    pub fn observe(&mut self, p: &SpikeParams, ring: &mut [f64], x: f64) -> Option<Spike> {
-        if (self.len as usize) < p.window {
+    /// axis's, `p.window` long, untouched by anyone else; `model` the axis's signal model,
+    /// which has already seen `x`; `max_quantum` the coarsest quantum the axis can have
+    /// (raw units; infinite when unknown).
+    pub fn observe(
+        &mut self,
+        p: &SpikeParams,
+        ring: &mut [f64],
+        x: f64,
+        model: &SignalModel,
+        max_quantum: f64,
+    ) -> Option<Spike> {
+        if (self.len as usize) < p.window || !self.mean_abs_d2.is_finite() {
             self.push(p, ring, x);
-            self.accept(p, x);
-            if self.len as usize == p.window {
-                self.start_noise(p, ring);
-            }
+            self.accept(p, model, x);
             return None;
         }
         let sigma = self.sigma();
-        let jump = (x - self.accepted[0]).abs();
+        let jump = (x - self.accepted).abs();
         let t = p.sigmas;
-        let spike = if jump > t * sigma {
+        let floor = QUANTUM_FLOOR * model.quantum().min(max_quantum);
+        let moving = MOTION_FACTOR * self.motion();
+        let spike = if jump > (t * sigma).max(floor) + moving {
             let mut w = [0.0; MAX_SPIKE_WINDOW];
             let w = &mut w[..p.window];
             w.copy_from_slice(&ring[..p.window]);
@@ -170,16 +232,20 @@ impl SpikeAxis {
             }
             let scale = (median(w) / MAD_PER_SIGMA).max(sigma);
             let out = (x - m).abs();
-            (out > t * scale).then(|| Spike {
-                median: m,
-                sigmas: (jump / sigma).min(out / scale),
+            (out > (t * scale).max(floor) + moving).then(|| {
+                // In sigmas, or in T-ths of the quantum floor where that is larger.
+                let unit = |s: f64| s.max(floor / t).max(f64::MIN_POSITIVE);
+                Spike {
+                    median: m,
+                    sigmas: (jump / unit(sigma)).min(out / unit(scale)),
+                }
             })
         } else {
             None
         };
         self.push(p, ring, x);
         if spike.is_none() {
-            self.accept(p, x);
+            self.accept(p, model, x);
         }
         spike
     }
@@ -195,14 +261,42 @@ mod tests {
         sigmas: 20.0,
     };
 
+    /// One axis's model and detector, as the stage runs them.
+    struct Detector {
+        model: SignalModel,
+        axis: SpikeAxis,
+        ring: Vec<f64>,
+        max_quantum: f64,
+    }
+
+    impl Detector {
+        fn new(max_quantum: f64) -> Self {
+            Self {
+                model: SignalModel::default(),
+                axis: SpikeAxis::default(),
+                ring: vec![0.0; P.window],
+                max_quantum,
+            }
+        }
+
+        fn observe(&mut self, x: f64) -> Option<Spike> {
+            self.model.observe(x);
+            self.axis
+                .observe(&P, &mut self.ring, x, &self.model, self.max_quantum)
+        }
+    }
+
     /// Runs readings through one axis; the indices flagged.
-    fn flagged(xs: &[f64]) -> Vec<usize> {
-        let mut a = SpikeAxis::default();
-        let mut ring = vec![0.0; P.window];
+    fn flagged_with(xs: &[f64], max_quantum: f64) -> Vec<usize> {
+        let mut d = Detector::new(max_quantum);
         xs.iter()
             .enumerate()
-            .filter_map(|(k, x)| a.observe(&P, &mut ring, *x).map(|_| k))
+            .filter_map(|(k, x)| d.observe(*x).map(|_| k))
             .collect()
+    }
+
+    fn flagged(xs: &[f64]) -> Vec<usize> {
+        flagged_with(xs, f64::INFINITY)
     }
 
     fn noise(n: usize, sigma: f64, seed: u64) -> Vec<f64> {
@@ -216,12 +310,15 @@ mod tests {
     fn learns_the_white_noise_level() {
         let sigma = 2.5e-5;
         let xs = noise(20_000, sigma, 1);
-        let mut a = SpikeAxis::default();
-        let mut ring = vec![0.0; P.window];
+        let mut d = Detector::new(f64::INFINITY);
         for x in &xs {
-            assert!(a.observe(&P, &mut ring, *x).is_none());
+            assert!(d.observe(*x).is_none());
         }
-        assert!((a.sigma() / sigma - 1.0).abs() < 0.1, "{}", a.sigma());
+        assert!(
+            (d.axis.sigma() / sigma - 1.0).abs() < 0.1,
+            "{}",
+            d.axis.sigma()
+        );
     }
 
     /// Spikes of 1, 2 and 4 samples of 100 sigma: every spiking sample flagged, the sample
@@ -248,12 +345,15 @@ mod tests {
         for (k, x) in xs.iter_mut().enumerate() {
             *x += 10.0 * (k.clamp(500, 700) - 500) as f64;
         }
-        let mut a = SpikeAxis::default();
-        let mut ring = vec![0.0; P.window];
+        let mut d = Detector::new(f64::INFINITY);
         for x in &xs {
-            assert!(a.observe(&P, &mut ring, *x).is_none());
+            assert!(d.observe(*x).is_none());
         }
-        assert!((a.sigma() / sigma - 1.0).abs() < 0.15, "{}", a.sigma());
+        assert!(
+            (d.axis.sigma() / sigma - 1.0).abs() < 0.15,
+            "{}",
+            d.axis.sigma()
+        );
     }
 
     /// A step of 100 sigma is flagged on its first samples only, at most (W + 1) / 2.
@@ -279,14 +379,20 @@ mod tests {
         assert!(f.len() <= 2, "{f:?}");
     }
 
-    /// A reading that never changed until now: its first different value is a jump from a
-    /// zero noise level, flagged; the axis learns a noise level once noise starts.
+    /// A reading that never changed until now (1000 samples: an axis without ended runs is
+    /// judged after `learn::SAMPLES_TO_KNOW` samples and its first noise measured over its
+    /// longest lag) jumps by 1.5 and goes on with noise of 0.01. It has shown no quantum,
+    /// so the jump is judged against the coarsest quantum it could have (`max_quantum`):
+    /// when that is 0.01 it is flagged, on its first samples only, and the axis learns a
+    /// noise level once noise starts. With no coarsest quantum known the first change is
+    /// its own quantum and not a spike (docs/health-on-real-signals.md).
     #[test]
     fn a_constant_axis_that_moves() {
-        let mut xs = vec![1.0; 100];
-        xs.extend(noise(2000, 0.01, 7).iter().map(|x| x - 1.5));
-        let f = flagged(&xs);
-        assert!(f.contains(&100), "{f:?}");
-        assert!(f.iter().all(|k| *k < 106), "{f:?}");
+        let mut xs = vec![1.0; 1000];
+        xs.extend(noise(2000, 0.01, 7));
+        let f = flagged_with(&xs, 0.01);
+        assert!(f.contains(&1000), "{f:?}");
+        assert!(f.iter().all(|k| *k < 1006), "{f:?}");
+        assert!(flagged(&xs).is_empty());
     }
 }

@@ -8,11 +8,11 @@ use inclino_sdk::{
 };
 use serde::Deserialize;
 
+use crate::axis::{Axis, Judge, TriadGeometry, Verdict, judge};
 use crate::episode::{Episode, Step};
 use crate::presence::Presence;
 use crate::saturation::ElementLimit;
-use crate::spike::{MAX_SPIKE_WINDOW, SpikeAxis, SpikeParams};
-use crate::stuck::StuckRun;
+use crate::spike::{MAX_SPIKE_WINDOW, SpikeParams};
 
 /// `[[stages]] type = "health"`. Every key has a default (the crate documentation says why
 /// each is what it is); 0 turns a check off where the key says so.
@@ -100,13 +100,6 @@ const FAULTS: [(Flag, EventKind); 5] = [
     (Flag::TIME_BACKWARDS, EventKind::TimeBackwards),
 ];
 
-/// One axis's detectors.
-#[derive(Debug, Clone, Copy, Default)]
-struct Axis {
-    stuck: StuckRun,
-    spike: SpikeAxis,
-}
-
 /// One channel slot.
 #[derive(Debug, Clone)]
 struct Channel {
@@ -116,7 +109,18 @@ struct Channel {
     episodes: [Episode; FAULTS.len()],
     /// Per reading: its elements' limits (None: no triad, or the check is off).
     limits: [Option<[ElementLimit; 3]>; READINGS],
+    /// Per reading: what the triad rule and the spike floor need of its calibration.
+    geometry: [Option<TriadGeometry>; READINGS],
     axes: [[Axis; 3]; READINGS],
+}
+
+impl Channel {
+    /// Starts every spike detector's reference again, keeping what was learned.
+    fn restart_references(&mut self) {
+        for axis in self.axes.iter_mut().flatten() {
+            axis.spike.restart();
+        }
+    }
 }
 
 pub struct HealthStage {
@@ -125,8 +129,9 @@ pub struct HealthStage {
     clear_samples: u32,
     vanish_periods: f64,
     channels: Vec<Channel>,
-    /// The spike detectors' rings: per slot, per reading, per axis, `spike_window`.
+    /// The spike detectors' rings: per slot, per reading, per axis, `window`.
     rings: Vec<f64>,
+    window: usize,
     presence: Presence,
 }
 
@@ -233,6 +238,12 @@ impl StagePlugin for HealthStage {
                             .filter(|_| inputs[r])
                             .and_then(|t| ElementLimit::for_triad(t, scales[r]))
                     }),
+                    geometry: std::array::from_fn(|r| {
+                        triads[r]
+                            .as_ref()
+                            .filter(|_| inputs[r])
+                            .and_then(|t| TriadGeometry::for_triad(t, scales[r]))
+                    }),
                     axes: Default::default(),
                     episodes: Default::default(),
                 }
@@ -241,6 +252,7 @@ impl StagePlugin for HealthStage {
         let window = spike_window as usize;
         Ok(Box::new(HealthStage {
             rings: vec![0.0; site.channels.len() * AXES * window],
+            window,
             stuck_samples,
             spike: (spike_sigmas > 0.0).then_some(SpikeParams {
                 window,
@@ -287,8 +299,16 @@ impl Stage for HealthStage {
             vanish_periods,
             channels,
             rings,
+            window,
             presence,
         } = self;
+        let window = *window;
+        // Events already in the batch (the intake's): a restarted source's sample has one.
+        let events_in = batch.events.len();
+        let restarts = batch
+            .events
+            .iter()
+            .any(|e| e.kind == EventKind::SourceRestart);
         for i in 0..batch.len() {
             let slot = batch.slot[i] as usize;
             if slot >= channels.len() {
@@ -341,8 +361,17 @@ impl Stage for HealthStage {
                         .with_values(&[a.previous_t_s, a.silent_s]),
                     );
                     // What it read before its silence says nothing about now.
-                    channels[slot].axes = Default::default();
+                    channels[slot].restart_references();
                 }
+            }
+            // Nor what it read before a gap or its source's restart (docs/health-on-real-signals.md).
+            if Flag::GAP.is_set(flags)
+                || (restarts
+                    && batch.events[..events_in].iter().any(|e| {
+                        e.kind == EventKind::SourceRestart && e.channel == channel && e.seq == seq
+                    }))
+            {
+                channels[slot].restart_references();
             }
 
             // The readings, raw.
@@ -351,6 +380,10 @@ impl Stage for HealthStage {
                 if !ch.expected[r] {
                     continue;
                 }
+                let triad: [f64; 3] = std::array::from_fn(|a| {
+                    let x = column(batch, r)[a][i];
+                    if x.is_finite() { x } else { f64::NAN }
+                });
                 for a in 0..3 {
                     let x = column(batch, r)[a][i];
                     let (rf, af) = (r as f64, (a + 1) as f64);
@@ -375,25 +408,24 @@ impl Stage for HealthStage {
                         ]));
                         continue;
                     }
-                    let axis = &mut ch.axes[r][a];
-                    if *stuck_samples > 0 {
-                        let run = axis.stuck.observe(x);
-                        if run >= *stuck_samples {
+                    let at = ((slot * READINGS + r) * 3 + a) * window;
+                    let judged = Judge {
+                        stuck_samples: *stuck_samples,
+                        spike: spike.as_ref(),
+                        geometry: ch.geometry[r].as_ref(),
+                        triad: &triad,
+                    };
+                    match judge(&mut ch.axes[r], a, x, &mut rings[at..at + window], &judged) {
+                        Verdict::Fine => {}
+                        Verdict::Stuck(run) => {
                             flags |= Flag::STUCK.0;
                             details[2].get_or_insert(detail(&[rf, af, x, run as f64]));
-                            // A frozen value teaches the spike detector nothing.
-                            continue;
                         }
-                    }
-                    if let Some(p) = spike
-                        && let Some(s) = {
-                            let at = ((slot * READINGS + r) * 3 + a) * p.window;
-                            axis.spike.observe(p, &mut rings[at..at + p.window], x)
+                        Verdict::Spike(s) => {
+                            flags |= Flag::SPIKE.0;
+                            let t = spike.map_or(f64::NAN, |p| p.sigmas);
+                            details[3].get_or_insert(detail(&[rf, af, x, s.median, s.sigmas, t]));
                         }
-                    {
-                        flags |= Flag::SPIKE.0;
-                        details[3]
-                            .get_or_insert(detail(&[rf, af, x, s.median, s.sigmas, p.sigmas]));
                     }
                 }
             }
