@@ -5,9 +5,9 @@
 use std::fmt::Write as _;
 use std::io::Write;
 
-use inclino_sdk::{AlarmLevel, AlarmUnit, Batch};
 use inclino_sdk::flags::write_flag_words;
 use inclino_sdk::model::tilt_mm_per_m;
+use inclino_sdk::{AlarmLevel, AlarmUnit, Batch};
 
 /// Which optional columns follow `flags`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -124,7 +124,10 @@ pub fn format_batch(batch: &Batch, columns: ResultColumns, out: &mut String) {
             number(out, AlarmUnit::Arcsec.from_deg(r.tilt_change_deg[i]));
             number(out, AlarmUnit::MmPerM.from_deg(r.tilt_change_deg[i]));
             number(out, r.tilt_change_direction_deg[i]);
-            number(out, AlarmUnit::MmPerMPerDay.from_deg(r.tilt_change_rate_deg_per_day[i]));
+            number(
+                out,
+                AlarmUnit::MmPerMPerDay.from_deg(r.tilt_change_rate_deg_per_day[i]),
+            );
             number(out, r.displacement_mm[i]);
             out.push(',');
             if let Some(level) = AlarmLevel::from_value(r.alarm_level[i]) {

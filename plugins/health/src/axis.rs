@@ -64,8 +64,11 @@ pub struct Axis {
     pub spike: SpikeAxis,
     /// The current run was found stuck (it stays so until the reading changes).
     stuck: bool,
-    /// The triad's raw readings when the current run began.
+    /// The triad's readings when the current run began (as `trusted` gives them).
     start: [f64; 3],
+    /// Samples before the triad rule may judge this element again (another element's
+    /// stuck run just ended).
+    triad_wait: u32,
 }
 
 /// What an element's reading is.
@@ -104,8 +107,24 @@ pub struct Judge<'a> {
 pub fn judge(axes: &mut [Axis; 3], e: usize, x: f64, ring: &mut [f64], j: &Judge) -> Verdict {
     let run = axes[e].model.observe(x);
     if run == 1 {
+        if axes[e].stuck {
+            // The triad's magnitude was wrong while this element was stuck, and its
+            // spike detector takes up to a window to accept where it is now: the others'
+            // runs are measured again once it has.
+            let wait = j.spike.map_or(1, |p| p.window as u32 + 1);
+            for k in (0..3).filter(|k| *k != e) {
+                axes[k].triad_wait = wait;
+            }
+        }
         axes[e].stuck = false;
-        axes[e].start = *j.triad;
+        axes[e].start = trusted(axes, e, x, j);
+    }
+    let waiting = axes[e].triad_wait > 0;
+    if waiting {
+        axes[e].triad_wait -= 1;
+        if axes[e].triad_wait == 0 {
+            axes[e].start = trusted(axes, e, x, j);
+        }
     }
     if j.stuck_samples > 0 && run >= j.stuck_samples {
         if !axes[e].stuck {
@@ -117,7 +136,7 @@ pub fn judge(axes: &mut [Axis; 3], e: usize, x: f64, ring: &mut [f64], j: &Judge
                 a.model.hold(),
             )
             .is_some_and(|n| run >= n);
-            axes[e].stuck = own || triad_rule(axes, e, j);
+            axes[e].stuck = own || (!waiting && triad_rule(axes, e, x, j));
         }
         if axes[e].stuck {
             // A frozen value teaches the spike detector nothing.
@@ -135,16 +154,32 @@ pub fn judge(axes: &mut [Axis; 3], e: usize, x: f64, ring: &mut [f64], j: &Judge
     }
 }
 
-fn triad_rule(axes: &[Axis; 3], e: usize, j: &Judge) -> bool {
+/// The triad as the triad rule sees it: `x` for element `e`, the others' last readings
+/// their spike detectors accepted (a spike on one element is not the triad moving), or
+/// their raw readings when the spike check is off.
+fn trusted(axes: &[Axis; 3], e: usize, x: f64, j: &Judge) -> [f64; 3] {
+    std::array::from_fn(|k| {
+        if k == e {
+            x
+        } else if j.spike.is_some() {
+            axes[k].spike.accepted()
+        } else {
+            j.triad[k]
+        }
+    })
+}
+
+fn triad_rule(axes: &[Axis; 3], e: usize, x: f64, j: &Judge) -> bool {
     let Some(g) = j.geometry else {
         return false;
     };
+    let now = trusted(axes, e, x, j);
     let start = &axes[e].start;
     let elements: [ElementNow; 3] = std::array::from_fn(|k| ElementNow {
-        now: j.triad[k],
+        now: now[k],
         at_start: start[k],
         step: axes[k].step(),
         gain: g.gain[k],
     });
-    stuck::triad_says_stuck(e, &elements, g.norm(j.triad), g.norm(start))
+    stuck::triad_says_stuck(e, &elements, g.norm(&now), g.norm(start))
 }

@@ -8,19 +8,23 @@
 //!   outlier against the recent level),
 //!
 //! with `D_jump = max(T sigma, K q) + M motion` and `D_window = max(T max(s_W, sigma),
-//! K q) + M motion`: `sigma` the axis's noise, `s_W` the window's own scale
-//! `MAD / 0.6745`, `q` its quantum and `motion` how far it moved over its last update
-//! (both learned, `learn`), `K = 2.5` (`QUANTUM_FLOOR`: a step of one or two quanta is
-//! never a spike) and `M = 2` (`MOTION_FACTOR`: a held output that moves steps by its
-//! speed times its update period at each update). See docs/health-on-real-signals.md.
+//! K q) + M motion`: `sigma` the axis's noise without the quantisation's share
+//! (`sqrt(sigma_learned^2 - q^2 / 12)`), `s_W` the window's own scale `(MAD - q) /
+//! 0.6745` (a window flickering between two levels has a MAD of a quantum that is not
+//! noise), `q` its quantum and `motion` how far it moved over its last update
+//! (both learned, `learn`; the motion is `max(|a - a_L|, |a_L - a_2L|)` less what noise
+//! and a quantum's flicker explain, `3 sqrt(2) sigma + q`), `K = 2.5` (`QUANTUM_FLOOR`: a
+//! step of one or two quanta is never a spike) and `M = 2` (`MOTION_FACTOR`: a held
+//! output that moves steps by its speed times its update period at each update). See
+//! docs/health-on-real-signals.md.
 //!
 //! `sigma` is the axis's white-noise level, learned from second differences of accepted
 //! readings at the axis's lag `L` (`learn::SignalModel::lag`: 1 for an output updated
 //! every sample, one more than its hold for a held one, so that the readings compared are
 //! of different updates): `x - 2 a_L + a_2L` has a standard deviation of `sqrt(6) sigma`
 //! for white noise and none from a steady drift or ramp, so settlement, a temperature
-//! cycle or an anomaly's ramp do not raise it. An exponential mean of `|d2|` over about
-//! 1000 of them, each clipped at `T sqrt(6)` sigmas so that no single reading moves it
+//! cycle or an anomaly's ramp do not raise it. A mean of `|d2|` (exponential over about
+//! 1000 of them once there are that many), each clipped at `T sqrt(6)` sigmas so that no single reading moves it
 //! much. It starts from the median of the first `NOISE_START` once the axis's hold is
 //! known (`SignalModel::known`); until then every reading is accepted, not judged.
 //!
@@ -91,8 +95,10 @@ pub struct SpikeAxis {
     lagged: [f64; 2],
     /// Accepted readings since the newest noise sample.
     since_lagged: u32,
-    /// Exponential mean of |d2|, raw units (NaN until it starts).
+    /// Exponential mean of |d2|, raw units (NaN until it starts), and the number of
+    /// |d2| in it (up to `NOISE_SAMPLES`).
     mean_abs_d2: f64,
+    noise_n: f64,
     /// The first |d2|, for the start.
     first: [f64; NOISE_START],
     firsts: u32,
@@ -108,6 +114,7 @@ impl Default for SpikeAxis {
             lagged: [f64::NAN; 2],
             since_lagged: 0,
             mean_abs_d2: f64::NAN,
+            noise_n: 0.0,
             first: [0.0; NOISE_START],
             firsts: 0,
             len: 0,
@@ -133,10 +140,17 @@ impl SpikeAxis {
     pub fn restart(&mut self) {
         *self = Self {
             mean_abs_d2: self.mean_abs_d2,
+            noise_n: self.noise_n,
             first: self.first,
             firsts: self.firsts,
             ..Self::default()
         };
+    }
+
+    /// The last accepted reading (NaN before the first, or after a restart).
+    #[inline]
+    pub fn accepted(&self) -> f64 {
+        self.accepted
     }
 
     /// The learned noise sigma, raw units (NaN while warming up).
@@ -181,23 +195,31 @@ impl SpikeAxis {
             } else {
                 d2
             };
-            self.mean_abs_d2 += (d2 - self.mean_abs_d2) * (1.0 / NOISE_SAMPLES);
+            // A plain mean until there are `NOISE_SAMPLES`: a held output gives one a
+            // hold, and its first estimate must not take thousands of samples to settle.
+            self.noise_n = (self.noise_n + 1.0).min(NOISE_SAMPLES);
+            self.mean_abs_d2 += (d2 - self.mean_abs_d2) / self.noise_n;
         } else {
             self.first[self.firsts as usize] = d2;
             self.firsts += 1;
             if self.firsts as usize == NOISE_START {
                 let med = median(&mut self.first);
                 self.mean_abs_d2 = med / (MAD_PER_SIGMA * 6f64.sqrt()) * D2_MEAN_ABS_PER_SIGMA;
+                self.noise_n = NOISE_START as f64;
             }
         }
     }
 
-    /// How far the accepted readings moved over the last update, raw units.
+    /// How far the accepted readings moved over the last update beyond what noise and
+    /// a quantum's flicker explain, raw units: `max(|a - a_L|, |a_L - a_2L|) - 3 sqrt(2)
+    /// sigma - q`, at least 0.
     #[inline]
-    fn motion(&self) -> f64 {
+    fn motion(&self, quantum: f64) -> f64 {
         let [l1, l2] = self.lagged;
-        let m = (self.accepted - l1).abs().max((l1 - l2).abs());
-        if m.is_finite() { m } else { 0.0 }
+        let m = (self.accepted - l1).abs().max((l1 - l2).abs())
+            - 3.0 * std::f64::consts::SQRT_2 * self.sigma()
+            - quantum;
+        if m > 0.0 { m } else { 0.0 }
     }
 
     /// Judges a finite reading and records it; `Some` when it is a spike. `ring` is this
@@ -217,11 +239,17 @@ impl SpikeAxis {
             self.accept(p, model, x);
             return None;
         }
-        let sigma = self.sigma();
+        let quantum = model.quantum().min(max_quantum);
+        // The noise without the quantisation's own share (`q^2 / 12`, in the learned
+        // level): a reading that flickers between two levels has a level of about half a
+        // quantum, but never jumps by more than one.
+        let sigma = (self.sigma().powi(2) - quantum * quantum / 12.0)
+            .max(0.0)
+            .sqrt();
         let jump = (x - self.accepted).abs();
         let t = p.sigmas;
-        let floor = QUANTUM_FLOOR * model.quantum().min(max_quantum);
-        let moving = MOTION_FACTOR * self.motion();
+        let floor = QUANTUM_FLOOR * quantum;
+        let moving = MOTION_FACTOR * self.motion(quantum);
         let spike = if jump > (t * sigma).max(floor) + moving {
             let mut w = [0.0; MAX_SPIKE_WINDOW];
             let w = &mut w[..p.window];
@@ -230,7 +258,9 @@ impl SpikeAxis {
             for v in w.iter_mut() {
                 *v = (*v - m).abs();
             }
-            let scale = (median(w) / MAD_PER_SIGMA).max(sigma);
+            // A window flickering between two levels has a MAD of one quantum that is
+            // not noise.
+            let scale = ((median(w) - quantum).max(0.0) / MAD_PER_SIGMA).max(sigma);
             let out = (x - m).abs();
             (out > (t * scale).max(floor) + moving).then(|| {
                 // In sigmas, or in T-ths of the quantum floor where that is larger.

@@ -14,14 +14,18 @@
 //! for as long as the quantity stands still (a fine tilt sensor on a still foundation
 //! repeats its reading for hours): its own history cannot call it stuck.
 //!
-//! **Its triad.** A run of at least `stuck_samples` is stuck when, since it began, both
-//! other elements moved by `TRIAD_MOVE` of their own steps (their noise or quantum,
-//! whichever is larger) and the triad's calibrated magnitude changed by `TRIAD_NORM` of
-//! the largest element step: a triad that turns keeps its magnitude, so an element that
-//! stays put while the others move is right only when the turn is about its own axis
-//! (or it lies along the field, where a turn changes it to second order), and then the
-//! magnitude stays. One that stays put while the vector turns away from it breaks the
-//! magnitude.
+//! **Its triad.** A run of at least `stuck_samples` is stuck when, since it began,
+//! another element of the triad moved by `TRIAD_MOVE` of its own steps (its noise or
+//! quantum, whichever is larger) and the triad's calibrated magnitude changed by
+//! `TRIAD_NORM` of the largest element step: a triad that turns keeps its magnitude, so
+//! an element that stays put while the others move is right only when the turn is about
+//! its own axis (or it lies along the field, where a turn changes it to second order),
+//! and then the magnitude stays. One that stays put while the vector turns away from it
+//! breaks the magnitude. What it cannot see: an element at right angles to the field
+//! (its freezing changes the magnitude to second order only), and a field whose
+//! magnitude itself changes along one element's axis alone (a magnetic anomaly exactly
+//! along one element: the others would be called stuck; real anomalies have all three
+//! components).
 
 /// A run this improbable from the noise is stuck.
 pub const P_FALSE: f64 = 1e-7;
@@ -83,12 +87,12 @@ pub fn triad_says_stuck(
         }
         largest = largest.max(el.step / el.gain);
     }
-    let others_moved = elements
+    let triad_moved = elements
         .iter()
         .enumerate()
         .filter(|(j, _)| *j != e)
-        .all(|(_, el)| (el.now - el.at_start).abs() >= TRIAD_MOVE * el.step);
-    others_moved && (norm_now - norm_at_start).abs() >= TRIAD_NORM * largest
+        .any(|(_, el)| (el.now - el.at_start).abs() >= TRIAD_MOVE * el.step);
+    triad_moved && (norm_now - norm_at_start).abs() >= TRIAD_NORM * largest
 }
 
 #[cfg(test)]

@@ -164,8 +164,14 @@ mod tests {
             (offset_of!(OrientationSample, tilt1_change_deg), 144),
             (offset_of!(OrientationSample, tilt2_change_deg), 152),
             (offset_of!(OrientationSample, tilt_change_deg), 160),
-            (offset_of!(OrientationSample, tilt_change_direction_deg), 168),
-            (offset_of!(OrientationSample, tilt_change_rate_deg_per_day), 176),
+            (
+                offset_of!(OrientationSample, tilt_change_direction_deg),
+                168,
+            ),
+            (
+                offset_of!(OrientationSample, tilt_change_rate_deg_per_day),
+                176,
+            ),
             (offset_of!(OrientationSample, displacement_mm), 184),
             (offset_of!(OrientationSample, alarm_level), 192),
             (offset_of!(OrientationSample, reserved), 196),
