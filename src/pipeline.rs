@@ -150,13 +150,27 @@ fn sort_events_by_time(events: &mut [Event]) {
     }
 }
 
+/// Steps the nominal step is taken from: the mean of those of the last `NOMINAL_STEPS`
+/// within half the median either side of it. Not the smallest step ever seen: a polled
+/// sensor's timestamps jitter, and the smallest of thousands of jittered steps is far
+/// shorter than the period, which made every longer step a gap. The median ignores gaps
+/// (up to 15 of the 31) and follows a real change of rate after 16 steps; the mean of
+/// the steps around it takes the jitter out (the stamps' own jitter enters only at the
+/// two ends of the span: +-j of the period over 31 steps is 2 j / 31 of it)
+/// (docs/health-on-real-signals.md).
+pub const NOMINAL_STEPS: usize = 31;
+
 /// Time order and gaps per channel slot, from the samples' own time.
 #[derive(Debug, Clone)]
 pub struct GapDetector {
     gap_factor: f64,
     last_t_s: Vec<f64>,
-    /// Smallest step seen so far per slot: the nominal sampling interval.
-    nominal_dt_s: Vec<f64>,
+    /// Per slot, its last `NOMINAL_STEPS` steps (a ring; each step after refused samples
+    /// divided among them): their median is the nominal sampling interval.
+    steps_s: Vec<[f64; NOMINAL_STEPS]>,
+    /// Per slot: steps in the ring (up to `NOMINAL_STEPS`) and where the next goes.
+    steps_len: Vec<u8>,
+    steps_next: Vec<u8>,
     /// Samples refused for their time since the slot's last accepted one: they came in
     /// between, so the next step may be that many nominal steps longer without a gap.
     refused: Vec<u32>,
@@ -184,7 +198,9 @@ impl GapDetector {
         Self {
             gap_factor,
             last_t_s: vec![f64::NAN; slots],
-            nominal_dt_s: vec![f64::INFINITY; slots],
+            steps_s: vec![[0.0; NOMINAL_STEPS]; slots],
+            steps_len: vec![0; slots],
+            steps_next: vec![0; slots],
             refused: vec![0; slots],
         }
     }
@@ -194,17 +210,40 @@ impl GapDetector {
         self.last_t_s[slot]
     }
 
+    /// The nominal step of `slot` (`NOMINAL_STEPS`; the median is the lower middle of an
+    /// even number), NaN before its first step.
+    pub fn nominal_s(&self, slot: usize) -> f64 {
+        let n = usize::from(self.steps_len[slot]);
+        if n == 0 {
+            return f64::NAN;
+        }
+        let mut v = self.steps_s[slot];
+        let v = &mut v[..n];
+        let median = *v.select_nth_unstable_by((n - 1) / 2, f64::total_cmp).1;
+        let (mut sum, mut count) = (0.0, 0.0);
+        for step in v.iter().filter(|s| (**s - median).abs() <= 0.5 * median) {
+            sum += step;
+            count += 1.0;
+        }
+        sum / count
+    }
+
+    fn record_step(&mut self, slot: usize, step_s: f64) {
+        let next = usize::from(self.steps_next[slot]);
+        self.steps_s[slot][next] = step_s;
+        self.steps_next[slot] = ((next + 1) % NOMINAL_STEPS) as u8;
+        if usize::from(self.steps_len[slot]) < NOMINAL_STEPS {
+            self.steps_len[slot] += 1;
+        }
+    }
+
     /// Records a sample of `slot` at `t_s`: its step (a `gap` or not), or an error when
     /// time does not increase within the channel (the channel's newest time is kept).
     pub fn observe(&mut self, slot: usize, t_s: f64) -> Result<TimeStep, TimeOrderError> {
         let last = self.last_t_s[slot];
         self.last_t_s[slot] = t_s;
-        let nominal = self.nominal_dt_s[slot];
-        let nominal_s = if nominal.is_finite() {
-            nominal
-        } else {
-            f64::NAN
-        };
+        let nominal_s = self.nominal_s(slot);
+        let nominal = nominal_s;
         if last.is_nan() {
             return Ok(TimeStep {
                 gap: false,
@@ -222,9 +261,7 @@ impl GapDetector {
         let gap = self.gap_factor > 0.0
             && nominal.is_finite()
             && dt > self.gap_factor * nominal * (1.0 + between);
-        if dt < nominal {
-            self.nominal_dt_s[slot] = dt;
-        }
+        self.record_step(slot, dt / (1.0 + between));
         Ok(TimeStep {
             gap,
             step_s: dt,
@@ -501,7 +538,9 @@ mod tests {
         assert_eq!(gap(&mut g, 1, 0.5), Ok(false));
         assert_eq!(gap(&mut g, 0, 2.1), Ok(false));
         let step = g.observe(0, 4.1).unwrap();
-        assert!(step.gap && (step.step_s - 2.0).abs() < 1e-12 && step.nominal_s == 1.0);
+        // The nominal step: the mean of the steps around their median, 1.0 and 1.1.
+        assert!(step.gap && (step.step_s - 2.0).abs() < 1e-12);
+        assert!((step.nominal_s - 1.05).abs() < 1e-12, "{}", step.nominal_s);
         assert_eq!(gap(&mut g, 0, 5.1), Ok(false));
         assert_eq!(g.observe(0, 5.1), Err(TimeOrderError { previous_t_s: 5.1 }));
         assert_eq!(g.observe(0, 5.0), Err(TimeOrderError { previous_t_s: 5.1 }));
@@ -509,6 +548,38 @@ mod tests {
         assert_eq!(gap(&mut g, 0, 8.1), Ok(false));
         assert_eq!(g.observe(0, 7.0), Err(TimeOrderError { previous_t_s: 8.1 }));
         assert_eq!(gap(&mut g, 0, 12.1), Ok(true));
+    }
+
+    /// A polled sensor's clock: 10 Hz stamps jittered by up to +-20 % of the period
+    /// (uniform), 20 000 of them, with the stamps of 3 samples missing at five places.
+    /// The jittered steps (0.06 to 0.14 s) are no gap at the default factor of 1.5; the
+    /// real gaps (0.36 to 0.44 s) are found, each on the sample after it, and only they.
+    /// (The smallest step ever seen, the rule before, is about 0.06 s here: every step
+    /// over 0.09 s, most of them, a gap.) A clock jittering by +-j of its period needs a
+    /// `gap_factor` above 1 + 2 j.
+    #[test]
+    fn a_jittery_clock_is_no_gap_and_real_gaps_are_found() {
+        let mut rng = inclino_sdk::rng::Rng::new(17);
+        let mut g = GapDetector::new(1, 1.5);
+        let missing = [3000, 7000, 11_000, 15_000, 19_000];
+        let mut flagged = Vec::new();
+        let mut smallest = f64::INFINITY;
+        let mut last = f64::NAN;
+        for k in 0..20_000usize {
+            if missing.iter().any(|m| (*m..*m + 3).contains(&k)) {
+                continue;
+            }
+            let t = k as f64 * 0.1 + rng.uniform(-0.02, 0.02);
+            smallest = smallest.min(t - last);
+            last = t;
+            if g.observe(0, t).unwrap().gap {
+                flagged.push(k);
+            }
+        }
+        let want: Vec<usize> = missing.iter().map(|m| m + 3).collect();
+        assert_eq!(flagged, want);
+        assert!((g.nominal_s(0) - 0.1).abs() < 0.01, "{}", g.nominal_s(0));
+        assert!(smallest < 0.065, "{smallest}");
     }
 
     #[test]

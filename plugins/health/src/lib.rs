@@ -8,7 +8,7 @@
 //! accelerometer_full_scale_g = 2.0       # an element at or beyond this is saturated
 //! magnetometer_full_scale_nt = 100000.0
 //! gyro_full_scale_deg_per_h = 360000.0
-//! stuck_samples = 10                     # identical raw readings in a row: stuck
+//! stuck_samples = 10                     # identical raw readings in a row before stuck
 //! spike_sigmas = 20.0                    # a jump of this many noise sigmas: a spike
 //! spike_window = 9                       # readings in the spike detector's median
 //! vanish_periods = 20.0                  # no sample for this many steps: vanished
@@ -21,8 +21,8 @@
 //! | --- | --- | --- | --- |
 //! | failed reading (empty, NaN, inf) | the reader or the runtime; here for infinities too | `invalid_input` | `invalid_input`, `health_cleared` |
 //! | saturation | an element's reading at or beyond its full scale (`saturation`) | `saturated` + `invalid_input` | `saturated`, `health_cleared` |
-//! | stuck axis | `stuck_samples` identical raw readings in a row (`stuck`) | `stuck` | `stuck`, `health_cleared` |
-//! | spike | a robust causal detector per axis (`spike`) | `spike` | `spike`, `health_cleared` |
+//! | stuck axis | at least `stuck_samples` identical raw readings in a row, more than its noise, quantum and hold make likely, or while the rest of its triad moves (`stuck`, `learn`) | `stuck` | `stuck`, `health_cleared` |
+//! | spike | a robust causal detector per axis, never for a step of one or two quanta (`spike`, `learn`) | `spike` | `spike`, `health_cleared` |
 //! | time backwards | the runtime (live; `process` refuses it) | `time_backwards` | `time_backwards`, `health_cleared` |
 //! | channel vanishes | no sample for `vanish_periods` steps, by data time (`presence`) | (none: there is no sample) | `channel_vanished` |
 //! | channel appears | its first sample after that, or its first if overdue | `channel_appeared` | `channel_appeared` |
@@ -58,7 +58,9 @@
 //!   accelerometers span 1.7 to 3 g), `100 000 nT` (fluxgates span 70 000 to 100 000 nT or
 //!   more; the Earth's field is at most 67 000 nT), `360 000 deg/h` (100 deg/s). Set them
 //!   to the data sheet's range: a sensor whose range is narrower clips unseen otherwise.
-//! - `stuck_samples = 10`: with noise of `sigma` least significant bits, two consecutive
+//! - `stuck_samples = 10`: the least; a quantised or held axis needs more, by the rule
+//!   in `stuck` (docs/health-on-real-signals.md has the rule and its false-alarm figures).
+//!   With noise of `sigma` least significant bits, two consecutive
 //!   readings are equal with a probability of about `p = 1 / (2 sigma sqrt(pi))`, ten in a
 //!   row about `p^9`. A 24-bit converter over 4 g has a 0.24 micro-g LSB, so 10 micro-g of
 //!   noise is 42 LSB, `p = 0.0067`, `p^9 = 3e-20`: never. A logger printing volts to 1

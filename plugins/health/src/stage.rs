@@ -28,7 +28,8 @@ pub struct HealthConfig {
     /// Gyro element full scale, deg/h (0: off).
     #[serde(default = "default_gyro_full_scale_deg_per_h")]
     pub gyro_full_scale_deg_per_h: f64,
-    /// Identical consecutive raw readings of one axis that make it stuck (0: off).
+    /// Identical consecutive raw readings of one axis before it can be stuck (0: off);
+    /// how many more its noise, quantum and hold make likely (docs/health-on-real-signals.md).
     #[serde(default = "default_stuck_samples")]
     pub stuck_samples: u32,
     /// Spike threshold, noise sigmas (0: off).
@@ -815,6 +816,104 @@ mod tests {
         assert_eq!(events.len(), 2, "{events:?}");
         assert_eq!(events[1].values[2], (10_000 - 9) as f64);
         assert_eq!(events[1].values[3], (10_000 - 10) as f64);
+    }
+
+    /// A level that changed during an outage (1000 noise sigmas on a1 from the first
+    /// sample after it) is no spike when the intake flagged that sample `gap`, nor when a
+    /// `source_restart` event for it is in the batch: the detector starts its reference
+    /// again there. Without either, the same data is flagged on its first samples (the
+    /// control), and a real spike 200 samples later is still found.
+    #[test]
+    fn a_gap_or_a_source_restart_restarts_the_spike_reference() {
+        let gain = sensor().accelerometer.unwrap().matrix[0][0];
+        let mut samples = scans(1, 2000, 9);
+        for s in &mut samples[1000..] {
+            s.accel[0] += 0.01 * gain;
+        }
+        samples[1200].accel[0] += 0.01 * gain;
+        let spikes = |flags: &[u32]| -> Vec<usize> {
+            (0..flags.len())
+                .filter(|k| Flag::SPIKE.is_set(flags[*k]))
+                .collect()
+        };
+        let (control, _, _) = run(build(HealthConfig::default(), 1).as_mut(), &samples, 500);
+        let control = spikes(&control);
+        assert!(
+            control.contains(&1000) && control.contains(&1200),
+            "{control:?}"
+        );
+
+        let mut gapped = samples.clone();
+        gapped[1000].flags |= Flag::GAP.0;
+        let (flags, _, _) = run(build(HealthConfig::default(), 1).as_mut(), &gapped, 500);
+        assert_eq!(spikes(&flags), [1200]);
+
+        let mut stage = build(HealthConfig::default(), 1);
+        let mut batch = Batch::with_capacity(1000);
+        let mut flags = Vec::new();
+        for chunk in samples.chunks(1000) {
+            batch.clear();
+            for s in chunk {
+                if s.seq == 1000 {
+                    batch.push_event(
+                        Event::new(
+                            EventKind::SourceRestart,
+                            EventLevel::Warning,
+                            1,
+                            1000,
+                            s.t_s,
+                        )
+                        .with_values(&[1000.0, 1000.0]),
+                    );
+                }
+                batch.push(s);
+            }
+            stage.process(&mut batch).unwrap();
+            flags.extend_from_slice(&batch.flags);
+        }
+        assert_eq!(spikes(&flags), [1200]);
+    }
+
+    /// An accelerometer as the user met it (an LSM303-class part logged at 10 Hz):
+    /// quantised at 1 mg, updated every 4th sample, 0.5 mg of noise, lying still for an
+    /// hour: no spike and no stuck flag (before, about 60 % and 30 % of the samples).
+    #[test]
+    fn a_held_quantised_accelerometer_lying_still_raises_nothing() {
+        let mut rng = Rng::new(11);
+        let (q, sd) = (1e-3, 0.5e-3);
+        let truth = [0.0123, -0.0271, 0.9992];
+        let mut held = [0.0; 3];
+        let samples: Vec<RawInput> = (0..36_000u64)
+            .map(|k| {
+                if k % 4 == 0 {
+                    for (h, t) in held.iter_mut().zip(truth) {
+                        *h = ((t + sd * rng.normal()) / q).round() * q;
+                    }
+                }
+                RawInput {
+                    slot: 0,
+                    channel: 1,
+                    seq: k,
+                    t_s: k as f64 * DT_S,
+                    temp_c: f64::NAN,
+                    accel: held,
+                    mag: [f64::NAN; 3],
+                    gyro: [f64::NAN; 3],
+                    flags: 0,
+                }
+            })
+            .collect();
+        let mut site = site(1);
+        site.inputs.magnetometer = false;
+        site.channels[0].sensor.accelerometer = Some(TriadCalibration::default());
+        let mut stage = HealthStage::build(HealthConfig::default(), &site).unwrap();
+        let (flags, _, events) = run(stage.as_mut(), &samples, 1000);
+        let count = |f: Flag| flags.iter().filter(|x| f.is_set(**x)).count();
+        assert_eq!(
+            (count(Flag::SPIKE), count(Flag::STUCK)),
+            (0, 0),
+            "{events:?}"
+        );
     }
 
     /// Checks that are off stay off.
