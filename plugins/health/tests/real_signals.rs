@@ -7,7 +7,9 @@
 //! one-sample spikes (logger glitches) and, later, one element frozen for 4000 samples.
 //!
 //! Asserted in every cell: false `spike` and false `stuck` flags on below 0.1 % of the
-//! samples; every spike found on an axis that had shown its quantum before it; the
+//! samples; every spike found on an axis that had shown its quantum before it (one that
+//! never changed its reading has no quantum to judge a step by: such spikes are counted
+//! and reported, not asserted); the
 //! frozen element found wherever its signals can tell (its noise at least 0.6 quanta, or
 //! the triad moving). The table printed (`cargo test -p inclino-health --test
 //! real_signals -- --nocapture`) is the one in the document.
@@ -50,6 +52,8 @@ struct Outcome {
     spikes_judgeable: usize,
     spikes_found: usize,
     spikes_unjudgeable: usize,
+    /// Found anyway (beyond `QUANTUM_FLOOR` times the coarsest quantum, 1e-3 FS).
+    spikes_found_unjudgeable: usize,
     stuck_detectable: bool,
     stuck_delay: Option<usize>,
     /// At the freeze's end: the frozen element's error in |g|, and how far the others
@@ -198,6 +202,8 @@ fn run(cell: &Cell, seed: u64) -> Outcome {
             let n = SPIKES.iter().position(|s| *s == k).unwrap();
             if spike && quantum_shown(&clean, n % 3, k, q) {
                 out.spikes_found += 1;
+            } else if spike {
+                out.spikes_found_unjudgeable += 1;
             }
             continue;
         }
@@ -263,7 +269,10 @@ fn quantised_held_noisy_sensors_still_and_moving() {
                         o.spikes_found,
                         o.spikes_judgeable,
                         if o.spikes_unjudgeable > 0 {
-                            format!(" ({} unjudgeable)", o.spikes_unjudgeable)
+                            format!(
+                                " (+{}/{} on an axis that had shown no quantum)",
+                                o.spikes_found_unjudgeable, o.spikes_unjudgeable
+                            )
                         } else {
                             String::new()
                         },
