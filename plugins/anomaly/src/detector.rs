@@ -8,6 +8,9 @@ use crate::vector::{self, Corrected};
 /// Samples whose half-window medians may differ by this many standard errors of their
 /// difference (noise) and still count as one stationary anomaly.
 const STATIONARY_Z: f64 = 4.0;
+/// Samples a doubted estimate's residuals are averaged over before they can show it wrong
+/// (1 s at 10 Hz: the mean of 10 residuals of 1 nT noise has 0.3 nT of scatter).
+const PREVIOUS_SAMPLES: u32 = 10;
 /// Standard error of a median of Gaussian samples, per `sigma / sqrt(n)`.
 const MEDIAN_EFFICIENCY: f64 = 1.2533;
 
@@ -71,6 +74,9 @@ pub struct Outcome {
     pub estimate: Option<[f64; 6]>,
     /// `[duration s, peak d|T| nT, peak d dip deg]`.
     pub cleared: Option<[f64; 3]>,
+    /// The residual monitor found the estimate no longer explains the field and
+    /// estimation began again.
+    pub reestimated: bool,
 }
 
 /// Running mean and variance (Welford).
@@ -275,6 +281,12 @@ struct Episode {
     since_check: usize,
     /// The known (held) estimate of a stationary anomaly.
     estimate: Option<[f64; 3]>,
+    /// The estimate the residual monitor last doubted: it goes on correcting while a new
+    /// one forms, unless what it leaves of |T| and dip shows it wrong; the sums of those
+    /// residuals (nT) and their count.
+    previous: Option<[f64; 3]>,
+    previous_sum: [f64; 2],
+    previous_n: u32,
     /// The estimate last reported by an event.
     reported: Option<[f64; 3]>,
     /// Residual monitor: CUSUMs of the corrected |T| and dip, both sides.
@@ -295,12 +307,17 @@ impl Episode {
             ring_pos: 0,
             since_check: 0,
             estimate: None,
+            previous: None,
+            previous_sum: [0.0; 2],
+            previous_n: 0,
             reported: None,
             residual: [0.0; 4],
         }
     }
 
     fn restart_estimate(&mut self) {
+        self.previous_sum = [0.0; 2];
+        self.previous_n = 0;
         self.ring_len = 0;
         self.ring_pos = 0;
         self.since_check = 0;
@@ -560,28 +577,45 @@ impl ChannelDetector {
             e.peak_dip_rad = max_abs(e.peak_dip_rad, d_dip);
         }
 
-        // Correction by the known estimate (made from earlier samples only), and the
-        // residual monitor: the corrected |T| and dip must stay at the reference.
-        if let (Some(est), Some(v)) = (e.estimate, &x.vector)
+        // Correction by the known estimate (made from earlier samples only), else by the
+        // previous one while a new one forms, and the residual monitor: the corrected |T|
+        // and dip must stay at the reference.
+        if let (Some(est), Some(v)) = (e.estimate.or(e.previous), &x.vector)
             && let Some(c) = vector::remove_anomaly(v.h, est)
         {
             out.correction_rad = Some(c.correction_rad);
             if valid {
-                let k_res = p.k.max(0.5 * p.change_nt / r.sigma_field_nt);
-                cusum_pair(
-                    &mut e.residual[0..2],
-                    (c.field() - r.field_nt) / r.sigma_field_nt,
-                    k_res,
-                );
-                let k_res = p.k.max(0.5 * p.change_nt / (r.field_nt * r.sigma_dip_rad));
-                cusum_pair(
-                    &mut e.residual[2..4],
-                    (c.dip_rad() - r.dip_rad) / r.sigma_dip_rad,
-                    k_res,
-                );
-                if e.residual.iter().any(|s| *s > p.h) {
-                    // The anomaly has changed: estimate it again.
-                    e.restart_estimate();
+                let res_field_nt = c.field() - r.field_nt;
+                let res_dip_rad = c.dip_rad() - r.dip_rad;
+                if e.estimate.is_some() {
+                    let k_res = p.k.max(0.5 * p.change_nt / r.sigma_field_nt);
+                    cusum_pair(
+                        &mut e.residual[0..2],
+                        res_field_nt / r.sigma_field_nt,
+                        k_res,
+                    );
+                    let k_res = p.k.max(0.5 * p.change_nt / (r.field_nt * r.sigma_dip_rad));
+                    cusum_pair(&mut e.residual[2..4], res_dip_rad / r.sigma_dip_rad, k_res);
+                    if e.residual.iter().any(|s| *s > p.h) {
+                        // The anomaly may have changed: estimate it again, correcting with
+                        // this one meanwhile unless it proves wrong.
+                        e.previous = e.estimate;
+                        e.restart_estimate();
+                        out.reestimated = true;
+                    }
+                } else {
+                    // The previous estimate is wrong when what it leaves of |T| or of the
+                    // dip (as nT across the field) averages beyond the change that
+                    // matters: then correcting with it is worse than waiting.
+                    e.previous_sum[0] += res_field_nt;
+                    e.previous_sum[1] += res_dip_rad * r.field_nt;
+                    e.previous_n += 1;
+                    let n = f64::from(e.previous_n);
+                    if e.previous_n >= PREVIOUS_SAMPLES
+                        && e.previous_sum.iter().any(|s| (s / n).abs() > p.change_nt)
+                    {
+                        e.previous = None;
+                    }
                 }
             }
         }
@@ -614,6 +648,7 @@ impl ChannelDetector {
                     let est: [f64; 3] =
                         std::array::from_fn(|c| window_median(ring, e.ring_pos, 0, w, c, scratch));
                     e.estimate = Some(est);
+                    e.previous = None;
                     e.residual = [0.0; 4];
                     let material = match e.reported {
                         None => true,
@@ -857,5 +892,154 @@ mod tests {
     fn median_of_even_and_odd() {
         assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+    }
+
+    /// A crane standing by a sensor (150, -100, 200 nT) at a structure that does not turn
+    /// (installation azimuth 75 deg), 1 nT of magnetometer noise a component and 10
+    /// micro-rad of levelling (tilt) noise, 10 Hz, the stage's default settings: the
+    /// residual monitor's restarts per anomaly-hour, and the samples left uncorrected
+    /// after the first estimate. `hours` of standing crane; the magnetometer's first
+    /// element drifts by `drift_nt_per_min` (a temperature drift of its offset: the
+    /// corrected field moves, the anomaly does not).
+    fn standing_crane(hours: f64, drift_nt_per_min: f64, seed: u64) -> (usize, usize, f64, f64) {
+        let (restarts, uncorrected, worst_deg, _) =
+            crane_run(hours, drift_nt_per_min, seed, |_| [150.0, -100.0, 200.0]);
+        (restarts, uncorrected, hours, worst_deg)
+    }
+
+    /// The run behind `standing_crane`, the anomaly `crane(i)` from sample 1000 on; also
+    /// every outcome.
+    fn crane_run(
+        hours: f64,
+        drift_nt_per_min: f64,
+        seed: u64,
+        crane_at: impl Fn(usize) -> [f64; 3],
+    ) -> (usize, usize, f64, Vec<Outcome>) {
+        let p = Params {
+            learn: true,
+            reference_samples: 600,
+            min_sigma_nt: 0.5,
+            min_sigma_dip_rad: 0.0005f64.to_radians(),
+            k: 1.0,
+            h: 10.0,
+            end_samples: 50,
+            end_z: 4.0,
+            window: 100,
+            check_every: 10,
+            change_nt: 5.0,
+            track_tau_s: 0.0,
+        };
+        let mut rng = Rng(seed);
+        let dip = 66.31f64.to_radians();
+        let t_fixed = [F * dip.cos(), 0.0, F * dip.sin()];
+        let (sa, ca) = 75f64.to_radians().sin_cos();
+        let onset = 1000;
+        let n = onset + (hours * 36_000.0) as usize;
+        let mut det = ChannelDetector::learning();
+        let mut ring = vec![[0.0; 3]; p.window];
+        let mut scratch = vec![0.0; p.window];
+        let (mut restarts, mut uncorrected, mut known) = (0, 0, false);
+        let mut worst_deg: f64 = 0.0;
+        let mut outcomes = Vec::with_capacity(n);
+        for i in 0..n {
+            let crane = crane_at(i);
+            let dt = if i >= onset { crane } else { [0.0; 3] };
+            let v: [f64; 3] = std::array::from_fn(|c| t_fixed[c] + dt[c]);
+            // Body frame = the levelled one turned by the azimuth: h = A3(alpha) v.
+            let h = vector::turn(v, sa, ca);
+            let drift = drift_nt_per_min * i as f64 / 600.0;
+            let m: [f64; 3] = std::array::from_fn(|c| {
+                h[c] + SIGMA_F * rng.normal() + if c == 0 { drift } else { 0.0 }
+            });
+            let field_nt = m[0].hypot(m[1]).hypot(m[2]);
+            // Levelling noise turns the levelled field about the horizontal axes.
+            let (a, b) = (1e-5 * rng.normal(), 1e-5 * rng.normal());
+            let l = [m[0] + a * m[2], m[1] - b * m[2], m[2] - a * m[0] + b * m[1]];
+            let x = Observation {
+                t_s: i as f64 * 0.1,
+                field_nt,
+                dip_rad: l[2].atan2(l[0].hypot(l[1])),
+                clean: true,
+                vector: Some(VectorObservation {
+                    h: l,
+                    sin_ref: -sa,
+                    cos_ref: ca,
+                }),
+            };
+            let o = det.step(&p, &x, &mut ring, &mut scratch);
+            restarts += o.reestimated as usize;
+            known |= o.estimate.is_some();
+            if known && o.estimate.is_none() {
+                match o.correction_rad {
+                    None => uncorrected += 1,
+                    Some(c) => {
+                        // Against the exact correction of the noise-free field.
+                        let exact = vector::remove_anomaly(h, crane).unwrap().correction_rad;
+                        worst_deg = worst_deg.max((c - exact).abs().to_degrees());
+                    }
+                }
+            }
+            assert!(i < onset + 10 || o.active, "the anomaly ended at {i}");
+            outcomes.push(o);
+        }
+        (restarts, uncorrected, worst_deg, outcomes)
+    }
+
+    /// The residual monitor on a standing crane: without drift no restart in an hour (the
+    /// false-restart rate is below 1 per anomaly-hour; the CUSUM's drift of `change_nt / 2`
+    /// = 2.5 sigma and threshold 10 make one rarer than that by far); with a sensor drift
+    /// of 1 nT/min the monitor restarts the estimate every few minutes (the drift is a real
+    /// change of the corrected field), and no sample after the first estimate is left
+    /// uncorrected: the doubted estimate corrects while the new one forms.
+    #[test]
+    fn a_standing_crane_keeps_its_correction() {
+        for (hours, drift, seed) in [(5.0 / 60.0, 0.0, 21), (1.0, 0.0, 22), (1.0, 1.0, 23)] {
+            let (restarts, uncorrected, hours, worst_deg) = standing_crane(hours, drift, seed);
+            println!(
+                "standing crane, {:.0} min, sensor drift {drift} nT/min: {restarts} restarts ({:.2} per anomaly-hour), {uncorrected} samples uncorrected after the first estimate, worst correction error {worst_deg:.4} deg",
+                hours * 60.0,
+                restarts as f64 / hours
+            );
+            assert_eq!(uncorrected, 0);
+            if drift == 0.0 {
+                assert_eq!(restarts, 0);
+            } else {
+                assert!(restarts > 0, "the drift was meant to move the residual");
+            }
+        }
+    }
+
+    /// The crane moves (to 400, 300, -100 nT) 5 minutes in: the residual monitor doubts
+    /// the estimate within a second, the doubted one is found wrong
+    /// `PREVIOUS_SAMPLES` later and the correction stops, and a new estimate of the new
+    /// place is held within the window's 10 s.
+    #[test]
+    fn a_crane_that_moves_drops_the_doubted_estimate() {
+        let moved = 1000 + 3000;
+        let (restarts, _, _, out) = crane_run(0.2, 0.0, 31, |i| {
+            if i < moved {
+                [150.0, -100.0, 200.0]
+            } else {
+                [400.0, 300.0, -100.0]
+            }
+        });
+        assert_eq!(restarts, 1);
+        let doubted = (0..out.len()).find(|i| out[*i].reestimated).unwrap();
+        assert!((moved..moved + 10).contains(&doubted), "{doubted}");
+        let stopped = (doubted..out.len())
+            .find(|i| out[*i].correction_rad.is_none())
+            .unwrap();
+        assert!(
+            stopped <= doubted + PREVIOUS_SAMPLES as usize + 2,
+            "{stopped}"
+        );
+        let again = (doubted..out.len())
+            .find(|i| out[*i].estimate.is_some())
+            .unwrap();
+        assert!(again < moved + 250, "{again}");
+        let e = out[again].estimate.unwrap();
+        for (got, want) in e.iter().zip([400.0, 300.0, -100.0]) {
+            assert!((got - want).abs() < 2.0, "{e:?}");
+        }
     }
 }

@@ -81,7 +81,12 @@
 //! it is parked. While known,
 //! a residual monitor (a CUSUM on the corrected |T| and dip, drift at least
 //! `estimate_change_nt / 2`) watches whether the estimate still explains the field; when it
-//! no longer does, the anomaly is estimated again. An `anomaly_estimate` event is raised
+//! no longer does, the anomaly is estimated again. While the new estimate forms, the
+//! doubted one goes on correcting (a CUSUM alarm is not proof: a slow sensor drift raises
+//! one without any change of the anomaly), unless what it leaves of |T| or of the dip (as
+//! nT across the field) averages beyond `estimate_change_nt` over 10 samples: then it is
+//! wrong (the crane moved) and nothing is corrected until the new estimate is held
+//! (docs/health-on-real-signals.md has the measured restart rates). An `anomaly_estimate` event is raised
 //! when an estimate is first held and again when a new one differs by more than
 //! `estimate_change_nt`.
 //!
