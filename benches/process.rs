@@ -540,6 +540,7 @@ fn file_breakdown(fixture: &Fixture, pipeline: &mut Pipeline, file_s: f64, stage
         true_azimuth: false,
         gyro_azimuth: false,
         uncertainty: false,
+        movement: false,
     };
     let mut text = String::with_capacity(1 << 20);
     let mut batch = Batch::with_capacity(BATCH);

@@ -357,6 +357,10 @@ pub enum CalibrateCommand {
         /// Reference dip, degrees.
         #[arg(long, allow_hyphen_values = true)]
         dip: Option<f64>,
+        /// Also fit the turn's ellipse and write the in-plane soft-iron correction
+        /// (`soft_iron`) and the ellipse's centre as the hard iron's axes 1 and 2.
+        #[arg(long)]
+        soft_iron: bool,
     },
     /// Deviation coefficients A..E from a swing.
     Deviation {

@@ -68,6 +68,7 @@ pub fn random_triad(rng: &mut Rng, gain: f64, amplitude: f64, e: &ErrorRanges) -
         offset,
         matrix,
         hard_iron: None,
+        soft_iron: None,
         deviation: None,
         temperature: Some(TemperatureCoefficients {
             reference_c: 20.0,

@@ -120,6 +120,7 @@ fn triad(rng: &mut Rng, gain: f64, offset: f64, misalign: f64, d: &DriftSpec) ->
         offset: [sym(rng, offset), sym(rng, offset), sym(rng, offset)],
         matrix,
         hard_iron: None,
+        soft_iron: None,
         deviation: None,
         temperature: Some(TemperatureCoefficients {
             reference_c: 20.0 + sym(rng, 3.0),

@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use inclino_deviation::soft_iron;
 use inclino_deviation::{DeviationPair, ReferenceField, TurnRow, fit_deviation, fit_hard_iron};
 use inclino_misalignment::{RotaryPosition, fit_rotary};
 use inclino_sdk::model::{self, Vec3};
@@ -70,7 +71,8 @@ pub fn run(command: CalibrateCommand) -> Result<String, CalibrateError> {
             output,
             field,
             dip,
-        } => hard_iron(&input, &base, &output, field, dip),
+            soft_iron,
+        } => hard_iron(&input, &base, &output, field, dip, soft_iron),
         CalibrateCommand::Deviation {
             input,
             base,
@@ -361,6 +363,7 @@ fn hard_iron(
     output: &Path,
     field: Option<f64>,
     dip: Option<f64>,
+    soft_iron: bool,
 ) -> Result<String, CalibrateError> {
     let mut doc = sensor_file::load(base)?;
     if doc.calibration.magnetometer.is_none() {
@@ -412,12 +415,58 @@ fn hard_iron(
         field_nt,
         dip_deg: dip,
     });
-    let fit = fit_hard_iron(&doc.calibration, &rows, reference).map_err(|e| fit_error(input, e))?;
+    let mut base_calibration = doc.calibration.clone();
+    let mut had_soft_iron = false;
+    if let Some(mag) = base_calibration.magnetometer.as_mut() {
+        // The turn is judged by the base's gains, not by a soft iron fitted before.
+        had_soft_iron = mag.soft_iron.take().is_some();
+    }
+    let fit =
+        fit_hard_iron(&base_calibration, &rows, reference).map_err(|e| fit_error(input, e))?;
+    // How far the turn is from a circle (docs/soft-iron.md).
+    let ellipse = soft_iron::in_plane(&base_calibration, &rows)
+        .as_deref()
+        .and_then(soft_iron::fit_ellipse);
+    let mut report = fit.report();
+    if had_soft_iron && !soft_iron {
+        report += "  note: the soft iron in the base calibration was ignored and removed (the new \
+                   hard iron is a circle's centre); give --soft-iron to fit it again\n";
+    }
+    match &ellipse {
+        Some(e) => report += &e.report(fit.residual_rms_nt, soft_iron),
+        None => {
+            report += "  turn shape: no ellipse could be fitted (fewer than 6 readings, or they do not determine one)\n";
+            if soft_iron {
+                return Err(CalibrateError::Fit {
+                    path: input.to_owned(),
+                    message: "--soft-iron needs an ellipse through the turn: give at least 6 readings spread round it".into(),
+                });
+            }
+        }
+    }
     if let Some(mag) = doc.calibration.magnetometer.as_mut() {
         mag.hard_iron = Some(fit.hard_iron);
+        mag.soft_iron = None;
+        if soft_iron && let Some(e) = &ellipse {
+            let h = mag.hard_iron.get_or_insert([0.0; 3]);
+            h[0] = e.centre_nt[0];
+            h[1] = e.centre_nt[1];
+            mag.soft_iron = Some(e.soft_iron);
+        }
     }
     record_fit(&mut doc, "hard_iron", None, &fit.summary());
-    finish(&doc, output, fit.report())
+    // The turn-shape report is recorded only with the correction it describes, so a file
+    // calibrated without --soft-iron is written as before.
+    doc.fit.remove("soft_iron");
+    if soft_iron && let Some(e) = &ellipse {
+        record_fit(
+            &mut doc,
+            "soft_iron",
+            None,
+            &e.summary(fit.rows, fit.residual_rms_nt),
+        );
+    }
+    finish(&doc, output, report)
 }
 
 fn deviation(input: &Path, base: &Path, output: &Path) -> Result<String, CalibrateError> {

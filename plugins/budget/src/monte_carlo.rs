@@ -71,6 +71,7 @@ pub fn draw_triad(
         offset,
         matrix,
         hard_iron: None,
+        soft_iron: None,
         deviation: None,
         temperature: Some(TemperatureCoefficients {
             reference_c: range.reference_c,

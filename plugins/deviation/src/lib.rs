@@ -6,6 +6,7 @@
 
 pub mod curve;
 pub mod hard_iron;
+pub mod soft_iron;
 pub mod stage;
 
 pub use curve::*;

@@ -15,6 +15,7 @@ pub const MAX_QUANTUM_OF_FULL_SCALE: f64 = 1e-3;
 /// What the triad rule and the spike floor need of a triad's calibration.
 #[derive(Debug, Clone, Copy)]
 pub struct TriadGeometry {
+    soft_iron: Option<Mat3>,
     inverse: Mat3,
     offset: Vec3,
     hard_iron: Vec3,
@@ -29,9 +30,12 @@ impl TriadGeometry {
     /// validated calibration never has one).
     pub fn for_triad(t: &TriadCalibration, full_scale: f64) -> Option<Self> {
         let s = t.sensitivity();
+        // The calibrated field: W (S^-1 (u - o) - h), W the soft iron (identity without).
         let inverse = s.try_inverse()?;
+        let soft_iron = t.soft_iron.map(|_| t.soft_iron_matrix());
         let gain: [f64; 3] = std::array::from_fn(|i| s.row(i).norm());
         Some(Self {
+            soft_iron,
             inverse,
             offset: t.offset_vector(),
             hard_iron: Vec3::from(t.hard_iron.unwrap_or([0.0; 3])),
@@ -49,7 +53,11 @@ impl TriadGeometry {
     /// The magnitude of the field the raw readings `u` say (NaN if any is NaN).
     #[inline]
     pub fn norm(&self, u: &[f64; 3]) -> f64 {
-        (self.inverse * (Vec3::from(*u) - self.offset) - self.hard_iron).norm()
+        let v = self.inverse * (Vec3::from(*u) - self.offset) - self.hard_iron;
+        match &self.soft_iron {
+            Some(w) => (w * v).norm(),
+            None => v.norm(),
+        }
     }
 
     pub fn max_quantum(&self, e: usize) -> f64 {

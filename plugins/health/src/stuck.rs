@@ -46,7 +46,7 @@ pub fn own_history_samples(min_samples: u32, sigma: f64, quantum: f64, hold: u32
     }
     let q = quantum.max(0.0);
     let noise_sq = sigma * sigma - q * q / 12.0;
-    if !(noise_sq > 0.0) || noise_sq < (MIN_NOISE_QUANTA * q).powi(2) {
+    if noise_sq.is_nan() || noise_sq <= 0.0 || noise_sq < (MIN_NOISE_QUANTA * q).powi(2) {
         return None;
     }
     let p = (q / (2.0 * std::f64::consts::PI.sqrt() * noise_sq.sqrt())).min(1.0);

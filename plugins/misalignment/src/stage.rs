@@ -28,12 +28,14 @@ pub struct MisalignmentConfig {
     pub method: CorrectionMethod,
 }
 
-/// The precomputed correction of one triad: `v = M (u - o) - h`.
+/// The precomputed correction of one triad: `v = W (M (u - o) - h)`, `W` the in-plane
+/// soft iron of a magnetometer (the identity without it; docs/soft-iron.md).
 #[derive(Debug, Clone, Copy)]
 struct Correction {
     zero: Vec3,
     matrix: Mat3,
     hard_iron: Vec3,
+    soft_iron: Option<Mat3>,
 }
 
 impl Correction {
@@ -58,13 +60,17 @@ impl Correction {
             zero: t.offset_vector(),
             matrix,
             hard_iron: Vec3::from(t.hard_iron.unwrap_or([0.0; 3])),
+            soft_iron: t.soft_iron.map(|_| t.soft_iron_matrix()),
         }
     }
 
     #[inline]
     fn apply(&self, cols: &mut TriadColumns, i: usize) {
         let u = Vec3::from(Batch::triad_at(cols, i));
-        let v = self.matrix * (u - self.zero) - self.hard_iron;
+        let mut v = self.matrix * (u - self.zero) - self.hard_iron;
+        if let Some(w) = &self.soft_iron {
+            v = w * v;
+        }
         Batch::set_triad_at(cols, i, [v[0], v[1], v[2]]);
     }
 }

@@ -36,6 +36,11 @@ pub struct TriadCalibration {
     /// Body-fixed field removed after the matrix, nT (magnetometer only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hard_iron: Option<[f64; 3]>,
+    /// In-plane soft-iron correction `W` (magnetometer only; docs/soft-iron.md):
+    /// rows for body axes 1 and 2, applied after the hard iron, `(t1, t2) = W (v1 - h1,
+    /// v2 - h2)`; axis 3 is left as it is. From `calibrate hard-iron --soft-iron`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soft_iron: Option<[[f64; 2]; 2]>,
     /// Deviation coefficients A, B, C, D, E in degrees (magnetometer only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub deviation: Option<[f64; 5]>,
@@ -53,6 +58,7 @@ impl Default for TriadCalibration {
             offset: [0.0; 3],
             matrix: identity(),
             hard_iron: None,
+            soft_iron: None,
             deviation: None,
             temperature: None,
         }
@@ -68,6 +74,10 @@ pub enum CalibrationError {
         "`matrix` is singular or nearly so (condition number {condition:.3e}); the triad cannot be corrected"
     )]
     SingularMatrix { condition: f64 },
+    #[error(
+        "`soft_iron` is singular or nearly so (determinant {det:.3e}); give an invertible 2x2 matrix"
+    )]
+    SingularSoftIron { det: f64 },
     #[error("`{key}` applies to the magnetometer only")]
     MagnetometerOnly { key: &'static str },
 }
@@ -102,6 +112,20 @@ impl TriadCalibration {
             if self.deviation.is_some() {
                 return Err(CalibrationError::MagnetometerOnly { key: "deviation" });
             }
+            if self.soft_iron.is_some() {
+                return Err(CalibrationError::MagnetometerOnly { key: "soft_iron" });
+            }
+        }
+        if let Some(w) = &self.soft_iron {
+            if !w.iter().all(|r| finite(r)) {
+                return Err(CalibrationError::NotFinite { key: "soft_iron" });
+            }
+            let det = w[0][0] * w[1][1] - w[0][1] * w[1][0];
+            let scale = w.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+            // Entries are finite here, so `det` is too.
+            if det.abs() <= 1e-6 * scale * scale {
+                return Err(CalibrationError::SingularSoftIron { det });
+            }
         }
         if let Some(h) = &self.hard_iron
             && !finite(h)
@@ -129,17 +153,37 @@ impl TriadCalibration {
         Ok(())
     }
 
-    /// The forward model without temperature: `u = o + S v` (hard iron added to v first).
+    /// `W` as a 3x3 matrix acting on axes 1 and 2 (the identity without soft iron).
+    pub fn soft_iron_matrix(&self) -> Mat3 {
+        match self.soft_iron {
+            Some(w) => Mat3::new(w[0][0], w[0][1], 0.0, w[1][0], w[1][1], 0.0, 0.0, 0.0, 1.0),
+            None => Mat3::identity(),
+        }
+    }
+
+    /// The field the elements see for a true body field `v`: `W^-1 v` (soft iron).
+    fn distorted(&self, v: &Vec3) -> Vec3 {
+        match self.soft_iron {
+            Some(_) => self
+                .soft_iron_matrix()
+                .try_inverse()
+                .map_or(Vec3::from_element(f64::NAN), |w| w * v),
+            None => *v,
+        }
+    }
+
+    /// The forward model without temperature: `u = o + S (W^-1 v + h)` (soft iron and hard
+    /// iron applied to v first).
     pub fn forward(&self, v: &Vec3) -> Vec3 {
         let h = Vec3::from(self.hard_iron.unwrap_or([0.0; 3]));
-        self.offset_vector() + self.sensitivity() * (v + h)
+        self.offset_vector() + self.sensitivity() * (self.distorted(v) + h)
     }
 
     /// The forward model with temperature `temp_c` (MATH.md): per axis
     /// `u_i = o_i + o1 dT + o2 dT^2 + (1 + s1 dT + s2 dT^2) (S (v + h))_i`.
     pub fn forward_at(&self, v: &Vec3, temp_c: f64) -> Vec3 {
         let h = Vec3::from(self.hard_iron.unwrap_or([0.0; 3]));
-        let sv = self.sensitivity() * (v + h);
+        let sv = self.sensitivity() * (self.distorted(v) + h);
         let mut u = self.offset_vector() + sv;
         if let Some(t) = &self.temperature {
             let dt = temp_c - t.reference_c;
@@ -255,5 +299,62 @@ mod tests {
             t.validate(false),
             Err(CalibrationError::MagnetometerOnly { key: "hard_iron" })
         );
+    }
+
+    #[test]
+    fn soft_iron_is_checked_and_only_on_magnetometer() {
+        let w = |w: [[f64; 2]; 2]| TriadCalibration {
+            soft_iron: Some(w),
+            ..Default::default()
+        };
+        assert!(w([[0.95, 0.01], [0.01, 1.05]]).validate(true).is_ok());
+        assert_eq!(
+            w([[0.95, 0.0], [0.0, 1.05]]).validate(false),
+            Err(CalibrationError::MagnetometerOnly { key: "soft_iron" })
+        );
+        assert!(matches!(
+            w([[1.0, 2.0], [2.0, 4.0]]).validate(true),
+            Err(CalibrationError::SingularSoftIron { .. })
+        ));
+        assert_eq!(
+            w([[f64::NAN, 0.0], [0.0, 1.0]]).validate(true),
+            Err(CalibrationError::NotFinite { key: "soft_iron" })
+        );
+    }
+
+    /// The forward model with a soft iron, corrected as the misalignment stage does
+    /// (`W (S^-1 (u - o) - h)`), gives the field back; without one it is unchanged.
+    #[test]
+    fn soft_iron_forward_and_correction_round_trip() {
+        let mut t = TriadCalibration {
+            offset: [10.0, -20.0, 5.0],
+            matrix: [[1.02, 0.01, 0.0], [-0.01, 0.97, 0.02], [0.0, 0.01, 1.01]],
+            hard_iron: Some([300.0, -200.0, 50.0]),
+            ..Default::default()
+        };
+        let v = Vec3::new(18_000.0, -9_000.0, 45_000.0);
+        let plain = t.forward(&v);
+        t.soft_iron = Some([[0.94, 0.02], [0.02, 1.06]]);
+        let u = t.forward(&v);
+        assert!(
+            (u - plain).norm() > 100.0,
+            "the soft iron changes the readings"
+        );
+        let s_inv = t.sensitivity().try_inverse().unwrap();
+        let h = Vec3::from(t.hard_iron.unwrap());
+        let back = t.soft_iron_matrix() * (s_inv * (u - t.offset_vector()) - h);
+        assert!((back - v).norm() < 1e-8 * v.norm(), "{back} vs {v}");
+        assert_eq!(back[2], (s_inv * (u - t.offset_vector()) - h)[2]);
+    }
+
+    /// Old sensor files (no `soft_iron` key) load as before and write no such key.
+    #[test]
+    fn soft_iron_key_is_optional() {
+        let t: TriadCalibration = toml::from_str("hard_iron = [1.0, 2.0, 3.0]").unwrap();
+        assert_eq!(t.soft_iron, None);
+        assert!(!toml::to_string(&t).unwrap().contains("soft_iron"));
+        let t: TriadCalibration =
+            toml::from_str("soft_iron = [[0.95, 0.01], [0.01, 1.05]]").unwrap();
+        assert_eq!(t.soft_iron, Some([[0.95, 0.01], [0.01, 1.05]]));
     }
 }

@@ -46,29 +46,40 @@ impl Default for UncertaintyConfig {
 /// One triad's precomputed propagation inputs.
 #[derive(Debug, Clone)]
 struct Triad {
+    /// `W S^-1`, `W` the in-plane soft iron (docs/soft-iron.md), `S^-1` without it.
     s_inv: Mat3,
     hard_iron: Vec3,
+    /// `W^-1` with a soft iron: the field before it, `W^-1 v`, is what the elements saw.
+    soft_iron_inverse: Option<Mat3>,
     uncertainty: TriadUncertainty,
 }
 
 impl Triad {
     fn of(cal: Option<&TriadCalibration>, u: Option<&TriadUncertainty>) -> Option<Triad> {
         let (cal, u) = (cal?, u?);
+        // The sensor file was validated: S and W are invertible.
+        let s_inv = cal.sensitivity().try_inverse()?;
+        let (s_inv, soft_iron_inverse) = match cal.soft_iron {
+            Some(_) => {
+                let w = cal.soft_iron_matrix();
+                (w * s_inv, Some(w.try_inverse()?))
+            }
+            None => (s_inv, None),
+        };
         Some(Triad {
-            // The sensor file was validated: S is invertible.
-            s_inv: cal.sensitivity().try_inverse()?,
+            s_inv,
             hard_iron: Vec3::from(cal.hard_iron.unwrap_or([0.0; 3])),
+            soft_iron_inverse,
             uncertainty: u.clone(),
         })
     }
 
     fn covariance(&self, v: &Vec3, noise_factor: f64) -> Mat3 {
-        body_covariance(
-            &self.s_inv,
-            &self.uncertainty,
-            &(v + self.hard_iron),
-            noise_factor,
-        )
+        let seen = match &self.soft_iron_inverse {
+            Some(w_inv) => w_inv * v + self.hard_iron,
+            None => v + self.hard_iron,
+        };
+        body_covariance(&self.s_inv, &self.uncertainty, &seen, noise_factor)
     }
 }
 
