@@ -444,27 +444,58 @@ fn hard_iron(
             }
         }
     }
-    if let Some(mag) = doc.calibration.magnetometer.as_mut() {
-        mag.hard_iron = Some(fit.hard_iron);
-        mag.soft_iron = None;
-        if soft_iron && let Some(e) = &ellipse {
-            let h = mag.hard_iron.get_or_insert([0.0; 3]);
-            h[0] = e.centre_nt[0];
-            h[1] = e.centre_nt[1];
-            mag.soft_iron = Some(e.soft_iron);
-        }
+    let mut hard = fit.hard_iron;
+    let mut written = None;
+    if soft_iron && let Some(e) = &ellipse {
+        let (s, method) = soft_iron::scale(&base_calibration, &rows, e, field, dip, fit.radius_nt);
+        let w = e.soft_iron.map(|r| r.map(|x| s * x));
+        hard[0] = e.centre_nt[0];
+        hard[1] = e.centre_nt[1];
+        let how = match method {
+            soft_iron::ScaleMethod::DipAndField { t3_nt } => {
+                // Axis 3 again, with the corrected in-plane field (docs/soft-iron.md).
+                let mean_v3 = soft_iron::mean_axis3(&base_calibration, &rows).unwrap_or(hard[2]);
+                hard[2] = mean_v3 - t3_nt;
+                format!(
+                    "its scale {s:.6} and the hard iron's axis 3 ({:.1} nT) from the dip and the \
+                     total field",
+                    hard[2]
+                )
+            }
+            soft_iron::ScaleMethod::Field => format!(
+                "its scale {s:.6} keeps the circle's radius ({:.1} nT; no dip, or no accelerometer \
+                 in the turn file)",
+                fit.radius_nt
+            ),
+            soft_iron::ScaleMethod::None => {
+                "det W = 1 (no --field: the in-plane gain is the geometric mean of axes 1 and 2's)"
+                    .to_string()
+            }
+        };
+        report += &format!(
+            "  soft iron written: W = [[{:.6}, {:.6}], [{:.6}, {:.6}]] (axes 1 and 2), {how}; the \
+             hard iron's axes 1 and 2 from the ellipse's centre ({:.1}, {:.1} nT); the corrected \
+             turn is a circle to {:.3} nT RMS\n",
+            w[0][0],
+            w[0][1],
+            w[1][0],
+            w[1][1],
+            hard[0],
+            hard[1],
+            s * e.residual_rms_nt
+        );
+        written = Some((w, e.summary(fit.rows, fit.residual_rms_nt, s, method)));
     }
-    record_fit(&mut doc, "hard_iron", None, &fit.summary());
     // The turn-shape report is recorded only with the correction it describes, so a file
     // calibrated without --soft-iron is written as before.
     doc.fit.remove("soft_iron");
-    if soft_iron && let Some(e) = &ellipse {
-        record_fit(
-            &mut doc,
-            "soft_iron",
-            None,
-            &e.summary(fit.rows, fit.residual_rms_nt),
-        );
+    if let Some(mag) = doc.calibration.magnetometer.as_mut() {
+        mag.hard_iron = Some(hard);
+        mag.soft_iron = written.as_ref().map(|(w, _)| *w);
+    }
+    record_fit(&mut doc, "hard_iron", None, &fit.summary());
+    if let Some((_, summary)) = &written {
+        record_fit(&mut doc, "soft_iron", None, summary);
     }
     finish(&doc, output, report)
 }

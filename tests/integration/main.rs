@@ -19,3 +19,4 @@ mod record;
 mod rerun;
 mod resume;
 mod round_trip;
+mod soft_iron;

@@ -58,6 +58,9 @@ pub struct TurnEllipseSummary {
     pub ellipse_residual_rms_nt: f64,
     pub circle_residual_rms_nt: f64,
     pub heading_error_deg: f64,
+    /// The scale `s` of the written `s W` and how it was found.
+    pub scale: f64,
+    pub scale_method: String,
 }
 
 impl TurnEllipse {
@@ -79,20 +82,13 @@ impl TurnEllipse {
             circle_rms_nt,
             self.residual_rms_nt
         );
-        if applied {
-            let w = self.soft_iron;
-            s += &format!(
-                "  soft iron written: W = [[{:.6}, {:.6}], [{:.6}, {:.6}]] (axes 1 and 2), the \
-                 hard iron's axes 1 and 2 from the ellipse's centre; the corrected turn is a circle \
-                 to {:.3} nT RMS\n",
-                w[0][0], w[0][1], w[1][0], w[1][1], self.residual_rms_nt
-            );
-        } else if self.significant(circle_rms_nt) {
+        if !applied && self.significant(circle_rms_nt) {
             s += &format!(
                 "  warning: the turn is an ellipse, not a circle: in-plane soft iron of the carrier \
                  or a gain mismatch of {:.1} % between magnetometer axes 1 and 2; uncorrected it \
-                 makes heading errors of up to {:.2} deg. `calibrate hard-iron --soft-iron` fits \
-                 and writes the correction (or recalibrate the magnetometer's gains)\n",
+                 turns the field's direction across axis 3 by up to {:.2} deg (the azimuth's error \
+                 can be larger on a tilted sensor). `calibrate hard-iron --soft-iron` fits and \
+                 writes the correction (or recalibrate the magnetometer's gains)\n",
                 100.0 * (self.axis_ratio - 1.0),
                 self.heading_error_deg
             );
@@ -100,7 +96,13 @@ impl TurnEllipse {
         s
     }
 
-    pub fn summary(&self, rows: usize, circle_rms_nt: f64) -> TurnEllipseSummary {
+    pub fn summary(
+        &self,
+        rows: usize,
+        circle_rms_nt: f64,
+        scale: f64,
+        scale_method: ScaleMethod,
+    ) -> TurnEllipseSummary {
         TurnEllipseSummary {
             method: "soft_iron".into(),
             rows,
@@ -110,8 +112,141 @@ impl TurnEllipse {
             ellipse_residual_rms_nt: self.residual_rms_nt,
             circle_residual_rms_nt: circle_rms_nt,
             heading_error_deg: self.heading_error_deg,
+            scale,
+            scale_method: scale_method.name().into(),
         }
     }
+}
+
+/// How the corrected in-plane field's scale was set (the ellipse gives its shape only).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ScaleMethod {
+    /// From the dip and the total field: `W` and the Earth field along axis 3 together.
+    DipAndField { t3_nt: f64 },
+    /// From the total field: the in-plane radius kept at the circle fit's.
+    Field,
+    /// No reference: `det W = 1`, the geometric mean of the axes' gains.
+    None,
+}
+
+impl ScaleMethod {
+    pub fn name(&self) -> &'static str {
+        match self {
+            ScaleMethod::DipAndField { .. } => "dip_and_field",
+            ScaleMethod::Field => "field",
+            ScaleMethod::None => "unit_determinant",
+        }
+    }
+}
+
+/// The scale `s` of the written correction `s W`, and how it was found.
+///
+/// With the dip `I` and the total field `F` (and the accelerometer in the turn file), each
+/// reading must satisfy `s (g1 q1 + g2 q2) / |g| + g3 t3 / |g| = F sin I` (the dip) and
+/// `s^2 |q|^2 + t3^2 = F^2` (the total field), `q = W (v - c)`: Gauss-Newton in `(s, t3)`,
+/// which the total field alone determines on a level turn and the dip on a tilted one.
+/// With `F` alone, `s` keeps the circle fit's radius `circle_radius_nt` (what the hard
+/// iron's axis 3 was found from). Without a reference, `s = 1`.
+pub fn scale(
+    base: &SensorCalibration,
+    rows: &[TurnRow],
+    e: &TurnEllipse,
+    field_nt: Option<f64>,
+    dip_deg: Option<f64>,
+    circle_radius_nt: f64,
+) -> (f64, ScaleMethod) {
+    let r = (e.semi_axes_nt[0] * e.semi_axes_nt[1]).sqrt();
+    let Some(f) = field_nt else {
+        return (1.0, ScaleMethod::None);
+    };
+    let from_field = (circle_radius_nt / r, ScaleMethod::Field);
+    let (Some(dip), Some(acc), Some(mag)) = (
+        dip_deg,
+        base.accelerometer.as_ref(),
+        base.magnetometer.as_ref(),
+    ) else {
+        return from_field;
+    };
+    let (Some(a_inv), Some(m_inv)) = (
+        acc.sensitivity().try_inverse(),
+        mag.sensitivity().try_inverse(),
+    ) else {
+        return from_field;
+    };
+    let w = Matrix2::new(
+        e.soft_iron[0][0],
+        e.soft_iron[0][1],
+        e.soft_iron[1][0],
+        e.soft_iron[1][1],
+    );
+    // Per reading: (g1 q1 + g2 q2) / |g|, g3 / |g|, |q|^2.
+    let terms: Vec<(f64, f64, f64)> = rows
+        .iter()
+        .filter_map(|row| {
+            let g = a_inv * (Vec3::from(row.accel?) - acc.offset_vector());
+            let n = g.norm();
+            if n.is_nan() || n <= 0.0 {
+                return None;
+            }
+            let v = m_inv * (Vec3::from(row.m) - mag.offset_vector());
+            let q = w * Vector2::new(v[0] - e.centre_nt[0], v[1] - e.centre_nt[1]);
+            Some(((g[0] * q[0] + g[1] * q[1]) / n, g[2] / n, q.norm_squared()))
+        })
+        .collect();
+    if terms.is_empty() {
+        return from_field;
+    }
+    let sin_i = dip.to_radians().sin();
+    let mean_g3 = terms.iter().map(|t| t.1).sum::<f64>() / terms.len() as f64;
+    let (mut s, mut t3) = (1.0, f * sin_i / mean_g3);
+    if !t3.is_finite() || t3.abs() >= f {
+        t3 = 0.0;
+    }
+    for _ in 0..20 {
+        // Normal equations of the two residuals per reading (both in nT).
+        let (mut jtj, mut jtr) = (Matrix2::<f64>::zeros(), Vector2::<f64>::zeros());
+        for &(gq, g3, q2) in &terms {
+            let dip_res = s * gq + g3 * t3 - f * sin_i;
+            let norm = (s * s * q2 + t3 * t3).sqrt();
+            let field_res = norm - f;
+            for (res, j) in [
+                (dip_res, Vector2::new(gq, g3)),
+                (field_res, Vector2::new(s * q2 / norm, t3 / norm)),
+            ] {
+                jtj += j * j.transpose();
+                jtr += j * res;
+            }
+        }
+        let Some(step) = jtj.try_inverse().map(|m| m * jtr) else {
+            return from_field;
+        };
+        s -= step[0];
+        t3 -= step[1];
+        if step[0].abs() < 1e-12 && step[1].abs() < 1e-9 * f {
+            break;
+        }
+    }
+    if s.is_finite() && s > 0.5 && s < 2.0 && t3.is_finite() {
+        (s, ScaleMethod::DipAndField { t3_nt: t3 })
+    } else {
+        from_field
+    }
+}
+
+/// The mean of `v3 = (S^-1 (m - o))_3` over the turn (the base, no hard iron).
+pub fn mean_axis3(base: &SensorCalibration, rows: &[TurnRow]) -> Option<f64> {
+    let mag = base.magnetometer.as_ref()?;
+    let inv: Mat3 = mag.sensitivity().try_inverse()?;
+    let o = mag.offset_vector();
+    if rows.is_empty() {
+        return None;
+    }
+    Some(
+        rows.iter()
+            .map(|r| (inv * (Vec3::from(r.m) - o))[2])
+            .sum::<f64>()
+            / rows.len() as f64,
+    )
 }
 
 /// The in-plane field of each reading, by the base calibration (no hard or soft iron).
