@@ -358,7 +358,8 @@ pub enum CalibrateCommand {
         #[arg(long, allow_hyphen_values = true)]
         dip: Option<f64>,
         /// Also fit the turn's ellipse and write the in-plane soft-iron correction
-        /// (`soft_iron`) and the ellipse's centre as the hard iron's axes 1 and 2.
+        /// (`soft_iron`), the ellipse's centre as the hard iron's axes 1 and 2, and with
+        /// --field and --dip its scale and axis 3 (docs/soft-iron.md).
         #[arg(long)]
         soft_iron: bool,
     },

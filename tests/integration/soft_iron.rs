@@ -148,7 +148,7 @@ fn soft_iron_of_a_12_percent_gain_mismatch() {
         "serial = \"SIM-14\"\n\n[accelerometer]\n\n[magnetometer]\n",
     );
     let (field, dip) = (format!("{F_NT}"), format!("{DIP_DEG}"));
-    let calibrate = |extra: &[&str], output: &str| {
+    let calibrate_from = |base: &str, extra: &[&str], output: &str| {
         let mut args = vec![
             "calibrate",
             "hard-iron",
@@ -157,7 +157,7 @@ fn soft_iron_of_a_12_percent_gain_mismatch() {
             "--dip",
             &dip,
             "--base",
-            "base.toml",
+            base,
             "--input",
             "turn.csv",
             "--output",
@@ -169,6 +169,7 @@ fn soft_iron_of_a_12_percent_gain_mismatch() {
         println!("{}", run.stdout);
         run.stdout
     };
+    let calibrate = |extra: &[&str], output: &str| calibrate_from("base.toml", extra, output);
 
     // Without --soft-iron: the warning, naming what it means and the axis ratio.
     let plain = calibrate(&[], "hard.toml");
@@ -197,6 +198,15 @@ fn soft_iron_of_a_12_percent_gain_mismatch() {
     let soft = std::fs::read_to_string(d.join("soft.toml")).unwrap();
     assert!(soft.contains("soft_iron = "), "{soft}");
     assert!(soft.contains("[fit.soft_iron]"), "{soft}");
+
+    // Again without --soft-iron on the corrected file: W and its report go, and it says so.
+    let again = calibrate_from("soft.toml", &[], "again.toml");
+    assert!(
+        again.contains("soft iron in the base calibration was ignored and removed"),
+        "{again}"
+    );
+    let again = std::fs::read_to_string(d.join("again.toml")).unwrap();
+    assert!(!again.contains("soft_iron"), "{again}");
 
     // Fresh data at the same attitude, every 5 deg of sighting, new noise.
     let sightings: Vec<f64> = (0..72).map(|k| 5.0 * k as f64 + 2.5).collect();

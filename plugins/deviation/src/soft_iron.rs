@@ -501,6 +501,69 @@ mod tests {
         );
     }
 
+    /// The scale from the dip and the total field: on a noise-free turn of a sensor whose
+    /// axis 1 reads 12 % high, tilted (zenith 35 deg) and level (zenith 0), `s W` is the
+    /// true correction `diag(1 / 1.12, 1)` and `t3` the Earth field along axis 3.
+    #[test]
+    fn the_scale_from_the_dip_and_field_recovers_the_true_gain() {
+        use inclino_sdk::model::{self, Orientation};
+        let (f, dip) = (50_000.0, 66.0f64);
+        for zenith in [35.0, 0.0] {
+            let h = [400.0, -250.0, 150.0];
+            let mut rows = Vec::new();
+            let mut t3 = 0.0;
+            for k in 0..36 {
+                let o = Orientation::from_deg(72.0, zenith, 10.0 * k as f64);
+                let g = o.to_body(&model::gravity_fixed(1.0));
+                let t = o.to_body(&model::field_fixed(f, dip.to_radians()));
+                t3 = t[2];
+                rows.push(TurnRow {
+                    m: [1.12 * (t[0] + h[0]), t[1] + h[1], t[2] + h[2]],
+                    turn_deg: None,
+                    accel: Some([g[0], g[1], g[2]]),
+                });
+            }
+            let cal = SensorCalibration {
+                accelerometer: Some(TriadCalibration::default()),
+                magnetometer: Some(TriadCalibration::default()),
+                ..Default::default()
+            };
+            let p = in_plane(&cal, &rows).unwrap();
+            let e = fit_ellipse(&p).unwrap();
+            let (s, method) = scale(&cal, &rows, &e, Some(f), Some(dip), 0.0);
+            let ScaleMethod::DipAndField { t3_nt } = method else {
+                panic!("zenith {zenith}: {method:?}");
+            };
+            let w = e.soft_iron.map(|r| r.map(|x| s * x));
+            let want = [[1.0 / 1.12, 0.0], [0.0, 1.0]];
+            for i in 0..2 {
+                for j in 0..2 {
+                    assert!(
+                        (w[i][j] - want[i][j]).abs() < 1e-9,
+                        "zenith {zenith}: {w:?}"
+                    );
+                }
+            }
+            assert!(
+                (t3_nt - t3).abs() < 1e-5,
+                "zenith {zenith}: {t3_nt} vs {t3}"
+            );
+            assert!((mean_axis3(&cal, &rows).unwrap() - t3_nt - h[2]).abs() < 1e-5);
+            // Without the dip, the circle's radius is kept; without F, det W = 1.
+            assert_eq!(
+                scale(&cal, &rows, &e, Some(f), None, 123.0),
+                (
+                    123.0 / (e.semi_axes_nt[0] * e.semi_axes_nt[1]).sqrt(),
+                    ScaleMethod::Field
+                )
+            );
+            assert_eq!(
+                scale(&cal, &rows, &e, None, Some(dip), 123.0),
+                (1.0, ScaleMethod::None)
+            );
+        }
+    }
+
     /// A circle (no mismatch) is an ellipse of ratio 1 within the noise and is not
     /// significant; readings on a line or too few give none.
     #[test]
