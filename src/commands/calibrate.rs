@@ -421,12 +421,20 @@ fn hard_iron(
         // The turn is judged by the base's gains, not by a soft iron fitted before.
         had_soft_iron = mag.soft_iron.take().is_some();
     }
-    let fit =
+    let mut fit =
         fit_hard_iron(&base_calibration, &rows, reference).map_err(|e| fit_error(input, e))?;
     // How far the turn is from a circle (docs/soft-iron.md).
     let ellipse = soft_iron::in_plane(&base_calibration, &rows)
         .as_deref()
         .and_then(soft_iron::fit_ellipse);
+    if ellipse
+        .as_ref()
+        .is_some_and(|e| e.significant(fit.residual_rms_nt))
+    {
+        // An ellipse explains the residual: not a wobble or a changing field.
+        fit.notes
+            .retain(|n| !n.starts_with("the readings stray from the circle"));
+    }
     let mut report = fit.report();
     if had_soft_iron && !soft_iron {
         report += "  note: the soft iron in the base calibration was ignored and removed (the new \

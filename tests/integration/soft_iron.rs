@@ -176,6 +176,10 @@ fn soft_iron_of_a_12_percent_gain_mismatch() {
     assert!(plain.contains("warning: the turn is an ellipse"), "{plain}");
     assert!(plain.contains("soft iron"), "{plain}");
     assert!(plain.contains("gain mismatch"), "{plain}");
+    assert!(
+        !plain.contains("wobbled"),
+        "the ellipse explains the residual: {plain}"
+    );
     let ratio: f64 = plain
         .split("axis ratio ")
         .nth(1)
