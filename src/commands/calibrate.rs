@@ -492,6 +492,15 @@ fn hard_iron(
             hard[1],
             s * e.residual_rms_nt
         );
+        if base_calibration
+            .magnetometer
+            .as_ref()
+            .is_some_and(|m| m.deviation.is_some())
+        {
+            report += "  note: the deviation curve in the base calibration was fitted before this \
+                       correction and is kept; fit it again (`calibrate deviation`) with the new \
+                       file\n";
+        }
         written = Some((w, e.summary(fit.rows, fit.residual_rms_nt, s, method)));
     }
     // The turn-shape report is recorded only with the correction it describes, so a file
