@@ -209,6 +209,85 @@ mod tests {
         }
     }
 
+    /// With a soft iron, the propagated body covariance matches a Monte Carlo of the raw
+    /// errors (offset, gain row and noise of each axis at the field the elements saw,
+    /// `W^-1 t + h`) through the misalignment stage's correction `W (S^-1 (u - o) - h)`.
+    #[test]
+    fn soft_iron_covariance_matches_monte_carlo() {
+        use inclino_sdk::rng::Rng;
+        let cal = TriadCalibration {
+            offset: [30.0, -20.0, 10.0],
+            matrix: [[1.03, 0.02, 0.0], [-0.01, 0.98, 0.01], [0.0, 0.02, 1.01]],
+            hard_iron: Some([400.0, -250.0, 150.0]),
+            soft_iron: Some([[0.90, 0.03], [0.03, 1.05]]),
+            ..Default::default()
+        };
+        let mut covariance = [[[0.0; 4]; 4]; 3];
+        for (i, c) in covariance.iter_mut().enumerate() {
+            c[0][0] = 4.0;
+            c[i + 1][i + 1] = 4e-9;
+            c[2][2] += 1e-8;
+        }
+        let unc = TriadUncertainty {
+            covariance,
+            noise: [1.5, 1.0, 2.0],
+            dof: 1_000_000,
+        };
+        let triad = Triad::of(Some(&cal), Some(&unc)).unwrap();
+        let t = Vec3::new(18_000.0, -9_000.0, 45_000.0);
+        let predicted = triad.covariance(&t, 1.0);
+
+        let s_inv = cal.sensitivity().try_inverse().unwrap();
+        let w = cal.soft_iron_matrix();
+        let h = Vec3::from(cal.hard_iron.unwrap());
+        let seen = w.try_inverse().unwrap() * t + h;
+        let mut rng = Rng::new(5);
+        let n = 40_000;
+        let draws: Vec<Vec3> = (0..n)
+            .map(|_| {
+                let mut u = cal.forward(&t);
+                for i in 0..3 {
+                    let c = &unc.covariance[i];
+                    let mut e = c[0][0].sqrt() * rng.normal() + unc.noise[i] * rng.normal();
+                    for k in 0..3 {
+                        e += c[k + 1][k + 1].sqrt() * rng.normal() * seen[k];
+                    }
+                    u[i] += e;
+                }
+                w * (s_inv * (u - cal.offset_vector()) - h)
+            })
+            .collect();
+        let mean = draws.iter().sum::<Vec3>() / n as f64;
+        assert!((mean - t).norm() < 0.1, "{mean} vs {t}");
+        let empirical = draws
+            .iter()
+            .map(|d| (d - mean) * (d - mean).transpose())
+            .sum::<Mat3>()
+            / (n - 1) as f64;
+        for i in 0..3 {
+            for j in 0..3 {
+                let scale = (predicted[(i, i)] * predicted[(j, j)]).sqrt();
+                assert!(
+                    (empirical[(i, j)] - predicted[(i, j)]).abs() < 0.03 * scale,
+                    "({i}, {j}): {} vs {}",
+                    empirical[(i, j)],
+                    predicted[(i, j)]
+                );
+            }
+        }
+        // Without the soft iron in the propagation the (0, 0) term is off by W's 0.9^2.
+        let plain = Triad::of(
+            Some(&TriadCalibration {
+                soft_iron: None,
+                ..cal.clone()
+            }),
+            Some(&unc),
+        )
+        .unwrap()
+        .covariance(&t, 1.0);
+        assert!((plain[(0, 0)] - empirical[(0, 0)]).abs() > 0.1 * empirical[(0, 0)]);
+    }
+
     /// A batch as the orientation stage leaves it: ideal body vectors and the angles.
     fn batch(slots: &[u32], o: &Orientation, with_field: bool) -> Batch {
         let mut b = Batch::with_capacity(slots.len());
