@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use inclino_deviation::soft_iron;
 use inclino_deviation::{DeviationPair, ReferenceField, TurnRow, fit_deviation, fit_hard_iron};
 use inclino_misalignment::{RotaryPosition, fit_rotary};
 use inclino_sdk::model::{self, Vec3};
@@ -70,7 +71,8 @@ pub fn run(command: CalibrateCommand) -> Result<String, CalibrateError> {
             output,
             field,
             dip,
-        } => hard_iron(&input, &base, &output, field, dip),
+            soft_iron,
+        } => hard_iron(&input, &base, &output, field, dip, soft_iron),
         CalibrateCommand::Deviation {
             input,
             base,
@@ -427,6 +429,7 @@ fn hard_iron(
     output: &Path,
     field: Option<f64>,
     dip: Option<f64>,
+    soft_iron: bool,
 ) -> Result<String, CalibrateError> {
     let mut doc = sensor_file::load(base)?;
     if doc.calibration.magnetometer.is_none() {
@@ -478,12 +481,106 @@ fn hard_iron(
         field_nt,
         dip_deg: dip,
     });
-    let fit = fit_hard_iron(&doc.calibration, &rows, reference).map_err(|e| fit_error(input, e))?;
+    let mut base_calibration = doc.calibration.clone();
+    let mut had_soft_iron = false;
+    if let Some(mag) = base_calibration.magnetometer.as_mut() {
+        // The turn is judged by the base's gains, not by a soft iron fitted before.
+        had_soft_iron = mag.soft_iron.take().is_some();
+    }
+    let mut fit =
+        fit_hard_iron(&base_calibration, &rows, reference).map_err(|e| fit_error(input, e))?;
+    // How far the turn is from a circle (docs/soft-iron.md).
+    let ellipse = soft_iron::in_plane(&base_calibration, &rows)
+        .as_deref()
+        .and_then(soft_iron::fit_ellipse);
+    if ellipse
+        .as_ref()
+        .is_some_and(|e| e.significant(fit.residual_rms_nt))
+    {
+        // An ellipse explains the residual: not a wobble or a changing field.
+        fit.notes
+            .retain(|n| !n.starts_with("the readings stray from the circle"));
+    }
+    let mut report = fit.report();
+    if had_soft_iron && !soft_iron {
+        report += "  note: the soft iron in the base calibration was ignored and removed (the new \
+                   hard iron is a circle's centre); give --soft-iron to fit it again\n";
+    }
+    match &ellipse {
+        Some(e) => report += &e.report(fit.residual_rms_nt, soft_iron),
+        None => {
+            report += "  turn shape: no ellipse could be fitted (fewer than 6 readings, or they do not determine one)\n";
+            if soft_iron {
+                return Err(CalibrateError::Fit {
+                    path: input.to_owned(),
+                    message: "--soft-iron needs an ellipse through the turn: give at least 6 readings spread round it".into(),
+                });
+            }
+        }
+    }
+    let mut hard = fit.hard_iron;
+    let mut written = None;
+    if soft_iron && let Some(e) = &ellipse {
+        let (s, method) = soft_iron::scale(&base_calibration, &rows, e, field, dip, fit.radius_nt);
+        let w = e.soft_iron.map(|r| r.map(|x| s * x));
+        hard[0] = e.centre_nt[0];
+        hard[1] = e.centre_nt[1];
+        let how = match method {
+            soft_iron::ScaleMethod::DipAndField { t3_nt } => {
+                // Axis 3 again, with the corrected in-plane field (docs/soft-iron.md).
+                let mean_v3 = soft_iron::mean_axis3(&base_calibration, &rows).unwrap_or(hard[2]);
+                hard[2] = mean_v3 - t3_nt;
+                format!(
+                    "its scale {s:.6} and the hard iron's axis 3 ({:.1} nT) from the dip and the \
+                     total field",
+                    hard[2]
+                )
+            }
+            soft_iron::ScaleMethod::Field => format!(
+                "its scale {s:.6} keeps the circle's radius ({:.1} nT; no dip, or no accelerometer \
+                 in the turn file)",
+                fit.radius_nt
+            ),
+            soft_iron::ScaleMethod::None => {
+                "det W = 1 (no --field: the in-plane gain is the geometric mean of axes 1 and 2's)"
+                    .to_string()
+            }
+        };
+        report += &format!(
+            "  soft iron written: W = [[{:.6}, {:.6}], [{:.6}, {:.6}]] (axes 1 and 2), {how}; the \
+             hard iron's axes 1 and 2 from the ellipse's centre ({:.1}, {:.1} nT); the corrected \
+             turn is a circle to {:.3} nT RMS\n",
+            w[0][0],
+            w[0][1],
+            w[1][0],
+            w[1][1],
+            hard[0],
+            hard[1],
+            s * e.residual_rms_nt
+        );
+        if base_calibration
+            .magnetometer
+            .as_ref()
+            .is_some_and(|m| m.deviation.is_some())
+        {
+            report += "  note: the deviation curve in the base calibration was fitted before this \
+                       correction and is kept; fit it again (`calibrate deviation`) with the new \
+                       file\n";
+        }
+        written = Some((w, e.summary(fit.rows, fit.residual_rms_nt, s, method)));
+    }
+    // The turn-shape report is recorded only with the correction it describes, so a file
+    // calibrated without --soft-iron is written as before.
+    doc.fit.remove("soft_iron");
     if let Some(mag) = doc.calibration.magnetometer.as_mut() {
-        mag.hard_iron = Some(fit.hard_iron);
+        mag.hard_iron = Some(hard);
+        mag.soft_iron = written.as_ref().map(|(w, _)| *w);
     }
     record_fit(&mut doc, "hard_iron", None, &fit.summary());
-    finish(&doc, output, fit.report())
+    if let Some((_, summary)) = &written {
+        record_fit(&mut doc, "soft_iron", None, summary);
+    }
+    finish(&doc, output, report)
 }
 
 fn deviation(input: &Path, base: &Path, output: &Path) -> Result<String, CalibrateError> {

@@ -8,11 +8,11 @@ use inclino_sdk::{
 };
 use serde::Deserialize;
 
+use crate::axis::{Axis, Judge, TriadGeometry, Verdict, judge};
 use crate::episode::{Episode, Step};
 use crate::presence::Presence;
 use crate::saturation::ElementLimit;
-use crate::spike::{MAX_SPIKE_WINDOW, SpikeAxis, SpikeParams};
-use crate::stuck::StuckRun;
+use crate::spike::{MAX_SPIKE_WINDOW, SpikeParams};
 
 /// `[[stages]] type = "health"`. Every key has a default (the crate documentation says why
 /// each is what it is); 0 turns a check off where the key says so.
@@ -28,7 +28,8 @@ pub struct HealthConfig {
     /// Gyro element full scale, deg/h (0: off).
     #[serde(default = "default_gyro_full_scale_deg_per_h")]
     pub gyro_full_scale_deg_per_h: f64,
-    /// Identical consecutive raw readings of one axis that make it stuck (0: off).
+    /// Identical consecutive raw readings of one axis before it can be stuck (0: off);
+    /// how many more its noise, quantum and hold make likely (docs/health-on-real-signals.md).
     #[serde(default = "default_stuck_samples")]
     pub stuck_samples: u32,
     /// Spike threshold, noise sigmas (0: off).
@@ -100,13 +101,6 @@ const FAULTS: [(Flag, EventKind); 5] = [
     (Flag::TIME_BACKWARDS, EventKind::TimeBackwards),
 ];
 
-/// One axis's detectors.
-#[derive(Debug, Clone, Copy, Default)]
-struct Axis {
-    stuck: StuckRun,
-    spike: SpikeAxis,
-}
-
 /// One channel slot.
 #[derive(Debug, Clone)]
 struct Channel {
@@ -116,7 +110,18 @@ struct Channel {
     episodes: [Episode; FAULTS.len()],
     /// Per reading: its elements' limits (None: no triad, or the check is off).
     limits: [Option<[ElementLimit; 3]>; READINGS],
+    /// Per reading: what the triad rule and the spike floor need of its calibration.
+    geometry: [Option<TriadGeometry>; READINGS],
     axes: [[Axis; 3]; READINGS],
+}
+
+impl Channel {
+    /// Starts every spike detector's reference again, keeping what was learned.
+    fn restart_references(&mut self) {
+        for axis in self.axes.iter_mut().flatten() {
+            axis.spike.restart();
+        }
+    }
 }
 
 pub struct HealthStage {
@@ -125,8 +130,9 @@ pub struct HealthStage {
     clear_samples: u32,
     vanish_periods: f64,
     channels: Vec<Channel>,
-    /// The spike detectors' rings: per slot, per reading, per axis, `spike_window`.
+    /// The spike detectors' rings: per slot, per reading, per axis, `window`.
     rings: Vec<f64>,
+    window: usize,
     presence: Presence,
 }
 
@@ -233,6 +239,12 @@ impl StagePlugin for HealthStage {
                             .filter(|_| inputs[r])
                             .and_then(|t| ElementLimit::for_triad(t, scales[r]))
                     }),
+                    geometry: std::array::from_fn(|r| {
+                        triads[r]
+                            .as_ref()
+                            .filter(|_| inputs[r])
+                            .and_then(|t| TriadGeometry::for_triad(t, scales[r]))
+                    }),
                     axes: Default::default(),
                     episodes: Default::default(),
                 }
@@ -241,6 +253,7 @@ impl StagePlugin for HealthStage {
         let window = spike_window as usize;
         Ok(Box::new(HealthStage {
             rings: vec![0.0; site.channels.len() * AXES * window],
+            window,
             stuck_samples,
             spike: (spike_sigmas > 0.0).then_some(SpikeParams {
                 window,
@@ -287,8 +300,16 @@ impl Stage for HealthStage {
             vanish_periods,
             channels,
             rings,
+            window,
             presence,
         } = self;
+        let window = *window;
+        // Events already in the batch (the intake's): a restarted source's sample has one.
+        let events_in = batch.events.len();
+        let restarts = batch
+            .events
+            .iter()
+            .any(|e| e.kind == EventKind::SourceRestart);
         for i in 0..batch.len() {
             let slot = batch.slot[i] as usize;
             if slot >= channels.len() {
@@ -341,8 +362,17 @@ impl Stage for HealthStage {
                         .with_values(&[a.previous_t_s, a.silent_s]),
                     );
                     // What it read before its silence says nothing about now.
-                    channels[slot].axes = Default::default();
+                    channels[slot].restart_references();
                 }
+            }
+            // Nor what it read before a gap or its source's restart (docs/health-on-real-signals.md).
+            if Flag::GAP.is_set(flags)
+                || (restarts
+                    && batch.events[..events_in].iter().any(|e| {
+                        e.kind == EventKind::SourceRestart && e.channel == channel && e.seq == seq
+                    }))
+            {
+                channels[slot].restart_references();
             }
 
             // The readings, raw.
@@ -351,6 +381,10 @@ impl Stage for HealthStage {
                 if !ch.expected[r] {
                     continue;
                 }
+                let triad: [f64; 3] = std::array::from_fn(|a| {
+                    let x = column(batch, r)[a][i];
+                    if x.is_finite() { x } else { f64::NAN }
+                });
                 for a in 0..3 {
                     let x = column(batch, r)[a][i];
                     let (rf, af) = (r as f64, (a + 1) as f64);
@@ -375,25 +409,24 @@ impl Stage for HealthStage {
                         ]));
                         continue;
                     }
-                    let axis = &mut ch.axes[r][a];
-                    if *stuck_samples > 0 {
-                        let run = axis.stuck.observe(x);
-                        if run >= *stuck_samples {
+                    let at = ((slot * READINGS + r) * 3 + a) * window;
+                    let judged = Judge {
+                        stuck_samples: *stuck_samples,
+                        spike: spike.as_ref(),
+                        geometry: ch.geometry[r].as_ref(),
+                        triad: &triad,
+                    };
+                    match judge(&mut ch.axes[r], a, x, &mut rings[at..at + window], &judged) {
+                        Verdict::Fine => {}
+                        Verdict::Stuck(run) => {
                             flags |= Flag::STUCK.0;
                             details[2].get_or_insert(detail(&[rf, af, x, run as f64]));
-                            // A frozen value teaches the spike detector nothing.
-                            continue;
                         }
-                    }
-                    if let Some(p) = spike
-                        && let Some(s) = {
-                            let at = ((slot * READINGS + r) * 3 + a) * p.window;
-                            axis.spike.observe(p, &mut rings[at..at + p.window], x)
+                        Verdict::Spike(s) => {
+                            flags |= Flag::SPIKE.0;
+                            let t = spike.map_or(f64::NAN, |p| p.sigmas);
+                            details[3].get_or_insert(detail(&[rf, af, x, s.median, s.sigmas, t]));
                         }
-                    {
-                        flags |= Flag::SPIKE.0;
-                        details[3]
-                            .get_or_insert(detail(&[rf, af, x, s.median, s.sigmas, p.sigmas]));
                     }
                 }
             }
@@ -783,6 +816,104 @@ mod tests {
         assert_eq!(events.len(), 2, "{events:?}");
         assert_eq!(events[1].values[2], (10_000 - 9) as f64);
         assert_eq!(events[1].values[3], (10_000 - 10) as f64);
+    }
+
+    /// A level that changed during an outage (1000 noise sigmas on a1 from the first
+    /// sample after it) is no spike when the intake flagged that sample `gap`, nor when a
+    /// `source_restart` event for it is in the batch: the detector starts its reference
+    /// again there. Without either, the same data is flagged on its first samples (the
+    /// control), and a real spike 200 samples later is still found.
+    #[test]
+    fn a_gap_or_a_source_restart_restarts_the_spike_reference() {
+        let gain = sensor().accelerometer.unwrap().matrix[0][0];
+        let mut samples = scans(1, 2000, 9);
+        for s in &mut samples[1000..] {
+            s.accel[0] += 0.01 * gain;
+        }
+        samples[1200].accel[0] += 0.01 * gain;
+        let spikes = |flags: &[u32]| -> Vec<usize> {
+            (0..flags.len())
+                .filter(|k| Flag::SPIKE.is_set(flags[*k]))
+                .collect()
+        };
+        let (control, _, _) = run(build(HealthConfig::default(), 1).as_mut(), &samples, 500);
+        let control = spikes(&control);
+        assert!(
+            control.contains(&1000) && control.contains(&1200),
+            "{control:?}"
+        );
+
+        let mut gapped = samples.clone();
+        gapped[1000].flags |= Flag::GAP.0;
+        let (flags, _, _) = run(build(HealthConfig::default(), 1).as_mut(), &gapped, 500);
+        assert_eq!(spikes(&flags), [1200]);
+
+        let mut stage = build(HealthConfig::default(), 1);
+        let mut batch = Batch::with_capacity(1000);
+        let mut flags = Vec::new();
+        for chunk in samples.chunks(1000) {
+            batch.clear();
+            for s in chunk {
+                if s.seq == 1000 {
+                    batch.push_event(
+                        Event::new(
+                            EventKind::SourceRestart,
+                            EventLevel::Warning,
+                            1,
+                            1000,
+                            s.t_s,
+                        )
+                        .with_values(&[1000.0, 1000.0]),
+                    );
+                }
+                batch.push(s);
+            }
+            stage.process(&mut batch).unwrap();
+            flags.extend_from_slice(&batch.flags);
+        }
+        assert_eq!(spikes(&flags), [1200]);
+    }
+
+    /// An accelerometer as the user met it (an LSM303-class part logged at 10 Hz):
+    /// quantised at 1 mg, updated every 4th sample, 0.5 mg of noise, lying still for an
+    /// hour: no spike and no stuck flag (before, about 60 % and 30 % of the samples).
+    #[test]
+    fn a_held_quantised_accelerometer_lying_still_raises_nothing() {
+        let mut rng = Rng::new(11);
+        let (q, sd) = (1e-3, 0.5e-3);
+        let truth = [0.0123, -0.0271, 0.9992];
+        let mut held = [0.0; 3];
+        let samples: Vec<RawInput> = (0..36_000u64)
+            .map(|k| {
+                if k % 4 == 0 {
+                    for (h, t) in held.iter_mut().zip(truth) {
+                        *h = ((t + sd * rng.normal()) / q).round() * q;
+                    }
+                }
+                RawInput {
+                    slot: 0,
+                    channel: 1,
+                    seq: k,
+                    t_s: k as f64 * DT_S,
+                    temp_c: f64::NAN,
+                    accel: held,
+                    mag: [f64::NAN; 3],
+                    gyro: [f64::NAN; 3],
+                    flags: 0,
+                }
+            })
+            .collect();
+        let mut site = site(1);
+        site.inputs.magnetometer = false;
+        site.channels[0].sensor.accelerometer = Some(TriadCalibration::default());
+        let mut stage = HealthStage::build(HealthConfig::default(), &site).unwrap();
+        let (flags, _, events) = run(stage.as_mut(), &samples, 1000);
+        let count = |f: Flag| flags.iter().filter(|x| f.is_set(**x)).count();
+        assert_eq!(
+            (count(Flag::SPIKE), count(Flag::STUCK)),
+            (0, 0),
+            "{events:?}"
+        );
     }
 
     /// Checks that are off stay off.
