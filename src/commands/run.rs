@@ -183,12 +183,28 @@ pub fn sink_options(site: &Site, target: Target) -> SinkOptions {
     SinkOptions {
         site: site.context.name.clone(),
         channels: Channels::new(&ids, &site.positions),
-        config: site.rerun.clone().unwrap_or_default(),
+        monitoring: site.context.monitoring.clone(),
+        config: rerun_config(site),
         target,
         duration_s: None,
         ready_file: None,
         stop_on_signal: false,
     }
+}
+
+/// The site's `[rerun]` table; its smoothing, where it says none, the `movement` stage's
+/// (so the overview ranks on the median the alarms are decided on).
+fn rerun_config(site: &Site) -> inclino_rerun::RerunConfig {
+    let mut config = site.rerun.clone().unwrap_or_default();
+    if config.smoothing_samples.is_none() {
+        config.smoothing_samples = site
+            .stages
+            .iter()
+            .find(|s| s.type_name == "movement")
+            .and_then(|s| s.options.get("smoothing_samples")?.as_integer())
+            .and_then(|n| usize::try_from(n).ok());
+    }
+    config
 }
 
 /// What to tell the user about where the recording goes.

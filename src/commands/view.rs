@@ -46,6 +46,7 @@ pub fn view(o: &ViewOptions) -> Result<String, ViewError> {
         None => SinkOptions {
             site: name.clone(),
             channels: Channels::default(),
+            monitoring: Default::default(),
             config: Default::default(),
             target,
             duration_s: None,

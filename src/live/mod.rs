@@ -6,6 +6,7 @@
 //! Waiting is on iceoryx2 events (a WaitSet), never a busy poll; time stamps come from the
 //! samples; the wall clock only paces sources, prints status and ends a `--duration`.
 
+pub mod alarm_board;
 pub mod convert;
 pub mod resume;
 pub mod source;
@@ -752,7 +753,8 @@ fn worker_loop(
         slots: SlotTable::new(site.context.channels.iter().map(|c| c.id)),
         intake: Intake::new(&site.context, site.gap_factor, inputs),
         counters: Counters::default(),
-        health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect()),
+        health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect())
+            .with_alarms(!site.context.monitoring.alarms.is_empty()),
         marks: None,
         publish_rows: Vec::with_capacity(crate::commands::process::BATCH_SAMPLES),
         overflow_said_t_s: f64::NAN,

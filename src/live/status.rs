@@ -5,6 +5,8 @@ use std::fmt;
 
 use inclino_sdk::{Event, EventKind, Flag};
 
+use crate::live::alarm_board::AlarmBoard;
+
 /// The sensor-health flags counted per sample, with the names the status output uses.
 pub const HEALTH_FLAGS: [(Flag, &str); 7] = [
     (Flag::INVALID_INPUT, "invalid_input"),
@@ -191,7 +193,10 @@ impl Counters {
             self.fault_episodes(),
             health.brief(3),
             self.events,
-        )
+        ) + &match health.alarms.brief() {
+            a if a.is_empty() => a,
+            a => format!("  {a}"),
+        }
     }
 }
 
@@ -265,17 +270,30 @@ impl fmt::Display for Counters {
 
 /// Which channels have a fault now, by slot: set by an onset or `channel_vanished`
 /// event, cleared by `health_cleared` or `channel_appeared`.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct HealthBoard {
     ids: Vec<u32>,
     /// Per slot: bits of `FAULT_NAMES`.
     faults: Vec<u8>,
+    /// Every channel's alarm state (from the `movement` stage's events).
+    pub alarms: AlarmBoard,
 }
 
 impl HealthBoard {
     pub fn new(ids: Vec<u32>) -> Self {
         let faults = vec![0; ids.len()];
-        Self { ids, faults }
+        let alarms = AlarmBoard::new(ids.clone(), false);
+        Self {
+            ids,
+            faults,
+            alarms,
+        }
+    }
+
+    /// The same, for a site with alarm rules: its status line shows the alarm states.
+    pub fn with_alarms(mut self, monitored: bool) -> Self {
+        self.alarms = AlarmBoard::new(self.ids.clone(), monitored);
+        self
     }
 
     /// Adds another worker's board (each worker knows the faults of its own channels).
@@ -287,10 +305,12 @@ impl HealthBoard {
         for (a, b) in self.faults.iter_mut().zip(&other.faults) {
             *a |= b;
         }
+        self.alarms.merge(&other.alarms);
     }
 
     /// Applies a health event of the channel in `slot`.
     pub fn observe(&mut self, slot: usize, e: &Event) {
+        self.alarms.observe(slot, e);
         let Some(mask) = self.faults.get_mut(slot) else {
             return;
         };
@@ -365,7 +385,8 @@ impl fmt::Display for HealthBoard {
                 names.join(", ")
             )?;
         }
-        writeln!(f)
+        writeln!(f)?;
+        write!(f, "{}", self.alarms.summary())
     }
 }
 
@@ -401,5 +422,49 @@ mod tests {
         );
         assert_eq!(b.brief(3), "0");
         assert_eq!(b.to_string(), "  unhealthy channels now     0\n");
+    }
+
+    #[test]
+    fn the_status_line_ends_with_every_channels_alarm_state() {
+        use inclino_sdk::{AlarmLevel, AlarmQuantity, AlarmUnit};
+        let alarm = |to: AlarmLevel, from: AlarmLevel, value: f64| {
+            Event::new(EventKind::AlarmRaised, EventLevel::Warning, 0, 0, 0.0).with_values(&[
+                f64::from(to as u32),
+                f64::from(from as u32),
+                value,
+                0.5,
+                f64::from(AlarmQuantity::Tilt as u32),
+                f64::from(AlarmUnit::MmPerM as u32),
+            ])
+        };
+        let c = Counters::default();
+        // A site without rules: the line is as it was.
+        let plain = HealthBoard::new(vec![7, 8, 9]);
+        assert!(
+            c.status_line(1.0, 0.0, &plain).ends_with("events 0"),
+            "{}",
+            c.status_line(1.0, 0.0, &plain)
+        );
+        let mut b = HealthBoard::new(vec![7, 8, 9]).with_alarms(true);
+        assert!(
+            c.status_line(1.0, 0.0, &b)
+                .ends_with("events 0  alarms: none raised")
+        );
+        b.observe(1, &alarm(AlarmLevel::Alert, AlarmLevel::Normal, 0.61));
+        b.observe(
+            2,
+            &Event::new(EventKind::NoData, EventLevel::Warning, 0, 0, 0.0),
+        );
+        let line = c.status_line(1.0, 0.0, &b);
+        assert!(
+            line.ends_with("events 0  alarms: 1 alert (ch 8 alert 0.610 mm/m), no data 1"),
+            "{line}"
+        );
+        // The end-of-run summary lists them.
+        assert!(
+            b.to_string()
+                .contains("  raised or without data    8 alert 0.610 mm/m; 9 no data\n"),
+            "{b}"
+        );
     }
 }

@@ -18,5 +18,6 @@ mod monitoring;
 mod plugins;
 mod record;
 mod rerun;
+mod rerun_monitoring;
 mod resume;
 mod round_trip;

@@ -70,7 +70,7 @@ fn rerun(args: &[&str]) -> Command {
 }
 
 /// `rerun rrd verify FILE` passes.
-fn verify(path: &Path) {
+pub(crate) fn verify(path: &Path) {
     let out = rerun(&["rrd", "verify"]).arg(path).output().unwrap();
     assert!(
         out.status.success(),
@@ -83,13 +83,13 @@ fn verify(path: &Path) {
 
 /// One row of one chunk, as scripts/rrd_read.py prints it.
 #[derive(Debug, Clone)]
-struct RrdRow {
-    entity: String,
-    time_ns: Option<i64>,
-    components: serde_json::Map<String, Value>,
+pub(crate) struct RrdRow {
+    pub(crate) entity: String,
+    pub(crate) time_ns: Option<i64>,
+    pub(crate) components: serde_json::Map<String, Value>,
 }
 
-fn read_rrd(path: &Path, extra: &[&str]) -> Vec<RrdRow> {
+pub(crate) fn read_rrd(path: &Path, extra: &[&str]) -> Vec<RrdRow> {
     let out = Command::new("python3")
         .arg(repo().join("scripts/rrd_read.py"))
         .arg(path)
@@ -117,7 +117,7 @@ fn read_rrd(path: &Path, extra: &[&str]) -> Vec<RrdRow> {
 }
 
 /// Every timed row of `entity`: time (ns) -> its scalars (None for NaN).
-fn scalars(rows: &[RrdRow], entity: &str) -> BTreeMap<i64, Vec<Option<f64>>> {
+pub(crate) fn scalars(rows: &[RrdRow], entity: &str) -> BTreeMap<i64, Vec<Option<f64>>> {
     let mut out = BTreeMap::new();
     for r in rows.iter().filter(|r| r.entity == entity) {
         let (Some(t), Some(v)) = (r.time_ns, r.components.get("Scalars:scalars")) else {
@@ -138,7 +138,10 @@ fn static_component<'a>(rows: &'a [RrdRow], entity: &str, component: &str) -> &'
         .unwrap_or_else(|| panic!("no static {component} at {entity}"))
 }
 
-fn text_logs(rows: &[RrdRow], prefix: &str) -> Vec<(String, Option<i64>, String, String)> {
+pub(crate) fn text_logs(
+    rows: &[RrdRow],
+    prefix: &str,
+) -> Vec<(String, Option<i64>, String, String)> {
     rows.iter()
         .filter(|r| r.entity.starts_with(prefix))
         .filter_map(|r| {

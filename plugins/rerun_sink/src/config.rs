@@ -29,6 +29,15 @@ pub struct RerunConfig {
     /// Result batches the sink holds unread before the pipeline drops for it (at most 64).
     #[serde(default = "default_queue_batches")]
     pub queue_batches: usize,
+    /// A monitoring site's overview: how many raised channels its state table lists
+    /// (worst first; the normal channels nearest their thresholds follow).
+    #[serde(default = "default_nearest_channels")]
+    pub nearest_channels: usize,
+    /// Valid samples of the moving median that ranks the channels and draws their
+    /// smoothed change (odd). Unset: the site's `movement` stage's `smoothing_samples`
+    /// (`inclino run` fills it in), else `DEFAULT_SMOOTHING_SAMPLES`.
+    #[serde(default)]
+    pub smoothing_samples: Option<usize>,
     /// The time line: "timestamp" (t_s is Unix time), "seconds" (any origin), or "auto"
     /// (timestamp when the first sample's t_s is after 2000-01-01).
     #[serde(default)]
@@ -60,6 +69,11 @@ fn default_tilt_color_full_deg() -> f64 {
 fn default_queue_batches() -> usize {
     64
 }
+fn default_nearest_channels() -> usize {
+    10
+}
+/// The `movement` stage's default window, the sink's when nothing else is said.
+pub const DEFAULT_SMOOTHING_SAMPLES: usize = 61;
 
 impl Default for RerunConfig {
     fn default() -> Self {
@@ -70,6 +84,8 @@ impl Default for RerunConfig {
             tilt_color_full_deg: default_tilt_color_full_deg(),
             detail_channels: Vec::new(),
             queue_batches: default_queue_batches(),
+            nearest_channels: default_nearest_channels(),
+            smoothing_samples: None,
             timeline: TimelineKind::Auto,
         }
     }
@@ -84,6 +100,11 @@ pub struct ConfigError {
 }
 
 impl RerunConfig {
+    /// The window of the sink's moving median (see `smoothing_samples`).
+    pub fn smoothing(&self) -> usize {
+        self.smoothing_samples.unwrap_or(DEFAULT_SMOOTHING_SAMPLES)
+    }
+
     /// Checks every value against the channels the site configures.
     pub fn validate(&self, channel_ids: &[u32]) -> Result<(), ConfigError> {
         let bad = |key: &'static str, reason: String| Err(ConfigError { key, reason });
@@ -126,6 +147,20 @@ impl RerunConfig {
                 format!("{}: give 1 to 64 batches", self.queue_batches),
             );
         }
+        if !(1..=100).contains(&self.nearest_channels) {
+            return bad(
+                "nearest_channels",
+                format!("{}: give 1 to 100 channels", self.nearest_channels),
+            );
+        }
+        if let Some(n) = self.smoothing_samples
+            && (n.is_multiple_of(2) || !(1..=4001).contains(&n))
+        {
+            return bad(
+                "smoothing_samples",
+                format!("{n} is not an odd number in 1..=4001"),
+            );
+        }
         if let Some(id) = self
             .detail_channels
             .iter()
@@ -161,7 +196,9 @@ mod tests {
         assert!(e.contains("display_rate_hz"), "lists the known keys: {e}");
         let e = parse("timeline = \"wall\"").unwrap_err();
         assert!(e.contains("wall"), "{e}");
-        let cases: [(&str, &str); 6] = [
+        let cases: [(&str, &str); 8] = [
+            ("nearest_channels = 0", "nearest_channels"),
+            ("smoothing_samples = 60", "smoothing_samples"),
             ("display_rate_hz = -1.0", "display_rate_hz"),
             ("send_interval_s = 0.0", "send_interval_s"),
             ("structure_rate_hz = 0.0", "structure_rate_hz"),

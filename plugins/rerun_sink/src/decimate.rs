@@ -15,8 +15,9 @@
 
 use std::collections::BTreeMap;
 
-/// How many quantities a point carries (see `crate::layout::QUANTITIES`).
-pub const Q: usize = 8;
+/// How many quantities a point carries: the plotted ones (`crate::layout::QUANTITIES`),
+/// then the tilt change (`crate::layout::CHANGE`).
+pub const Q: usize = 9;
 
 /// Intervals a row waits after the newest one before it is sent.
 pub const SLACK: i64 = 2;

@@ -21,7 +21,7 @@ pub struct Quantity {
 }
 
 /// The plotted quantities, in the order of a `Point`'s arrays.
-pub const QUANTITIES: [Quantity; Q] = [
+pub const QUANTITIES: [Quantity; Q - 1] = [
     Quantity {
         path: "zenith_deg",
         title: "zenith, deg",
@@ -67,6 +67,9 @@ pub const QUANTITIES: [Quantity; Q] = [
 /// Index of tilt 1 and tilt 2 in `QUANTITIES`.
 pub const TILT1: usize = 2;
 pub const TILT2: usize = 3;
+/// Index in a `Point`'s arrays of the tilt change, degrees: since the baseline where the
+/// `movement` stage gives it, else since the channel's first sample.
+pub const CHANGE: usize = Q - 1;
 
 /// Derived per-channel series beside the quantities.
 pub const TILT_CHANGE: &str = "tilt_change_deg";
@@ -96,6 +99,28 @@ pub const EVENTS: &str = "events";
 /// The sink's own accounting: what it received, missed and decimated.
 pub const SINK: &str = "sink";
 pub const SINK_LOG: &str = "sink/log";
+
+/// A monitoring site (docs/rerun-monitoring.md): the change since baseline in the site's
+/// alarm unit, `series/tilt_change_<unit>`.
+pub fn change_path(unit: inclino_sdk::AlarmUnit) -> String {
+    format!("series/tilt_change_{}", unit.name())
+}
+/// `thresholds/line<L>/<level>`: the thresholds of the tilt rule at line L of the site
+/// file, in the plotted unit.
+pub fn threshold_path(rule_line: usize, level: &str) -> String {
+    format!("thresholds/line{rule_line}/{level}")
+}
+pub const THRESHOLDS: &str = "thresholds";
+/// The raised and no-data channels, labelled, over the sensors.
+pub const STATE_MARKERS: &str = "structure/state";
+/// The state table (markdown).
+pub const STATE_TABLE: &str = "overview/state";
+/// `overview/levels/<state>`: how many channels are in each state.
+pub const LEVEL_COUNTS: &str = "overview/levels";
+/// `overview/nearest/ch<id>`: the smoothed change of the channels near their thresholds.
+pub const NEAREST: &str = "overview/nearest";
+/// `alarms/ch<id>`: the alarm and no-data events again, for the overview's log.
+pub const ALARMS: &str = "alarms";
 
 /// The channels the sink knows: the site's, in its order, then any that appear unannounced.
 #[derive(Debug, Clone, Default)]

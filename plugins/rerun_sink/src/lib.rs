@@ -32,6 +32,7 @@ pub mod blueprint;
 pub mod config;
 pub mod decimate;
 pub mod layout;
+pub mod monitor;
 pub mod sink;
 pub mod structure;
 pub mod target;

@@ -12,14 +12,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use inclino_ipc::{
-    EventSample, EventTopic, Limits, OrientationSample, OrientationTopic, SiteServices,
+    ALARM_LEVEL_NONE, EventSample, EventTopic, Limits, OrientationSample, OrientationTopic,
+    SiteServices,
 };
-use inclino_sdk::{EventKind, FLAG_WORDS, Flag};
+use inclino_sdk::{AlarmLevel, EventKind, FLAG_WORDS, Flag, Monitoring};
 use rerun::{RecordingStream, TimeColumn};
 
 use crate::config::{RerunConfig, TimelineKind};
 use crate::decimate::{Intervals, Q, Row};
-use crate::layout::{self, Channels, QUANTITIES, TILT1, TILT2};
+use crate::layout::{self, CHANGE, Channels, QUANTITIES};
+use crate::monitor::{self, Smoother, Watch};
 use crate::structure::{AXIS_LENGTHS_M, body_axes};
 use crate::target::{self, Target, TargetError};
 
@@ -36,6 +38,8 @@ pub struct SinkOptions {
     pub site: String,
     /// The site's channels and positions (more are added as they appear).
     pub channels: Channels,
+    /// The site's groups, baselines and alarm rules (empty: not a monitoring site).
+    pub monitoring: Monitoring,
     pub config: RerunConfig,
     pub target: Target,
     /// Stop after this many wall seconds (the standalone process).
@@ -236,6 +240,16 @@ struct ChannelState {
     latest: Option<Latest>,
     flags_since_tick: u32,
     anomaly_nt: Option<[f64; 3]>,
+    /// Its samples carry the `movement` stage's change since baseline.
+    movement: bool,
+    /// Its alarm state: from its samples' `alarm_level`, no data from the events.
+    state: monitor::State,
+    /// No valid sample for the stage's `no_data_s` (its `no_data` event until
+    /// `data_resumed` or a valid sample).
+    no_data: bool,
+    smoother: Smoother,
+    /// It has its own line in the overview's plot of the channels near their thresholds.
+    watched: bool,
 }
 
 /// Everything between two sends.
@@ -254,10 +268,20 @@ struct State {
     t_max_s: Option<f64>,
     counters: SinkCounters,
     logged: SinkCounters,
+    /// A monitoring site's rules and groups.
+    watch: Option<Watch>,
+    /// Some sample carried an alarm level: the structure is coloured by state.
+    levels_seen: bool,
 }
 
 impl State {
-    fn new(rec: RecordingStream, config: RerunConfig, channels: Channels) -> Self {
+    fn new(
+        rec: RecordingStream,
+        config: RerunConfig,
+        channels: Channels,
+        monitoring: &Monitoring,
+    ) -> Self {
+        let watch = Watch::new(monitoring, channels.len());
         let rate_hz = config.display_rate_hz;
         let slot_of = channels
             .ids
@@ -281,7 +305,14 @@ impl State {
             t_max_s: None,
             counters: SinkCounters::default(),
             logged: SinkCounters::default(),
+            watch,
+            levels_seen: false,
         }
+    }
+
+    /// Whether the structure is coloured by alarm state rather than by tilt change.
+    fn by_state(&self) -> bool {
+        self.watch.is_some() || self.levels_seen
     }
 
     fn time_kind(&mut self, t_s: f64) -> TimeKind {
@@ -327,18 +358,41 @@ impl State {
         for (v, q) in values.iter_mut().zip(&QUANTITIES) {
             *v = (q.get)(s);
         }
-        self.intervals.push(slot, n, s.t_s, &values, s.flags);
         if c.tilt_ref_deg.is_none() && s.tilt1_deg.is_finite() && s.tilt2_deg.is_finite() {
             c.tilt_ref_deg = Some((s.tilt1_deg, s.tilt2_deg));
+        }
+        // The movement stage's change since baseline where it gives one, else the change
+        // since this channel's first sample.
+        c.movement |= s.tilt_change_deg.is_finite() || s.alarm_level != ALARM_LEVEL_NONE;
+        let change_deg = if c.movement {
+            s.tilt_change_deg
+        } else {
+            tilt_change(c.tilt_ref_deg, s.tilt1_deg, s.tilt2_deg)
+        };
+        values[CHANGE] = change_deg;
+        let valid = s.tilt1_change_deg.is_finite()
+            && s.tilt2_change_deg.is_finite()
+            && s.flags & monitor::EXCLUDED_FLAGS == 0;
+        if valid {
+            c.smoother.push(
+                self.config.smoothing(),
+                [s.tilt1_change_deg, s.tilt2_change_deg],
+            );
+            c.no_data = false;
+        }
+        if let Some(level) = AlarmLevel::from_code(s.alarm_level) {
+            c.state = monitor::State::Level(level);
+            self.levels_seen = true;
         }
         c.latest = Some(Latest {
             zenith_deg: s.zenith_deg,
             azimuth_deg: s.azimuth_deg,
             sighting_deg: s.sighting_deg,
             heading_deg: s.heading_deg,
-            tilt_change_deg: tilt_change(c.tilt_ref_deg, s.tilt1_deg, s.tilt2_deg),
+            tilt_change_deg: change_deg,
         });
         c.flags_since_tick |= s.flags;
+        self.intervals.push(slot, n, s.t_s, &values, s.flags);
         let tick = (s.t_s * self.config.structure_rate_hz).floor() as i64;
         if self.tick.is_none_or(|t| tick > t) {
             self.tick = Some(tick);
@@ -363,6 +417,8 @@ impl State {
                     self.ch[slot].anomaly_nt = v.iter().all(|x| x.is_finite()).then_some(v);
                 }
                 Some(EventKind::AnomalyCleared) => self.ch[slot].anomaly_nt = None,
+                Some(EventKind::NoData) => self.ch[slot].no_data = true,
+                Some(EventKind::DataResumed) => self.ch[slot].no_data = false,
                 _ => {}
             }
         }
@@ -376,12 +432,15 @@ impl State {
             .filter(|v| v.is_finite())
             .map(|v| format!("{v}"))
             .collect();
+        // Alarm events say what happened in words (level, value, threshold, unit).
+        let said = kind.and_then(|k| monitor::describe_event(k, &e.values));
+        let to_alarm_log = kind.is_some_and(monitor::is_alarm_event);
+        let detail = said.unwrap_or_else(|| values.join(", "));
         let text = format!(
-            "ch {} {name} (seq {}){}{}",
+            "ch {} {name} (seq {}){}{detail}",
             e.channel,
             e.seq,
-            if values.is_empty() { "" } else { ": " },
-            values.join(", ")
+            if detail.is_empty() { "" } else { ": " },
         );
         let level = match e.level {
             1 => "INFO",
@@ -391,6 +450,12 @@ impl State {
         };
         let kind = self.time_kind(e.t_s);
         kind.set(&self.rec, e.t_s);
+        if to_alarm_log {
+            self.rec.log(
+                format!("{}/ch{}", layout::ALARMS, e.channel),
+                &rerun::TextLog::new(text.clone()).with_level(level),
+            )?;
+        }
         self.rec.log(
             format!("{}/ch{}", layout::EVENTS, e.channel),
             &rerun::TextLog::new(text).with_level(level),
@@ -413,9 +478,22 @@ impl State {
         let mut anomaly_origins = Vec::new();
         let mut anomaly_vectors = Vec::new();
         let mut flag_counts = [0u32; 32];
+        let by_state = self.by_state();
+        let monitoring_site = self.watch.is_some();
+        let mut radii = Vec::with_capacity(n);
         for (slot, c) in self.ch.iter_mut().enumerate() {
             let change = c.latest.map_or(f64::NAN, |l| l.tilt_change_deg);
-            let color = layout::tilt_color(change, full);
+            let state = channel_state(c, monitoring_site);
+            let color = if by_state {
+                monitor::state_color(state)
+            } else {
+                layout::tilt_color(change, full)
+            };
+            radii.push(if by_state && state.needs_attention() {
+                0.6
+            } else {
+                0.35
+            });
             colors.push(rerun::Color::from_rgb(color[0], color[1], color[2]));
             bars.push(change as f32);
             let axes = c.latest.and_then(|l| {
@@ -447,9 +525,14 @@ impl State {
             }
             c.flags_since_tick = 0;
         }
+        let sensors = rerun::Points3D::update_fields().with_colors(colors);
         self.rec.log(
             layout::SENSORS,
-            &rerun::Points3D::update_fields().with_colors(colors),
+            &if by_state {
+                sensors.with_radii(radii)
+            } else {
+                sensors
+            },
         )?;
         self.rec.log(
             layout::AXES,
@@ -479,7 +562,133 @@ impl State {
                 &rerun::Scalars::single(f64::from(flag_counts[bit])),
             )?;
         }
+        if by_state {
+            self.overview()?;
+        }
         self.log_counters()?;
+        Ok(())
+    }
+
+    /// A monitoring site's state at the current time: the raised and no-data channels
+    /// labelled over the structure, the count per state, the thresholds, and (with the
+    /// site's rules) the table and the smoothed change of the channels nearest their
+    /// thresholds.
+    fn overview(&mut self) -> Result<(), SinkError> {
+        let monitoring_site = self.watch.is_some();
+        let mut counts = [0usize; monitor::STATES.len()];
+        let (mut marks, mut mark_colors, mut mark_labels) = (Vec::new(), Vec::new(), Vec::new());
+        let mut no_data = Vec::new();
+        let mut near = Vec::new();
+        for (slot, c) in self.ch.iter().enumerate() {
+            let state = channel_state(c, monitoring_site);
+            if let Some(k) = monitor::STATES.iter().position(|s| *s == state) {
+                counts[k] += 1;
+            }
+            let id = self.channels.ids[slot];
+            if state == monitor::State::NoData {
+                no_data.push(id);
+            }
+            if state.needs_attention() {
+                let p = self.channels.positions_m[slot];
+                marks.push([p[0] as f32, p[1] as f32, p[2] as f32]);
+                let [r, g, b] = monitor::state_color(state);
+                mark_colors.push(rerun::Color::from_rgb(r, g, b));
+                mark_labels.push(format!("{id} {}", state.name()));
+            }
+            if let Some((rule, value)) = self
+                .watch
+                .as_ref()
+                .and_then(|w| w.rule_value(slot, c.smoother.median()))
+            {
+                let lowest = self
+                    .watch
+                    .as_ref()
+                    .and_then(|w| monitor::lowest_threshold(&w.rules[rule]));
+                let ratio = lowest.map_or(f64::NAN, |t| value / t);
+                let ratio = if state == monitor::State::NoData {
+                    f64::NAN
+                } else {
+                    ratio
+                };
+                near.push(monitor::Near {
+                    slot,
+                    rule,
+                    value,
+                    ratio,
+                    state,
+                });
+            }
+        }
+        self.rec.log(
+            layout::STATE_MARKERS,
+            &rerun::Points3D::new(marks)
+                .with_colors(mark_colors)
+                .with_labels(mark_labels)
+                .with_radii([0.9])
+                .with_show_labels(true),
+        )?;
+        for (state, n) in monitor::STATES.iter().zip(counts) {
+            self.rec.log(
+                format!(
+                    "{}/{}",
+                    layout::LEVEL_COUNTS,
+                    state.name().replace(' ', "_")
+                ),
+                &rerun::Scalars::single(n as f64),
+            )?;
+        }
+        let Some(watch) = &self.watch else {
+            return Ok(());
+        };
+        for (r, rule) in watch.rules.iter().enumerate() {
+            if rule.quantity != inclino_sdk::AlarmQuantity::Tilt {
+                continue;
+            }
+            for (level, t) in AlarmLevel::RAISED.iter().zip(rule.thresholds) {
+                if let Some(t) = t {
+                    self.rec.log(
+                        layout::threshold_path(rule.line, level.name()),
+                        &rerun::Scalars::single(watch.plotted(r, t)),
+                    )?;
+                }
+            }
+        }
+        let ranked = monitor::rank(near);
+        let rows = self.config.nearest_channels;
+        self.rec.log(
+            layout::STATE_TABLE,
+            &rerun::TextDocument::new(monitor::table(
+                watch,
+                &self.channels.ids,
+                &counts,
+                &no_data,
+                &ranked,
+                rows,
+            ))
+            .with_media_type(rerun::MediaType::markdown()),
+        )?;
+        // A line for each channel that came near (its lowest threshold x WATCH_FRACTION)
+        // among the first `rows`; it keeps its line from then on.
+        for n in ranked.iter().take(rows) {
+            if n.ratio >= monitor::WATCH_FRACTION && !self.ch[n.slot].watched {
+                self.ch[n.slot].watched = true;
+                let [r, g, b] = layout::channel_color(n.slot);
+                self.rec.log_static(
+                    format!("{}/ch{}", layout::NEAREST, self.channels.ids[n.slot]),
+                    &rerun::SeriesLines::new()
+                        .with_names([format!("ch {}", self.channels.ids[n.slot])])
+                        .with_colors([rerun::Color::from_rgb(r, g, b)])
+                        .with_widths([2.0]),
+                )?;
+            }
+        }
+        for (slot, c) in self.ch.iter().enumerate().filter(|(_, c)| c.watched) {
+            let m = c.smoother.median();
+            self.rec.log(
+                format!("{}/ch{}", layout::NEAREST, self.channels.ids[slot]),
+                &rerun::Scalars::single(watch.unit.from_deg(m[0].hypot(m[1]))),
+            )?;
+        }
         Ok(())
     }
 
@@ -535,6 +744,53 @@ impl State {
         Ok(())
     }
 
+    /// The styles of a monitoring site's state series: the count per state and the tilt
+    /// rules' thresholds, in the states' colours.
+    fn announce_monitoring(&mut self) -> Result<(), SinkError> {
+        if !self.by_state() {
+            return Ok(());
+        }
+        for state in monitor::STATES {
+            let [r, g, b] = monitor::state_color(state);
+            self.rec.log_static(
+                format!(
+                    "{}/{}",
+                    layout::LEVEL_COUNTS,
+                    state.name().replace(' ', "_")
+                ),
+                &rerun::SeriesLines::new()
+                    .with_names([state.name()])
+                    .with_colors([rerun::Color::from_rgb(r, g, b)])
+                    .with_widths([2.0]),
+            )?;
+        }
+        let Some(watch) = &self.watch else {
+            return Ok(());
+        };
+        for (r, rule) in watch.rules.iter().enumerate() {
+            if rule.quantity != inclino_sdk::AlarmQuantity::Tilt {
+                continue;
+            }
+            for (level, t) in AlarmLevel::RAISED.iter().zip(rule.thresholds) {
+                let Some(t) = t else { continue };
+                let [cr, cg, cb] = monitor::state_color(monitor::State::Level(*level));
+                self.rec.log_static(
+                    layout::threshold_path(rule.line, level.name()),
+                    &rerun::SeriesLines::new()
+                        .with_names([format!(
+                            "{} {} {}",
+                            level.name(),
+                            monitor::significant(watch.plotted(r, t)),
+                            watch.unit.symbol()
+                        )])
+                        .with_colors([rerun::Color::from_rgb(cr, cg, cb)])
+                        .with_widths([2.5]),
+                )?;
+            }
+        }
+        Ok(())
+    }
+
     /// Styles and static parts of the channels, when there are channels not yet in the
     /// recording (static: rewritten whole).
     fn announce(&mut self) -> Result<(), SinkError> {
@@ -562,10 +818,12 @@ impl State {
         let value_paths = QUANTITIES
             .iter()
             .map(|q| q.path)
-            .chain([layout::TILT_CHANGE, layout::FLAGS]);
+            .chain([layout::TILT_CHANGE, layout::FLAGS])
+            .map(layout::series_path)
+            .chain(self.watch.as_ref().map(|w| layout::change_path(w.unit)));
         for q in value_paths {
             self.rec.log_static(
-                layout::series_path(q),
+                q,
                 &rerun::SeriesLines::new()
                     .with_names(names(""))
                     .with_colors(colors.iter().copied())
@@ -654,19 +912,16 @@ impl State {
                     .columns(lengths.iter().copied())?,
             )?;
         }
-        let refs: Vec<Option<(f64, f64)>> = self.ch.iter().map(|c| c.tilt_ref_deg).collect();
-        let tilt: Vec<f64> = rows
-            .iter()
-            .flat_map(|r| {
-                r.points.iter().enumerate().map(|(slot, p)| {
-                    tilt_change(
-                        refs.get(slot).copied().flatten(),
-                        p.value[TILT1],
-                        p.value[TILT2],
-                    )
-                })
-            })
-            .collect();
+        let tilt = column(&all_rows, &|p| p.value[CHANGE]);
+        if let Some(w) = &self.watch {
+            let unit = w.unit;
+            self.rec.send_columns(
+                layout::change_path(unit),
+                [kind.column(times.iter().copied())],
+                rerun::Scalars::new(tilt.iter().map(|d| unit.from_deg(*d)))
+                    .columns(lengths.iter().copied())?,
+            )?;
+        }
         self.rec.send_columns(
             layout::series_path(layout::TILT_CHANGE),
             [kind.column(times.iter().copied())],
@@ -715,6 +970,16 @@ impl State {
         }
         self.counters.late = self.intervals.late;
         Ok(())
+    }
+}
+
+/// A channel's state now: no data after its `no_data` event, or on a monitoring site
+/// before its first sample; else the level its last sample carried.
+fn channel_state(c: &ChannelState, monitoring_site: bool) -> monitor::State {
+    if c.no_data || (monitoring_site && c.latest.is_none()) {
+        monitor::State::NoData
+    } else {
+        c.state
     }
 }
 
@@ -767,7 +1032,17 @@ pub fn run(
     }
     // Every row is on the samples' own time: no wall-clock `log_time`.
     rec.set_log_time_enabled(false);
-    crate::blueprint::blueprint(&opts.site, &opts.channels.ids, &detail_channels(opts)).send(
+    let watch = Watch::new(&opts.monitoring, opts.channels.len());
+    let layout = match &watch {
+        Some(w) => crate::blueprint::monitoring_blueprint(
+            &opts.site,
+            &opts.channels.ids,
+            &detail_channels(opts),
+            w,
+        ),
+        None => crate::blueprint::blueprint(&opts.site, &opts.channels.ids, &detail_channels(opts)),
+    };
+    layout.send(
         &rec,
         rerun::blueprint::BlueprintActivation {
             make_active: true,
@@ -779,8 +1054,14 @@ pub fn run(
         layout::SINK_LOG,
         &rerun::TextLog::new(describe(opts)).with_level("INFO"),
     )?;
-    let mut state = State::new(rec, opts.config.clone(), opts.channels.clone());
+    let mut state = State::new(
+        rec,
+        opts.config.clone(),
+        opts.channels.clone(),
+        &opts.monitoring,
+    );
     state.announce()?;
+    state.announce_monitoring()?;
 
     let started = Instant::now();
     let send_every = Duration::from_secs_f64(opts.config.send_interval_s);

@@ -156,6 +156,23 @@ impl AlarmUnit {
         Self::ALL.into_iter().find(|u| *u as u32 as f64 == v)
     }
 
+    /// The unit as people write it: `mm/m`, `arcsec`, `mm/m/day`.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            AlarmUnit::Deg => "deg",
+            AlarmUnit::Arcsec => "arcsec",
+            AlarmUnit::MmPerM => "mm/m",
+            AlarmUnit::Mm => "mm",
+            AlarmUnit::MmPerMPerDay => "mm/m/day",
+            AlarmUnit::ArcsecPerDay => "arcsec/day",
+        }
+    }
+
+    /// Whether values in this unit are angles (of a tilt), convertible with `from_deg`.
+    pub fn is_angle(self) -> bool {
+        matches!(self, AlarmUnit::Deg | AlarmUnit::Arcsec | AlarmUnit::MmPerM)
+    }
+
     /// An angle in degrees (or an angular rate in degrees a day, or a length in mm) in
     /// this unit. mm/m is `1000 tan(angle)`, exact for any angle.
     pub fn from_deg(self, v_deg: f64) -> f64 {
