@@ -9,7 +9,7 @@ use rerun::blueprint::{
     BarChartView, Blueprint, ContainerLike, Grid, Horizontal, Spatial3DView, Tabs,
     TextDocumentView, TextLogView, TimeSeriesView, Vertical,
 };
-use rerun::blueprint::{SelectionPanel, TimePanel};
+use rerun::blueprint::{BlueprintPanel, SelectionPanel, TimePanel};
 
 use crate::layout::{self, QUANTITIES};
 use crate::monitor::Watch;
@@ -87,10 +87,10 @@ pub fn monitoring_blueprint(
                     .with_column_shares([0.35, 0.65]),
                 ),
             ])
-            .with_row_shares([0.4, 0.32, 0.28]),
+            .with_row_shares([0.5, 0.3, 0.2]),
         ),
     ])
-    .with_column_shares([0.45, 0.55])
+    .with_column_shares([0.42, 0.58])
     .with_name("overview");
     let mut tabs: Vec<ContainerLike> = vec![overview.into()];
     for (group, slots) in watch.groups() {
@@ -132,7 +132,16 @@ pub fn monitoring_blueprint(
         );
         tabs.push(detail_tab(*id, channels, Some(change)).into());
     }
+    // The tabs are the way round a large site: the blueprint tree and the streams list
+    // are folded away (a click opens them), so the state gets the room; the time panel
+    // keeps its one-line time control.
     finish(tabs)
+        .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+        .with_time_panel(
+            TimePanel::new()
+                .with_timeline(crate::sink::TIMELINE)
+                .with_state(PanelState::Collapsed),
+        )
 }
 
 /// The change since baseline of the channels of `mask`, with the thresholds of the tilt

@@ -111,7 +111,7 @@ pub fn threshold_path(rule_line: usize, level: &str) -> String {
     format!("thresholds/line{rule_line}/{level}")
 }
 pub const THRESHOLDS: &str = "thresholds";
-/// The raised and no-data channels, labelled, over the sensors.
+/// The channels at alarm or action and those without data, labelled, over the sensors.
 pub const STATE_MARKERS: &str = "structure/state";
 /// The state table (markdown).
 pub const STATE_TABLE: &str = "overview/state";

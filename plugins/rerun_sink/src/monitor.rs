@@ -362,10 +362,11 @@ fn row(watch: &Watch, ids: &[u32], rank: usize, n: &Near) -> String {
     };
     let bar = if n.ratio.is_finite() {
         let cells = (n.ratio * 10.0).round().clamp(0.0, 10.0) as usize;
+        // ASCII: the viewer's fonts have no block glyphs (they drew as empty boxes).
         format!(
-            "{}{} {:.0} %",
-            "▮".repeat(cells),
-            "▯".repeat(10 - cells),
+            "`{}{}` {:.0} %",
+            "#".repeat(cells),
+            ".".repeat(10 - cells),
             100.0 * n.ratio
         )
     } else {
@@ -621,12 +622,12 @@ mod tests {
         assert_eq!(lines[2], "**Raised, worst first**");
         assert_eq!(
             lines[5],
-            "| 1 | 8 |  | **ALARM** | 2.40 mm/m | 0.500 / 1.00 / 2.00 mm/m | ▮▮▮▮▮▮▮▮▮▮ 240 % |"
+            "| 1 | 8 |  | **ALARM** | 2.40 mm/m | 0.500 / 1.00 / 2.00 mm/m | `##########` 240 % |"
         );
         assert_eq!(lines[6], "**Normal, nearest their lowest threshold**");
         assert_eq!(
             lines[9],
-            "| 2 | 7 |  | normal | 0.300 mm/m | 0.500 / 1.00 / 2.00 mm/m | ▮▮▮▯▯▯▯▯▯▯ 30 % |"
+            "| 2 | 7 |  | normal | 0.300 mm/m | 0.500 / 1.00 / 2.00 mm/m | `###.......` 30 % |"
         );
         assert_eq!(lines.len(), 10, "{t}");
         // More raised channels than rows: the first `rows`, and how many more.

@@ -588,7 +588,10 @@ impl State {
             if state == monitor::State::NoData {
                 no_data.push(id);
             }
-            if state.needs_attention() {
+            // A labelled marker over the channels at alarm or action and those without
+            // data; an alert is its larger yellow sensor alone (a settling zone raises
+            // many alerts at once, and their labels would cover each other).
+            if state.needs_attention() && state != monitor::State::Level(AlarmLevel::Alert) {
                 let p = self.channels.positions_m[slot];
                 marks.push([p[0] as f32, p[1] as f32, p[2] as f32]);
                 let [r, g, b] = monitor::state_color(state);
