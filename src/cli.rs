@@ -1,4 +1,4 @@
-//! The command line (INTERFACES.md): parsing, dispatch, and the one-message error path.
+//! The command line (docs/interfaces.md): parsing, dispatch, and the one-message error path.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -44,8 +44,11 @@ pub enum Command {
         #[arg(long)]
         config: PathBuf,
         /// Raw samples CSV.
+        #[arg(long, required_unless_present = "archive", conflicts_with = "archive")]
+        input: Option<PathBuf>,
+        /// An archive folder of `inclino record` instead of a CSV.
         #[arg(long)]
-        input: PathBuf,
+        archive: Option<PathBuf>,
         /// Start of the window: the data's t_s, or an ISO 8601 time (2026-12-16T08:00:00Z).
         #[arg(long, allow_hyphen_values = true)]
         start: String,
@@ -112,6 +115,72 @@ pub enum Command {
         /// No Rerun recording (without --config, the embedded site writes one by default).
         #[arg(long = "no-rerun", conflicts_with_all = ["rrd", "viewer", "connect"])]
         no_rerun: bool,
+        /// Run the notifier of this file (docs/notifications.md) on a thread of this
+        /// process, as `inclino notify` would.
+        #[arg(long, value_name = "NOTIFY.toml")]
+        notify: Option<PathBuf>,
+    },
+    /// Deliver a site's alarm events to a webhook and/or a command, through a persistent
+    /// spool, each exactly once (at least once, with an idempotency key); repeat an
+    /// unacknowledged action alarm (docs/notifications.md).
+    Notify {
+        /// The site name (`[site] name`): listens on `inclino/<site>/events`.
+        #[arg(long)]
+        site: String,
+        /// The notifier's file (TOML): spool, webhook, command, retry, repeat_action_s.
+        #[arg(long, value_name = "NOTIFY.toml")]
+        config: PathBuf,
+        /// Stop after this many seconds (default: until SIGINT or SIGTERM).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Keep the counters in this JSON file (rewritten every status interval and at exit).
+        #[arg(long = "status-json", value_name = "FILE")]
+        status_json: Option<PathBuf>,
+        /// Create this file once subscribed and the spool is read.
+        #[arg(long = "ready-file")]
+        ready_file: Option<PathBuf>,
+        /// No status lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Acknowledge a channel's alarm: appended to the ack journal and published as an
+    /// `alarm_acknowledged` event (stops the repeats of an action alarm).
+    Ack {
+        /// The site name.
+        #[arg(long)]
+        site: String,
+        #[arg(long)]
+        channel: u32,
+        /// The level acknowledged: alert, alarm or action.
+        #[arg(long)]
+        level: String,
+        /// Who acknowledges.
+        #[arg(long)]
+        by: String,
+        #[arg(long)]
+        note: Option<String>,
+        /// The notifier's file, whose `ack_journal` is appended to.
+        #[arg(long, value_name = "NOTIFY.toml", required_unless_present = "journal")]
+        config: Option<PathBuf>,
+        /// The journal to append to (instead of the notifier file's).
+        #[arg(long, value_name = "FILE", conflicts_with = "config")]
+        journal: Option<PathBuf>,
+    },
+    /// Publish the rows of an events CSV on a site's events service (a drill of the
+    /// notification chain).
+    PublishEvents {
+        /// The site name: publishes on `inclino/<site>/events`.
+        #[arg(long)]
+        site: String,
+        /// Events CSV: t_s,seq,channel,kind,level,v1,...,v6 (as `process --events` writes).
+        #[arg(long)]
+        input: PathBuf,
+        /// Wait this many ms between rows (0: all at once).
+        #[arg(long = "interval-ms", default_value_t = 0)]
+        interval_ms: u64,
+        /// Wait until the events service has this many subscribers.
+        #[arg(long = "wait-for-subscribers", default_value_t = 1)]
+        wait_for_subscribers: usize,
     },
     /// Show a running site in Rerun: subscribe to its results and events from another
     /// process and write a recording (a file by default) or stream it to a viewer.
@@ -294,6 +363,10 @@ pub enum Command {
     /// Fit calibration parameters from lab or site runs and write the sensor file.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
+    /// The results and events CSV layout of `inclino subscribe`, as JSON, for
+    /// subscribers in other languages (plugins/python/results_schema.json is its output).
+    #[command(hide = true)]
+    Schema,
     /// The Earth's magnetic field from the World Magnetic Model.
     Field {
         /// Latitude, degrees north (WGS 84).
@@ -311,6 +384,16 @@ pub enum Command {
     },
     /// Accuracy budget of a sensor grade at a site: the paper's bounds and a Monte Carlo.
     Budget(budget::BudgetArgs),
+    /// Modbus tools (docs/modbus.md).
+    #[command(subcommand)]
+    Modbus(ModbusCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ModbusCommand {
+    /// Read registers from one unit and print them raw and decoded as every data type and
+    /// word order (to find a sensor's register map on site).
+    Probe(crate::live::modbus::probe::ProbeArgs),
 }
 
 /// Which triad a rotary or thermal run calibrates.
@@ -350,11 +433,14 @@ pub struct ReferenceArgs {
 pub enum CalibrateCommand {
     /// Zero signals, transfer coefficients and misalignments from rotary-table positions.
     Rotary {
+        /// Which triad of the sensor the run calibrates.
         #[arg(long, value_enum)]
         sensor: SensorArg,
         /// CSV: sighting_deg,zenith_deg,u1,u2,u3 (+ azimuth_deg for magnetometer and gyro).
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// A sensor file to start from (its other sections are kept).
@@ -368,14 +454,18 @@ pub enum CalibrateCommand {
     },
     /// Second-order temperature coefficients per axis from a thermal run.
     Thermal {
+        /// Which triad of the sensor the run calibrates.
         #[arg(long, value_enum)]
         sensor: SensorArg,
         /// CSV: the rotary columns plus temp_c.
         #[arg(long)]
         input: PathBuf,
         /// The sensor file with the rotary calibration of this triad.
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// Reference temperature, Celsius (default: the base file's, else the rotary run's
@@ -390,8 +480,11 @@ pub enum CalibrateCommand {
         /// CSV: m1,m2,m3 (optional turn_deg; optional a1,a2,a3 for the axis-3 part from the dip).
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
         /// Reference total field, nT.
@@ -400,14 +493,22 @@ pub enum CalibrateCommand {
         /// Reference dip, degrees.
         #[arg(long, allow_hyphen_values = true)]
         dip: Option<f64>,
+        /// Also fit the turn's ellipse and write the in-plane soft-iron correction
+        /// (`soft_iron`), the ellipse's centre as the hard iron's axes 1 and 2, and with
+        /// --field and --dip its scale and axis 3 (docs/soft-iron.md).
+        #[arg(long)]
+        soft_iron: bool,
     },
     /// Deviation coefficients A..E from a swing.
     Deviation {
         /// CSV: reference_azimuth_deg,measured_azimuth_deg.
         #[arg(long)]
         input: PathBuf,
+        /// The sensor file to build on (its other sections are kept).
         #[arg(long)]
         base: PathBuf,
+        /// The sensor file (TOML) to write: the base file's sections with this fit's
+        /// section replaced (written whole or not at all; never the --input).
         #[arg(long)]
         output: PathBuf,
     },
@@ -415,6 +516,7 @@ pub enum CalibrateCommand {
 
 /// Runs a parsed command; the error is one message for stderr.
 pub fn run(cli: Cli) -> Result<String, String> {
+    refuse_clobber(&cli.command)?;
     match cli.command {
         Command::Process {
             config,
@@ -427,6 +529,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
         Command::Baseline {
             config,
             input,
+            archive,
             start,
             duration,
             output,
@@ -442,11 +545,16 @@ pub fn run(cli: Cli) -> Result<String, String> {
                     Some(crate::commands::baseline::RebaseOptions {
                         channel,
                         previous_config,
-                        previous_input,
+                        previous_input: crate::commands::baseline::Input::Csv(previous_input),
                         previous_window_s: previous_window,
                     })
                 }
                 _ => None,
+            };
+            let input = match (input, archive) {
+                (_, Some(dir)) => crate::commands::baseline::Input::Archive(dir),
+                (Some(csv), None) => crate::commands::baseline::Input::Csv(csv),
+                (None, None) => return Err("give --input RAW.csv or --archive DIR".into()),
             };
             let o = crate::commands::baseline::BaselineOptions {
                 config,
@@ -476,6 +584,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             resume,
             rerun,
             no_rerun,
+            notify,
         } => {
             let opts = crate::live::LiveOptions {
                 role,
@@ -487,9 +596,66 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 before_close: None,
                 resume: resume.options(role).map_err(|e| e.to_string())?,
             };
-            crate::commands::run::run(config.as_ref(), &opts, &rerun, no_rerun)
+            crate::commands::run::run(config.as_ref(), &opts, &rerun, no_rerun, notify.as_deref())
                 .map_err(|e| e.to_string())
         }
+        Command::Notify {
+            site,
+            config,
+            duration,
+            status_json,
+            ready_file,
+            quiet,
+        } => {
+            let config = crate::notify::config::load(&config).map_err(|e| e.to_string())?;
+            crate::notify::notify(
+                &crate::notify::NotifyOptions {
+                    site,
+                    config,
+                    duration_s: duration,
+                    status_json,
+                    ready_file,
+                    quiet,
+                },
+                None,
+            )
+            .map(|s| format!("{s}\n"))
+            .map_err(|e| e.to_string())
+        }
+        Command::Ack {
+            site,
+            channel,
+            level,
+            by,
+            note,
+            config,
+            journal,
+        } => crate::notify::ack::ack(&crate::notify::ack::AckOptions {
+            request: crate::notify::ack::AckRequest {
+                site,
+                channel,
+                level,
+                by,
+                note,
+            },
+            config,
+            journal,
+        })
+        .map_err(|e| e.to_string()),
+        Command::PublishEvents {
+            site,
+            input,
+            interval_ms,
+            wait_for_subscribers,
+        } => crate::commands::publish_events::publish_events(
+            &crate::commands::publish_events::PublishEventsOptions {
+                site,
+                input,
+                interval_ms,
+                wait_for_subscribers,
+            },
+        )
+        .map_err(|e| e.to_string()),
         Command::Bench {
             quick,
             json,
@@ -614,8 +780,28 @@ pub fn run(cli: Cli) -> Result<String, String> {
         })
         .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),
+        Command::Schema => Ok(crate::schema::schema_text()),
         Command::Budget(args) => budget::run(&args).map_err(|e| e.to_string()),
+        Command::Modbus(ModbusCommand::Probe(args)) => {
+            crate::live::modbus::probe::run(&args).map_err(|e| e.to_string())
+        }
     }
+}
+
+/// `inclino <subcommand>...` as far as the arguments name subcommands: where the help
+/// for a bad argument is.
+fn help_path() -> String {
+    use clap::CommandFactory;
+    let mut cmd = Cli::command();
+    let mut path = vec!["inclino".to_string()];
+    for a in std::env::args().skip(1) {
+        let Some(sub) = cmd.find_subcommand(&a).cloned() else {
+            continue;
+        };
+        path.push(a);
+        cmd = sub;
+    }
+    path.join(" ")
 }
 
 /// The binary's entry point.
@@ -646,7 +832,7 @@ pub fn main() -> ExitCode {
                 t if t.is_empty() => "bad arguments".to_string(),
                 t => t.trim_start_matches("error: ").to_string(),
             };
-            eprintln!("inclino: error: {first} (see `inclino --help`)");
+            eprintln!("inclino: error: {first} (see `{} --help`)", help_path());
             return ExitCode::from(2);
         }
     };
@@ -659,5 +845,71 @@ pub fn main() -> ExitCode {
             eprintln!("inclino: error: {message}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The outputs a command writes must not be its inputs nor each other.
+fn refuse_clobber(command: &Command) -> Result<(), String> {
+    use crate::atomic::refuse_clobber as refuse;
+    match command {
+        Command::Process {
+            input,
+            output,
+            events,
+            config,
+        } => {
+            let mut outputs = vec![("--output", output.as_path())];
+            if let Some(e) = events {
+                outputs.push(("--events", e.as_path()));
+            }
+            refuse(
+                &[("--input", input.as_path()), ("--config", config.as_path())],
+                &outputs,
+            )
+        }
+        Command::Baseline {
+            config,
+            input,
+            output,
+            previous_config,
+            previous_input,
+            ..
+        } => {
+            let mut inputs = vec![("--config", config.as_path())];
+            if let Some(p) = input {
+                inputs.push(("--input", p.as_path()));
+            }
+            if let Some(p) = previous_config {
+                inputs.push(("--previous-config", p.as_path()));
+            }
+            if let Some(p) = previous_input {
+                inputs.push(("--previous-input", p.as_path()));
+            }
+            refuse(&inputs, &[("--output", output.as_path())])
+        }
+        Command::Subscribe {
+            output,
+            events: Some(events),
+            ..
+        } => refuse(
+            &[],
+            &[
+                ("--output", output.as_path()),
+                ("--events", events.as_path()),
+            ],
+        ),
+        Command::Calibrate(c) => {
+            let (input, output) = match c {
+                CalibrateCommand::Rotary { input, output, .. }
+                | CalibrateCommand::Thermal { input, output, .. }
+                | CalibrateCommand::HardIron { input, output, .. }
+                | CalibrateCommand::Deviation { input, output, .. } => (input, output),
+            };
+            refuse(
+                &[("--input", input.as_path())],
+                &[("--output", output.as_path())],
+            )
+        }
+        _ => Ok(()),
     }
 }

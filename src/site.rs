@@ -1,4 +1,4 @@
-//! The site configuration (TOML, INTERFACES.md): read into `deny_unknown_fields` structs,
+//! The site configuration (TOML, docs/interfaces.md): read into `deny_unknown_fields` structs,
 //! then resolved into the runtime's `SiteContext` (sensor files loaded, reference field
 //! from measurement or WMM) and the stage tables the registry builds from.
 
@@ -101,6 +101,9 @@ pub struct Site {
     pub positions: Vec<Option<[f64; 3]>>,
     /// The `[source]` table for `inclino run`, when given.
     pub source: Option<toml::Table>,
+    /// The site file's text when it has a `[source]`: sources that read their table with
+    /// spans (a Modbus register map) name the line of a mistake.
+    pub source_text: Option<String>,
     /// The `[rerun]` table, when given (checked against the channels).
     pub rerun: Option<inclino_rerun::RerunConfig>,
     /// `[site] baseline`, resolved against the site file's folder.
@@ -250,6 +253,7 @@ impl Site {
                 .collect(),
             gap_factor: 0.0,
             source: None,
+            source_text: None,
             rerun: None,
             baseline: None,
         }
@@ -443,6 +447,7 @@ impl Site {
             stages,
             gap_factor,
             positions: file.channels.iter().map(|c| c.position_m).collect(),
+            source_text: file.source.as_ref().map(|_| text.to_string()),
             source: file.source,
             rerun: file.rerun,
             baseline: file.site.baseline.as_ref().map(|b| base.join(b)),
@@ -517,4 +522,45 @@ fn resolve_reference(s: &SiteSection) -> Result<SiteReference, Resolve> {
         latitude_deg: s.latitude_deg,
         source,
     })
+}
+
+/// The identity calibration of a triad: what a sensor file without one means.
+fn is_identity(t: &inclino_sdk::TriadCalibration) -> bool {
+    let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    t.offset == [0.0; 3] && t.matrix == identity
+}
+
+impl Site {
+    /// Settings that run but are probably not what was meant (docs/operating-mistakes.md):
+    /// said at the start of `run` and `process`, never refused.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let has = |t: &str| self.stages.iter().any(|s| s.type_name == t);
+        if !has("misalignment") {
+            let calibrated: Vec<String> = self
+                .context
+                .channels
+                .iter()
+                .filter(|c| {
+                    [
+                        &c.sensor.accelerometer,
+                        &c.sensor.magnetometer,
+                        &c.sensor.gyro,
+                    ]
+                    .into_iter()
+                    .flatten()
+                    .any(|t| !is_identity(t))
+                })
+                .map(|c| c.id.to_string())
+                .collect();
+            if !calibrated.is_empty() {
+                out.push(format!(
+                    "site file {}: there is no `misalignment` stage, so the calibrations in the sensor files of channel(s) {} (offset, matrix) are not applied: the angles come from the raw signals. Add [[stages]] type = \"misalignment\" before `orientation`",
+                    self.path.display(),
+                    calibrated.join(", ")
+                ));
+            }
+        }
+        out
+    }
 }

@@ -1,5 +1,5 @@
 //! The benchmark's data: seeded synthetic sensors and samples from the forward model
-//! (MATH.md), a site that uses them, and the exchange files of the numpy twin
+//! (docs/math.md), a site that uses them, and the exchange files of the numpy twin
 //! (`scripts/bench_numpy.py`). Shared by `inclino bench` and `benches/process.rs`.
 //!
 //! Every sensor has zero signals, gains, misalignments, second-order temperature drift,
@@ -120,6 +120,7 @@ fn triad(rng: &mut Rng, gain: f64, offset: f64, misalign: f64, d: &DriftSpec) ->
         offset: [sym(rng, offset), sym(rng, offset), sym(rng, offset)],
         matrix,
         hard_iron: None,
+        soft_iron: None,
         deviation: None,
         temperature: Some(TemperatureCoefficients {
             reference_c: 20.0 + sym(rng, 3.0),

@@ -37,6 +37,8 @@ pub enum ReplayError {
     Archive(#[from] ArchiveError),
     #[error("{0}")]
     Option(String),
+    #[error(transparent)]
+    SiteLock(#[from] inclino_ipc::SiteLockError),
 }
 
 #[derive(Debug, Clone)]
@@ -287,6 +289,8 @@ pub fn replay(o: &ReplayOptions) -> Result<String, ReplayError> {
     }
     let plan = Plan::new(&samples, o.channels);
 
+    // One raw publisher a site: a replay into a running acquisition would mix the streams.
+    let _lock = inclino_ipc::lock_site(&o.site, inclino_ipc::Publishes::Raw)?;
     let (node, _) = inclino_ipc::node(&format!("inclino-replay-{}", std::process::id()))?;
     let names = SiteServices::for_site(&o.site);
     let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;

@@ -132,6 +132,11 @@ pub struct SimulatorConfig {
     /// Settlement: zenith change per simulated hour, degrees (sped up for a demo).
     #[serde(default = "default_settlement")]
     pub settlement_deg_per_h: f64,
+    /// Every sensor stands upright (axis 3 vertical: a dual-axis tiltmeter on a floor, whose
+    /// tilt1 and tilt2 follow the settlement one to one). Default: most lie along the
+    /// structure's beams and every eighth stands upright.
+    #[serde(default)]
+    pub upright: bool,
     #[serde(default = "default_temp_mean")]
     pub temperature_mean_c: f64,
     #[serde(default = "default_temp_amp")]
@@ -371,6 +376,8 @@ pub enum SourceConfig {
     Csv(CsvSourceConfig),
     /// Raw samples come from other processes on the raw service.
     Ipc {},
+    /// Modbus TCP or RTU devices (`modbus`: read from the site file's text, with spans).
+    Modbus(serde::de::IgnoredAny),
 }
 
 /// Produces the raw samples of one tick at a time.
@@ -384,6 +391,12 @@ pub trait Source: Send {
     fn report(&self) -> String {
         String::new()
     }
+    /// Whether the source raises events of its own (published on the events service).
+    fn emits_events(&self) -> bool {
+        false
+    }
+    /// The events raised since the last call.
+    fn take_events(&mut self, _out: &mut Vec<inclino_sdk::Event>) {}
 }
 
 /// One simulated sensor: its true attitude and site position.
@@ -443,7 +456,7 @@ impl Simulator {
             .map(|(slot, c)| {
                 // Most sensors lie along the structure's beams (axis 3 horizontal); every
                 // eighth stands upright, within the near-vertical zone.
-                let upright = slot % 8 == 7;
+                let upright = config.upright || slot % 8 == 7;
                 SimChannel {
                     id: c.id,
                     azimuth_deg: c

@@ -18,6 +18,8 @@ fn archive_files(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
+        // `import` notes what it imported beside the archive files.
+        .filter(|p| !p.ends_with(inclino::commands::import::IMPORTED_LIST))
         .collect();
     files.sort();
     for f in &files {
@@ -463,7 +465,8 @@ print("ok")
         ],
     );
     assert_refused(&run, &["bad.dat:7:", "TIMESTAMP", "25:00:01"], None);
-    assert!(archive_files(&out).is_empty(), "a failed import left files");
+    // Not even the folder: a failed import leaves nothing behind (docs/operating-mistakes.md).
+    assert!(!out.exists(), "a failed import left {}", out.display());
 
     // Not a TOA5 file at all.
     let run = inclino(

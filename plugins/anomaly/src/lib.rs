@@ -1,4 +1,4 @@
-//! External magnetic anomaly ("type 2", MATH.md): the baseline field checks of |g|, |T| and
+//! External magnetic anomaly ("type 2", docs/math.md): the baseline field checks of |g|, |T| and
 //! dip against the site reference, and per channel a noise-aware detector of an anomaly's
 //! onset and end, the anomaly vector `dT` (nT, north/east/down) and the azimuth corrected
 //! for it, with events for the onset, the estimate and the end.
@@ -81,7 +81,12 @@
 //! it is parked. While known,
 //! a residual monitor (a CUSUM on the corrected |T| and dip, drift at least
 //! `estimate_change_nt / 2`) watches whether the estimate still explains the field; when it
-//! no longer does, the anomaly is estimated again. An `anomaly_estimate` event is raised
+//! no longer does, the anomaly is estimated again. While the new estimate forms, the
+//! doubted one goes on correcting (a CUSUM alarm is not proof: a slow sensor drift raises
+//! one without any change of the anomaly), unless what it leaves of |T| or of the dip (as
+//! nT across the field) averages beyond `estimate_change_nt` over 10 samples: then it is
+//! wrong (the crane moved) and nothing is corrected until the new estimate is held
+//! (docs/health-on-real-signals.md has the measured restart rates). An `anomaly_estimate` event is raised
 //! when an estimate is first held and again when a new one differs by more than
 //! `estimate_change_nt`.
 //!
@@ -89,7 +94,7 @@
 //!
 //! Removing `dT` in the fixed frame and asking for no east component gives, from the rotation
 //! model (`vector`), `alpha = alpha_m + asin(dT_E / r)` with `r` the horizontal field the
-//! sensor sees: the fixed point of MATH.md's iteration, in closed form. It is applied to the
+//! sensor sees: the fixed point of docs/math.md's iteration, in closed form. It is applied to the
 //! reported azimuth and heading (after the deviation stage) and flags `anomaly_corrected`.
 //! Near the vertical (no azimuth) nothing is corrected. The estimate used for a sample comes
 //! from earlier samples only.
