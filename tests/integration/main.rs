@@ -25,6 +25,7 @@ mod notify;
 mod plugins;
 mod record;
 mod rerun;
+mod rerun_monitoring;
 mod resume;
 mod round_trip;
 mod soft_iron;
