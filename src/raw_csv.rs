@@ -47,6 +47,8 @@ pub struct RawCsvReader {
     rows_per_slot: Vec<u64>,
     /// Channels not in the table are given the next slot (`open_any`), not refused.
     any_channel: bool,
+    /// The `x_` columns, in file order: carried into `process`'s results unread.
+    carried: Vec<usize>,
 }
 
 impl RawCsvReader {
@@ -78,6 +80,13 @@ impl RawCsvReader {
                 .collect(),
             rows_per_slot: vec![0; channel_ids.len()],
             any_channel: false,
+            carried: table
+                .header()
+                .iter()
+                .enumerate()
+                .filter(|(_, name)| name.starts_with("x_"))
+                .map(|(i, _)| i)
+                .collect(),
             table,
         };
         Ok(reader)
@@ -102,6 +111,30 @@ impl RawCsvReader {
             magnetometer: self.mag.is_some(),
             gyro: self.gyro.is_some(),
             temperature: self.temp_c.is_some(),
+        }
+    }
+
+    /// The `x_` columns' names, in file order.
+    pub fn carried_names(&self) -> Vec<&str> {
+        self.carried
+            .iter()
+            .map(|&i| self.table.header()[i].as_str())
+            .collect()
+    }
+
+    /// Appends the current row's `x_` cells to `out`, each after a comma, quoted as CSV
+    /// where it needs it (so a cell reads back as it was read).
+    pub fn push_carried_cells(&self, out: &mut String) {
+        for &i in &self.carried {
+            out.push(',');
+            let cell = &self.table.fields()[i];
+            if cell.contains([',', '"', '\n', '\r']) {
+                out.push('"');
+                out.push_str(&cell.replace('"', "\"\""));
+                out.push('"');
+            } else {
+                out.push_str(cell);
+            }
         }
     }
 

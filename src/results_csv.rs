@@ -85,6 +85,17 @@ pub fn write_full_precision(out: &mut String, v: f64) {
 
 /// Appends the rows of `batch` to `out`.
 pub fn format_batch(batch: &Batch, columns: ResultColumns, out: &mut String) {
+    format_batch_carrying(batch, columns, &[], out);
+}
+
+/// `format_batch`, each row ending with `carried[i]` (a raw file's `x_` cells, each after
+/// a comma) where given.
+pub fn format_batch_carrying(
+    batch: &Batch,
+    columns: ResultColumns,
+    carried: &[String],
+    out: &mut String,
+) {
     let r = &batch.results;
     for i in 0..batch.len() {
         let _ = write!(out, "{}", batch.channel[i]);
@@ -134,6 +145,9 @@ pub fn format_batch(batch: &Batch, columns: ResultColumns, out: &mut String) {
                 out.push_str(level.name());
             }
         }
+        if let Some(cells) = carried.get(i) {
+            out.push_str(cells);
+        }
         out.push('\n');
     }
 }
@@ -146,8 +160,19 @@ pub struct ResultsWriter<W: Write> {
 }
 
 impl<W: Write> ResultsWriter<W> {
-    pub fn new(mut out: W, columns: ResultColumns) -> std::io::Result<Self> {
-        writeln!(out, "{}", columns.header())?;
+    pub fn new(out: W, columns: ResultColumns) -> std::io::Result<Self> {
+        Self::carrying(out, columns, &[])
+    }
+
+    /// A writer whose header ends with `carried` (a raw file's `x_` columns); rows get their
+    /// cells through `write_batch_carrying`.
+    pub fn carrying(mut out: W, columns: ResultColumns, carried: &[&str]) -> std::io::Result<Self> {
+        let mut header = columns.header();
+        for name in carried {
+            header.push(',');
+            header.push_str(name);
+        }
+        writeln!(out, "{header}")?;
         Ok(Self {
             out,
             columns,
@@ -156,8 +181,17 @@ impl<W: Write> ResultsWriter<W> {
     }
 
     pub fn write_batch(&mut self, batch: &Batch) -> std::io::Result<()> {
+        self.write_batch_carrying(batch, &[])
+    }
+
+    /// Writes the rows of `batch`, row `i` ending with `carried[i]`.
+    pub fn write_batch_carrying(
+        &mut self,
+        batch: &Batch,
+        carried: &[String],
+    ) -> std::io::Result<()> {
         self.text.clear();
-        format_batch(batch, self.columns, &mut self.text);
+        format_batch_carrying(batch, self.columns, carried, &mut self.text);
         self.out.write_all(self.text.as_bytes())
     }
 

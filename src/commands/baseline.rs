@@ -155,7 +155,7 @@ fn collect(
             let inputs = reader.inputs();
             let mut pipeline = Pipeline::build(&site, inputs, &registry).map_err(stage_error)?;
             let mut intake = Intake::new(&site.context, site.gap_factor, inputs);
-            drive_csv(&mut reader, path, &mut intake, &mut batch, |b| {
+            drive_csv(&mut reader, path, &mut intake, &mut batch, false, |b, _| {
                 pipeline.process(b)?;
                 keep(b);
                 b.clear();

@@ -163,7 +163,9 @@ pub fn process_site(
         source,
     };
     let file = AtomicFile::create(output).map_err(out_error)?;
-    let mut writer = ResultsWriter::new(file, columns).map_err(out_error)?;
+    // A raw file's `x_` columns go through unread, at the end of each result row.
+    let mut writer =
+        ResultsWriter::carrying(file, columns, &reader.carried_names()).map_err(out_error)?;
     let events_error = |source| ProcessError::Output {
         path: events_path.map(Path::to_owned).unwrap_or_default(),
         source,
@@ -190,12 +192,15 @@ pub fn process_site(
     let mut event_counts = [0u64; EventKind::ALL.len()];
     let mut rows = String::new();
     let mut flush = |batch: &mut Batch,
+                     carried: &[String],
                      writer: &mut ResultsWriter<AtomicFile>,
                      events_file: &mut Option<AtomicFile>,
                      summary: &mut ProcessSummary|
      -> Result<(), ProcessError> {
         pipeline.process(batch)?;
-        writer.write_batch(batch).map_err(out_error)?;
+        writer
+            .write_batch_carrying(batch, carried)
+            .map_err(out_error)?;
         for (&bits, &slot) in batch.flags.iter().zip(&batch.slot) {
             for ((flag, _, _), (_, n)) in FLAG_WORDS.iter().zip(summary.flag_counts.iter_mut()) {
                 if flag.is_set(bits) {
@@ -242,9 +247,15 @@ pub fn process_site(
         batch.clear();
         Ok(())
     };
-    drive_csv(&mut reader, input, &mut intake, &mut batch, |batch| {
-        flush(batch, &mut writer, &mut events_file, &mut summary)
-    })?;
+    let carry = !reader.carried_names().is_empty();
+    drive_csv(
+        &mut reader,
+        input,
+        &mut intake,
+        &mut batch,
+        carry,
+        |batch, carried| flush(batch, carried, &mut writer, &mut events_file, &mut summary),
+    )?;
     if summary.samples == 0 {
         return Err(ProcessError::Empty {
             path: input.to_owned(),
@@ -287,8 +298,11 @@ pub(crate) fn drive_csv(
     input: &Path,
     intake: &mut Intake,
     batch: &mut Batch,
-    mut flush: impl FnMut(&mut Batch) -> Result<(), ProcessError>,
+    carry: bool,
+    mut flush: impl FnMut(&mut Batch, &[String]) -> Result<(), ProcessError>,
 ) -> Result<(), ProcessError> {
+    // With `carry`, each sample's `x_` cells, row-aligned with the batch.
+    let mut carried: Vec<String> = Vec::new();
     while let Some(mut sample) = reader.next_sample()? {
         // Rows are numbered per channel, so none is a duplicate; time must advance.
         if let Admission::Take {
@@ -305,12 +319,18 @@ pub(crate) fn drive_csv(
             });
         }
         batch.push(&sample);
+        if carry {
+            let mut cells = String::new();
+            reader.push_carried_cells(&mut cells);
+            carried.push(cells);
+        }
         if batch.len() == BATCH_SAMPLES || batch.events_half_full() {
-            flush(batch)?;
+            flush(batch, &carried)?;
+            carried.clear();
         }
     }
     if !batch.is_empty() {
-        flush(batch)?;
+        flush(batch, &carried)?;
     }
     Ok(())
 }

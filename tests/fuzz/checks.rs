@@ -473,3 +473,33 @@ pub fn archive(bytes: &[u8]) {
     // After the end, nothing more.
     assert!(!r.next_batch(&mut samples).unwrap());
 }
+
+/// A pipeline checkpoint (it decides what a restarted pipeline publishes): an error names
+/// the file and a line; an accepted one writes back to text that reads back the same.
+pub fn checkpoint(bytes: &[u8]) {
+    // Not UTF-8: `Checkpoint::load` refuses it as a read error before parsing.
+    let Ok(text) = std::str::from_utf8(bytes) else {
+        return;
+    };
+    match inclino::live::Checkpoint::parse(Path::new(NAME), text) {
+        Ok(c) => {
+            let again = c.to_text();
+            let mut back = inclino::live::Checkpoint::parse(Path::new(NAME), &again)
+                .unwrap_or_else(|e| panic!("written back, it does not read: {e}\n{again}"));
+            // The line each learned row was read from is where it was, not what it says.
+            let mut c = c;
+            for l in c.learned.iter_mut().chain(back.learned.iter_mut()) {
+                l.line = 0;
+            }
+            assert_eq!(back, c, "the round trip changed the checkpoint");
+        }
+        Err(e) => {
+            let m = e.to_string();
+            one_bounded_line(&m);
+            assert!(
+                m.starts_with(&format!("{NAME} line ")),
+                "names no line: {m}"
+            );
+        }
+    }
+}

@@ -62,16 +62,48 @@ fn unknown_column_but_x_prefixed_is_carried() {
         &["raw.csv", "unknown column `wind`"],
         Some(&out),
     );
+    // `x_` columns anywhere in the header, a quoted one holding a comma and a quote: each
+    // result row ends with its own row's cells, as they were.
     put(
         dir.path(),
         "raw.csv",
-        &format!(
-            "channel,t_s,a1,a2,a3,m1,m2,m3,x_wind\n{}",
-            ROWS.replace('\n', ",0\n")
-        ),
+        "x_wind,channel,t_s,a1,a2,a3,m1,m2,m3,x_note\n\
+         3.5,7,0.0,-0.5,0.0,0.8660254037844386,20000,1000,45000,\"gust, \"\"strong\"\"\"\n\
+         ,7,1.0,-0.5,0.0,0.8660254037844386,20000,1000,45000,calm\n",
     );
     let run = process(&dir);
     assert!(run.ok(), "{}", run.stderr);
+    let text = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(
+        lines[0].ends_with(",flags,tilt1_mm_per_m,tilt2_mm_per_m,x_wind,x_note"),
+        "{}",
+        lines[0]
+    );
+    assert!(lines[1].starts_with("7,0.00000000,"), "{}", lines[1]);
+    assert!(
+        lines[1].ends_with(",3.5,\"gust, \"\"strong\"\"\""),
+        "{}",
+        lines[1]
+    );
+    assert!(lines[2].starts_with("7,1.00000000,"), "{}", lines[2]);
+    assert!(lines[2].ends_with(",,calm"), "{}", lines[2]);
+    // And a CSV reader (Python's) reads them back as they were written.
+    let check = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import csv,sys; r=list(csv.DictReader(open(sys.argv[1]))); \
+             assert [(x['x_wind'], x['x_note']) for x in r] == [('3.5', 'gust, \"strong\"'), ('', 'calm')], r; print('ok')",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&check.stdout).trim(),
+        "ok",
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
 }
 
 #[test]

@@ -251,6 +251,11 @@ fn the_site_file_survives_mutation_up_to_a_built_pipeline() {
 }
 
 #[test]
+fn the_checkpoint_parser_survives_mutated_files() {
+    fuzz("checkpoint", 1500, checks::checkpoint);
+}
+
+#[test]
 fn the_archive_reader_survives_mutated_files() {
     fuzz("archive", 1500, checks::archive);
 }
