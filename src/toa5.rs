@@ -32,7 +32,8 @@ use inclino_sdk::Flag;
 
 use crate::table::{TableError, listed, shown, split_fields};
 
-const OURS: &[&str] = &[
+/// Our column names a mapping may give.
+pub const OURS: &[&str] = &[
     "channel", "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
 ];
 
@@ -277,16 +278,50 @@ impl Toa5Reader {
         }
     }
 
-    /// The next sample, or `None` at the end.
     /// The line of the file last read (1-based).
     pub fn line(&self) -> usize {
         self.line
     }
 
+    /// Rows read so far per channel (the next `seq` of each).
+    pub fn rows(&self) -> &HashMap<u32, u64> {
+        &self.rows
+    }
+
+    /// Continues the per-channel row counts of an earlier reader (a tailed file's
+    /// successor, a resumed run): the next row of channel `c` gets `seq = rows[c]`.
+    pub fn set_rows(&mut self, rows: HashMap<u32, u64>) {
+        self.rows = rows;
+    }
+
+    /// The sample of one data line (`text` without its line end), line `line` of the file;
+    /// `None` for a blank line. For a file read piece by piece (`live::toa5_tail`).
+    pub fn parse_line(&mut self, text: &str, line: usize) -> Result<Option<RawSample>, TableError> {
+        self.line = line;
+        if text.trim().is_empty() {
+            return Ok(None);
+        }
+        if split_fields(text, &mut self.fields).is_none() {
+            return Err(self.error("a quoted field is not closed".into()));
+        }
+        self.sample().map(Some)
+    }
+
+    /// The record number of the last row read.
+    pub fn record(&self) -> Option<u64> {
+        self.fields.get(self.record)?.parse().ok()
+    }
+
+    /// The next sample, or `None` at the end.
     pub fn next_sample(&mut self) -> Result<Option<RawSample>, TableError> {
         if !self.read_line()? {
             return Ok(None);
         }
+        self.sample().map(Some)
+    }
+
+    /// The sample of the row in `fields`.
+    fn sample(&mut self) -> Result<RawSample, TableError> {
         if self.fields.len() != self.names.len() {
             return Err(self.error(format!(
                 "{} fields, but the field names line has {}",
@@ -330,7 +365,7 @@ impl Toa5Reader {
         let rows = self.rows.entry(channel).or_insert(0);
         let seq = *rows;
         *rows += 1;
-        Ok(Some(RawSample {
+        Ok(RawSample {
             t_s,
             seq,
             channel,
@@ -339,7 +374,7 @@ impl Toa5Reader {
             mag_raw,
             gyro_raw,
             temp_c,
-        }))
+        })
     }
 }
 

@@ -11,6 +11,7 @@ pub mod modbus;
 pub mod resume;
 pub mod source;
 pub mod status;
+pub mod toa5_tail;
 
 use std::collections::HashMap;
 use std::io::IsTerminal;
@@ -125,6 +126,8 @@ pub enum RunError {
     SiteLock(#[from] inclino_ipc::SiteLockError),
     #[error(transparent)]
     Modbus(#[from] modbus::ModbusError),
+    #[error(transparent)]
+    Toa5Tail(#[from] toa5_tail::TailError),
 }
 
 /// What a run did.
@@ -176,7 +179,7 @@ pub fn open_source(site: &Site, t0_s: f64) -> Result<Option<Box<dyn Source>>, Ru
         message,
     };
     let Some(table) = site.source.clone() else {
-        return Err(config_error("no [source] table: say where raw samples come from (type = \"simulator\", \"csv\", \"modbus\" or \"ipc\")".into()));
+        return Err(config_error("no [source] table: say where raw samples come from (type = \"simulator\", \"csv\", \"modbus\", \"toa5_tail\" or \"ipc\")".into()));
     };
     let config: SourceConfig = table
         .try_into()
@@ -184,6 +187,7 @@ pub fn open_source(site: &Site, t0_s: f64) -> Result<Option<Box<dyn Source>>, Ru
     match config {
         SourceConfig::Ipc {} => Ok(None),
         SourceConfig::Modbus(_) => Ok(Some(Box::new(modbus::open(site)?))),
+        SourceConfig::Toa5Tail(_) => Ok(Some(Box::new(toa5_tail::open(site)?))),
         SourceConfig::Simulator(c) => {
             let sim =
                 Simulator::new(c, &site.context, &site.positions, t0_s).map_err(config_error)?;
@@ -233,7 +237,7 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
         Role::Publisher => {
             let source = open_source(site, t0_s)?.ok_or_else(|| RunError::SourceConfig {
                 path: site.path.clone(),
-                message: "type = \"ipc\" has nothing to publish; run the publisher role with a simulator, csv or modbus source".into(),
+                message: "type = \"ipc\" has nothing to publish; run the publisher role with a simulator, csv, modbus or toa5_tail source".into(),
             })?;
             let (published, report, cleaned) =
                 publisher_loop(source, &site.context.name, opts, &stop, &source_done)?;
@@ -345,6 +349,7 @@ fn publisher_loop(
             publisher.publish_with(chunk.len(), |i| convert::raw_sample(&chunk[i]))?;
             published += chunk.len() as u64;
         }
+        source.published()?;
         if let Some(events) = source_events.as_mut() {
             source.take_events(&mut events_buffer);
             if !events_buffer.is_empty() {

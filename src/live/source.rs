@@ -378,6 +378,9 @@ pub enum SourceConfig {
     Ipc {},
     /// Modbus TCP or RTU devices (`modbus`: read from the site file's text, with spans).
     Modbus(serde::de::IgnoredAny),
+    /// A Campbell TOA5 file followed as the logger appends to it (`toa5_tail`: read from
+    /// the site file's text, with spans).
+    Toa5Tail(serde::de::IgnoredAny),
 }
 
 /// Produces the raw samples of one tick at a time.
@@ -397,6 +400,11 @@ pub trait Source: Send {
     }
     /// The events raised since the last call.
     fn take_events(&mut self, _out: &mut Vec<inclino_sdk::Event>) {}
+    /// Called once the samples of the last tick are published (a source that keeps its
+    /// position between runs writes it here).
+    fn published(&mut self) -> Result<(), TableError> {
+        Ok(())
+    }
 }
 
 /// One simulated sensor: its true attitude and site position.

@@ -27,3 +27,4 @@ mod record;
 mod rerun;
 mod resume;
 mod round_trip;
+mod toa5_tail;

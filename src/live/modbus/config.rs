@@ -471,7 +471,7 @@ pub(crate) fn line_of(text: &str, offset: usize) -> usize {
 }
 
 /// The key whose value starts at `offset` (`key = value`), or the key at `offset` itself.
-fn key_at(text: &str, offset: usize) -> Option<String> {
+pub(crate) fn key_at(text: &str, offset: usize) -> Option<String> {
     let offset = offset.min(text.len());
     let is_key = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.';
     let after: String = text[offset..].chars().take_while(|c| is_key(*c)).collect();
