@@ -544,6 +544,7 @@ mod tests {
                 id: 1,
                 sensor_path: "s".into(),
                 sensor: inclino_sdk::SensorCalibration {
+                    kind: Default::default(),
                     accelerometer: Some(Default::default()),
                     ..Default::default()
                 },

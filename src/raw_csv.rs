@@ -1,5 +1,8 @@
 //! The raw samples CSV (docs/interfaces.md): `channel,t_s,a1,a2,a3[,m1,m2,m3][,w1,w2,w3][,temp_c]`,
-//! any column order, `x_` columns carried along unread.
+//! any column order, `x_` columns carried along unread. Tilt-only sensors (sensor file
+//! `kind = "tilt"`) give `tilt1_deg,tilt2_deg` instead of `a1..a3`: a row whose tilt cells
+//! are given and whose `a1..a3` are empty (or absent) enters as the ideal gravity vector
+//! the tilts imply (`model::gravity_of_tilts`, docs/math.md, "Tilt-only sensors").
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -9,7 +12,20 @@ use inclino_sdk::{Flag, InputColumns, RawInput};
 use crate::table::{TableError, TableReader};
 
 const KNOWN: &[&str] = &[
-    "channel", "t_s", "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
+    "channel",
+    "t_s",
+    "a1",
+    "a2",
+    "a3",
+    "m1",
+    "m2",
+    "m3",
+    "w1",
+    "w2",
+    "w3",
+    "temp_c",
+    "tilt1_deg",
+    "tilt2_deg",
 ];
 
 /// Column indices of one optional triad (all three or none).
@@ -38,7 +54,9 @@ pub struct RawCsvReader {
     table: TableReader,
     channel: usize,
     t_s: usize,
-    accel: [usize; 3],
+    accel: Option<[usize; 3]>,
+    /// `tilt1_deg, tilt2_deg` (tilt-only sensors).
+    tilt: Option<[usize; 2]>,
     mag: Option<[usize; 3]>,
     gyro: Option<[usize; 3]>,
     temp_c: Option<usize>,
@@ -60,14 +78,27 @@ impl RawCsvReader {
     /// that is not a file).
     pub fn from_table(table: TableReader, channel_ids: &[u32]) -> Result<Self, TableError> {
         table.refuse_unknown_columns(KNOWN)?;
-        let reader = RawCsvReader {
-            channel: table.required_column("channel")?,
-            t_s: table.required_column("t_s")?,
-            accel: [
+        let tilt = match (table.column("tilt1_deg")?, table.column("tilt2_deg")?) {
+            (Some(a), Some(b)) => Some([a, b]),
+            (None, None) => None,
+            _ => {
+                return Err(table
+                    .header_error("tilt columns tilt1_deg, tilt2_deg: give both or none".into()));
+            }
+        };
+        let accel = match tilt {
+            None => Some([
                 table.required_column("a1")?,
                 table.required_column("a2")?,
                 table.required_column("a3")?,
-            ],
+            ]),
+            Some(_) => triad_columns(&table, ["a1", "a2", "a3"], "accelerometer")?,
+        };
+        let reader = RawCsvReader {
+            channel: table.required_column("channel")?,
+            t_s: table.required_column("t_s")?,
+            accel,
+            tilt,
             mag: triad_columns(&table, ["m1", "m2", "m3"], "magnetometer")?,
             gyro: triad_columns(&table, ["w1", "w2", "w3"], "gyro")?,
             temp_c: table.column("temp_c")?,
@@ -159,9 +190,37 @@ impl RawCsvReader {
                 None => Ok([f64::NAN; 3]),
             }
         };
-        let accel = triad(Some(self.accel), &mut reading)?;
-        let mag = triad(self.mag, &mut reading)?;
-        let gyro = triad(self.gyro, &mut reading)?;
+        let empty = |col: usize| t.fields()[col].trim().is_empty();
+        let tilt_row = self.tilt.filter(|[a, b]| {
+            !(empty(*a) && empty(*b)) && self.accel.is_none_or(|c| c.iter().all(|k| empty(*k)))
+        });
+        let accel = match tilt_row {
+            Some([a, b]) => {
+                let (t1, t2) = (reading(a)?, reading(b)?);
+                match inclino_sdk::model::gravity_of_tilts(t1.to_radians(), t2.to_radians()) {
+                    Some(g) => g,
+                    None => {
+                        if t1.is_finite() && t2.is_finite() {
+                            return Err(t.cell_error(
+                                a,
+                                "and tilt2_deg imply no gravity vector (sin^2 tilt1 + sin^2 tilt2 > 1)",
+                            ));
+                        }
+                        // A failed reading: `reading` flagged it.
+                        [f64::NAN; 3]
+                    }
+                }
+            }
+            None => triad(self.accel, &mut reading)?,
+        };
+        // A tilt row has no triads: their empty cells are not failed readings.
+        let (mag, gyro) = match tilt_row {
+            Some(_) => ([f64::NAN; 3], [f64::NAN; 3]),
+            None => (
+                triad(self.mag, &mut reading)?,
+                triad(self.gyro, &mut reading)?,
+            ),
+        };
         let temp_c = match self.temp_c {
             Some(c) => reading(c)?,
             None => f64::NAN,

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use inclino_sdk::{SensorCalibration, TriadCalibration};
+use inclino_sdk::{SensorCalibration, SensorKind, TriadCalibration};
 use serde::{Deserialize, Serialize};
 
 /// A sensor file as written: the calibration and the fit reports that produced it.
@@ -17,6 +17,9 @@ pub struct SensorDocument {
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SensorFileRepr {
+    /// `"triad"` (default) or `"tilt"` (a tilt-only instrument, docs/interfaces.md).
+    #[serde(default, skip_serializing_if = "SensorKind::is_triad")]
+    kind: SensorKind,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     serial: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -68,6 +71,7 @@ pub fn parse(path: &Path, text: &str) -> Result<SensorDocument, SensorFileError>
     })?;
     let doc = SensorDocument {
         calibration: SensorCalibration {
+            kind: repr.kind,
             serial: repr.serial,
             accelerometer: repr.accelerometer,
             magnetometer: repr.magnetometer,
@@ -75,6 +79,24 @@ pub fn parse(path: &Path, text: &str) -> Result<SensorDocument, SensorFileError>
         },
         fit: repr.fit,
     };
+    if repr_kind_is_tilt(&doc.calibration) {
+        let c = &doc.calibration;
+        if let Some(section) = [
+            ("accelerometer", c.accelerometer.is_some()),
+            ("magnetometer", c.magnetometer.is_some()),
+            ("gyro", c.gyro.is_some()),
+        ]
+        .iter()
+        .find_map(|(name, present)| present.then_some(*name))
+        {
+            return Err(SensorFileError::Parse {
+                path: path.to_owned(),
+                message: format!(
+                    "kind = \"tilt\": a tilt-only sensor delivers its angles, it has no [{section}] calibration (remove the section, or kind = \"triad\")"
+                ),
+            });
+        }
+    }
     doc.calibration
         .validate()
         .map_err(|(kind, source)| SensorFileError::Invalid {
@@ -85,10 +107,15 @@ pub fn parse(path: &Path, text: &str) -> Result<SensorDocument, SensorFileError>
     Ok(doc)
 }
 
+fn repr_kind_is_tilt(c: &SensorCalibration) -> bool {
+    c.kind == SensorKind::Tilt
+}
+
 /// The file's text.
 pub fn to_toml(doc: &SensorDocument) -> String {
     let c = doc.calibration.clone();
     let repr = SensorFileRepr {
+        kind: c.kind,
         serial: c.serial,
         accelerometer: c.accelerometer,
         magnetometer: c.magnetometer,

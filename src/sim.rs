@@ -89,6 +89,7 @@ pub fn random_sensor(rng: &mut Rng, field_nt: f64, e: &ErrorRanges) -> SensorCal
         rng.uniform(-h, h) / 3f64.sqrt(),
     ]);
     SensorCalibration {
+        kind: Default::default(),
         serial: Some("SIM".into()),
         accelerometer: Some(accelerometer),
         magnetometer: Some(magnetometer),

@@ -354,10 +354,12 @@ impl Site {
                     c.id
                 )));
             }
-            if doc.calibration.accelerometer.is_none() {
+            if doc.calibration.accelerometer.is_none()
+                && doc.calibration.kind != inclino_sdk::SensorKind::Tilt
+            {
                 return Err(invalid(format!(
                     "channel {}: sensor file {} has no [accelerometer] section; an inclinometer \
-                     channel needs one (an empty `[accelerometer]` means an ideal triad)",
+                     channel needs one (an empty `[accelerometer]` means an ideal triad; a tilt-only instrument is `kind = \"tilt\"`)",
                     c.id,
                     sensor_path.display()
                 )));

@@ -173,6 +173,7 @@ pub fn sensor(rng: &mut Rng, index: usize) -> SensorCalibration {
         sym(rng, 0.2),
     ]);
     SensorCalibration {
+        kind: Default::default(),
         serial: Some(format!("BENCH-{index:03}")),
         accelerometer: Some(accel),
         magnetometer: Some(mag),

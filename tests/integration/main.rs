@@ -27,4 +27,5 @@ mod record;
 mod rerun;
 mod resume;
 mod round_trip;
+mod tilt;
 mod toa5_tail;

@@ -173,6 +173,7 @@ fn calibrate_then_process(seed: u64, dip_deg: f64) -> f64 {
         &mut rng,
     );
     let mut sensor = SensorCalibration {
+        kind: Default::default(),
         serial: None,
         accelerometer: Some(accel),
         magnetometer: Some(mag),

@@ -177,6 +177,9 @@ pub struct AnomalyStage {
     dip_deg: f64,
     config: AnomalyConfig,
     detection: Option<Detection>,
+    /// Per slot: a tilt-only sensor (its gravity vector is ideal, it has no field): left
+    /// alone.
+    tilt_only: Vec<bool>,
 }
 
 fn bad(key: &'static str, reason: String) -> BuildError {
@@ -333,6 +336,11 @@ impl StagePlugin for AnomalyStage {
             dip_deg,
             config,
             detection,
+            tilt_only: site
+                .channels
+                .iter()
+                .map(|c| c.sensor.kind == inclino_sdk::SensorKind::Tilt)
+                .collect(),
         }))
     }
 }
@@ -370,6 +378,9 @@ impl Stage for AnomalyStage {
     fn process(&mut self, batch: &mut Batch) -> Result<(), StageError> {
         let c = &self.config;
         for i in 0..batch.flags.len() {
+            if self.tilt_only.get(batch.slot[i] as usize) == Some(&true) {
+                continue;
+            }
             let r = &batch.results;
             // A NaN comparison is false: an absent figure raises no flag.
             let shaken = (r.gravity[i] - self.gravity).abs() > c.gravity_tolerance;

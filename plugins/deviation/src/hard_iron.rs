@@ -905,6 +905,7 @@ mod tests {
     /// the fit must ignore.
     fn base_of(s: &Setup) -> SensorCalibration {
         SensorCalibration {
+            kind: Default::default(),
             magnetometer: Some(TriadCalibration {
                 hard_iron: Some([1234.0, -987.0, 555.0]),
                 ..s.mag.clone()
@@ -982,6 +983,7 @@ mod tests {
                 })
                 .collect();
             let base = SensorCalibration {
+                kind: Default::default(),
                 magnetometer: Some(TriadCalibration::default()),
                 accelerometer: Some(TriadCalibration::default()),
                 ..Default::default()

@@ -226,7 +226,12 @@ impl StagePlugin for HealthStage {
                 let triads = [&s.accelerometer, &s.magnetometer, &s.gyro];
                 Channel {
                     id: c.id,
-                    expected: std::array::from_fn(|r| inputs[r] && triads[r].is_some()),
+                    // A tilt-only sensor's gravity vector comes from its angles.
+                    expected: std::array::from_fn(|r| {
+                        inputs[r]
+                            && (triads[r].is_some()
+                                || (r == 0 && s.kind == inclino_sdk::SensorKind::Tilt))
+                    }),
                     limits: std::array::from_fn(|r| {
                         triads[r]
                             .as_ref()
@@ -485,6 +490,7 @@ mod tests {
 
     fn sensor() -> SensorCalibration {
         SensorCalibration {
+            kind: Default::default(),
             serial: Some("SIM".into()),
             accelerometer: Some(triad(2.5, [0.05, -0.03, 0.02], 0.004)),
             magnetometer: Some(TriadCalibration {

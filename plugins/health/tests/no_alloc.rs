@@ -44,6 +44,7 @@ fn allocations() -> u64 {
 #[test]
 fn process_allocates_nothing() {
     let sensor = SensorCalibration {
+        kind: Default::default(),
         serial: None,
         accelerometer: Some(TriadCalibration::default()),
         magnetometer: Some(TriadCalibration::default()),

@@ -72,6 +72,8 @@ impl Correction {
 /// Per slot: corrections of accelerometer, magnetometer, gyro (`None`: triad absent).
 pub struct MisalignmentStage {
     corrections: Vec<[Option<Correction>; 3]>,
+    /// Per slot: a tilt-only sensor, whose gravity vector is ideal already (left alone).
+    tilt_only: Vec<bool>,
 }
 
 impl StagePlugin for MisalignmentStage {
@@ -94,7 +96,15 @@ impl StagePlugin for MisalignmentStage {
                 ]
             })
             .collect();
-        Ok(Box::new(MisalignmentStage { corrections }))
+        let tilt_only = site
+            .channels
+            .iter()
+            .map(|c| c.sensor.kind == inclino_sdk::SensorKind::Tilt)
+            .collect();
+        Ok(Box::new(MisalignmentStage {
+            corrections,
+            tilt_only,
+        }))
     }
 }
 
@@ -113,8 +123,12 @@ impl Stage for MisalignmentStage {
                         stage: Self::TYPE,
                         slot,
                     })?;
+            let tilt_only = self.tilt_only[slot as usize];
             let columns = [&mut batch.accel, &mut batch.mag, &mut batch.gyro];
-            for (correction, cols) in corrections.iter().zip(columns) {
+            for (k, (correction, cols)) in corrections.iter().zip(columns).enumerate() {
+                if tilt_only && k == 0 {
+                    continue;
+                }
                 match correction {
                     Some(c) => c.apply(cols, i),
                     // A triad the sensor file does not declare is absent, whatever the input says.

@@ -153,10 +153,31 @@ impl TriadCalibration {
     }
 }
 
+/// What an instrument delivers (the sensor file's `kind`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorKind {
+    /// Raw triads (accelerometer, and optionally magnetometer and gyro), calibrated here.
+    #[default]
+    Triad,
+    /// Two tilt angles (and a temperature) computed by the instrument itself: they enter
+    /// as the ideal gravity vector they imply (docs/math.md, "Tilt-only sensors"), and the
+    /// triad stages leave them alone. Such a sensor file has no triad sections.
+    Tilt,
+}
+
+impl SensorKind {
+    pub fn is_triad(&self) -> bool {
+        *self == SensorKind::Triad
+    }
+}
+
 /// One physical sensor: up to three triads. An absent triad is an absent sensor.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorCalibration {
+    #[serde(default, skip_serializing_if = "SensorKind::is_triad")]
+    pub kind: SensorKind,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub serial: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]

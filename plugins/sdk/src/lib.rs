@@ -28,7 +28,8 @@ pub mod uncertainty;
 pub use alarm::{AlarmLevel, AlarmQuantity, AlarmUnit};
 pub use batch::{Batch, EVENTS_PER_BATCH, RawInput, Results, TriadColumns};
 pub use calibration::{
-    CalibrationError, SensorCalibration, TemperatureCoefficients, TriadCalibration, TriadKind,
+    CalibrationError, SensorCalibration, SensorKind, TemperatureCoefficients, TriadCalibration,
+    TriadKind,
 };
 pub use event::{Event, EventKind, EventLevel};
 pub use flags::{FLAG_WORDS, Flag, flag_words};

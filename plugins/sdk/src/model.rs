@@ -143,6 +143,16 @@ pub fn tilt_rad(g: &Vec3) -> (f64, f64) {
     (g[0].atan2(g[1].hypot(g[2])), g[1].atan2(g[0].hypot(g[2])))
 }
 
+/// The ideal gravity vector two tilt angles imply (a tilt-only sensor, docs/math.md,
+/// "Tilt-only sensors"): `g = (sin t1, sin t2, sqrt(1 - sin^2 t1 - sin^2 t2))`, in g, axis 3
+/// pointing down (towards gravity), so that `tilt_rad(g)` gives the tilts back. `None`
+/// when the angles imply no such vector (`sin^2 t1 + sin^2 t2 > 1`) or are not finite.
+pub fn gravity_of_tilts(tilt1_rad: f64, tilt2_rad: f64) -> Option<[f64; 3]> {
+    let (s1, s2) = (tilt1_rad.sin(), tilt2_rad.sin());
+    let rest = 1.0 - s1 * s1 - s2 * s2;
+    (rest >= 0.0).then(|| [s1, s2, rest.sqrt()])
+}
+
 /// Tilt as a slope in mm/m (`1000 tan(tilt)`), the unit structural monitoring reports.
 pub fn tilt_mm_per_m(tilt_rad: f64) -> f64 {
     1000.0 * tilt_rad.tan()
@@ -282,6 +292,27 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn tilts_round_trip_through_their_gravity_vector() {
+        let mut worst: f64 = 0.0;
+        for i in -40..=40 {
+            for j in -40..=40 {
+                let (t1, t2) = (i as f64 * 1.1, j as f64 * 1.1);
+                let g = gravity_of_tilts(t1.to_radians(), t2.to_radians()).unwrap();
+                let n = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+                assert!((n - 1.0).abs() < 1e-15, "|g| = {n}");
+                let (b1, b2) = tilt_rad(&Vec3::from(g));
+                worst = worst
+                    .max((b1.to_degrees() - t1).abs())
+                    .max((b2.to_degrees() - t2).abs());
+            }
+        }
+        assert!(worst < 1e-12, "worst {worst} deg");
+        // 60 and 60 degrees: sin^2 + sin^2 = 1.5, no gravity vector has them.
+        assert!(gravity_of_tilts(60f64.to_radians(), 60f64.to_radians()).is_none());
+        assert!(gravity_of_tilts(f64::NAN, 0.0).is_none());
     }
 
     #[test]

@@ -181,6 +181,7 @@ mod tests {
             id,
             sensor_path: "test".into(),
             sensor: SensorCalibration {
+                kind: Default::default(),
                 serial: None,
                 accelerometer: Some(TriadCalibration::default()),
                 magnetometer: Some(TriadCalibration::default()),
