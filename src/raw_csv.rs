@@ -211,6 +211,13 @@ impl RawCsvReader {
                     }
                 }
             }
+            // A tilt-only file's row with neither tilt given: a failed reading.
+            None if self.accel.is_none() => {
+                let (a, b) = (self.tilt.unwrap()[0], self.tilt.unwrap()[1]);
+                reading(a)?;
+                reading(b)?;
+                [f64::NAN; 3]
+            }
             None => triad(self.accel, &mut reading)?,
         };
         // A tilt row has no triads: their empty cells are not failed readings.

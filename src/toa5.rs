@@ -19,6 +19,9 @@
 //! - our columns (`a1..a3`, optional `m1..m3`, `w1..w3` all three or none, `temp_c`,
 //!   `channel`) are found by our names, or by the logger's names given in a mapping
 //!   `ours=theirs,...` (`--map a1=AccX,a2=AccY,...`); other logger columns are ignored;
+//! - a tilt-only sensor's `tilt1_deg, tilt2_deg` (both or none; with them `a1..a3` are
+//!   optional): a row with its tilts and without accelerometer readings enters as the
+//!   ideal gravity vector the tilts imply, as in a raw CSV (`raw_csv`);
 //! - without a `channel` column, every row is channel `default_channel`;
 //! - `NAN`, `INF`, an empty cell: a failed reading, kept as NaN and flagged `invalid_input`.
 
@@ -34,7 +37,19 @@ use crate::table::{TableError, listed, shown, split_fields};
 
 /// Our column names a mapping may give.
 pub const OURS: &[&str] = &[
-    "channel", "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
+    "channel",
+    "a1",
+    "a2",
+    "a3",
+    "m1",
+    "m2",
+    "m3",
+    "w1",
+    "w2",
+    "w3",
+    "temp_c",
+    "tilt1_deg",
+    "tilt2_deg",
 ];
 
 /// Parses a mapping `ours=theirs,ours=theirs`.
@@ -69,7 +84,8 @@ pub struct Toa5Reader {
     record: usize,
     channel: Option<usize>,
     default_channel: u32,
-    accel: [usize; 3],
+    accel: Option<[usize; 3]>,
+    tilt: Option<[usize; 2]>,
     mag: Option<[usize; 3]>,
     gyro: Option<[usize; 3]>,
     temp_c: Option<usize>,
@@ -111,7 +127,8 @@ impl Toa5Reader {
             record: 0,
             channel: None,
             default_channel,
-            accel: [0; 3],
+            accel: None,
+            tilt: None,
             mag: None,
             gyro: None,
             temp_c: None,
@@ -205,12 +222,23 @@ impl Toa5Reader {
                 ))),
             }
         };
-        let accel = triad(["a1", "a2", "a3"], "accelerometer")?.ok_or_else(|| {
-            header_error(format!(
-                "no accelerometer fields a1, a2, a3 (fields: {}); map the logger's names with --map a1=NAME,a2=NAME,a3=NAME",
+        let tilt = match (ours("tilt1_deg")?, ours("tilt2_deg")?) {
+            (Some(a), Some(b)) => Some([a, b]),
+            (None, None) => None,
+            _ => {
+                return Err(header_error(
+                    "tilt fields tilt1_deg, tilt2_deg: give both or none (map them with --map)"
+                        .into(),
+                ));
+            }
+        };
+        let accel = triad(["a1", "a2", "a3"], "accelerometer")?;
+        if accel.is_none() && tilt.is_none() {
+            return Err(header_error(format!(
+                "no accelerometer fields a1, a2, a3 (fields: {}); map the logger's names with --map a1=NAME,a2=NAME,a3=NAME (or tilt1_deg, tilt2_deg for a tilt-only sensor)",
                 listed(&r.names)
-            ))
-        })?;
+            )));
+        }
         let mag = triad(["m1", "m2", "m3"], "magnetometer")?;
         let gyro = triad(["w1", "w2", "w3"], "gyro")?;
         let temp_c = ours("temp_c")?;
@@ -218,6 +246,7 @@ impl Toa5Reader {
         r.timestamp = timestamp;
         r.record = record;
         r.accel = accel;
+        r.tilt = tilt;
         r.mag = mag;
         r.gyro = gyro;
         r.temp_c = temp_c;
@@ -355,9 +384,33 @@ impl Toa5Reader {
                 None => Ok([f64::NAN; 3]),
             }
         };
-        let accel_raw = triad(Some(self.accel))?;
-        let mag_raw = triad(self.mag)?;
-        let gyro_raw = triad(self.gyro)?;
+        let empty = |col: usize| self.fields[col].trim().is_empty();
+        let tilt_row = self.tilt.filter(|[a, b]| {
+            !(empty(*a) && empty(*b)) && self.accel.is_none_or(|c| c.iter().all(|k| empty(*k)))
+        });
+        let (accel_raw, mag_raw, gyro_raw) = match tilt_row {
+            Some([a, b]) => {
+                let (t1, t2) = (self.reading(a, &mut flags)?, self.reading(b, &mut flags)?);
+                let g = match inclino_sdk::model::gravity_of_tilts(t1.to_radians(), t2.to_radians())
+                {
+                    Some(g) => g,
+                    None if t1.is_finite() && t2.is_finite() => {
+                        return Err(self.cell_error(
+                            a,
+                            "and tilt2_deg imply no gravity vector (sin^2 tilt1 + sin^2 tilt2 > 1)",
+                        ));
+                    }
+                    // A failed reading: `reading` flagged it.
+                    None => [f64::NAN; 3],
+                };
+                (g, [f64::NAN; 3], [f64::NAN; 3])
+            }
+            None => (triad(self.accel)?, triad(self.mag)?, triad(self.gyro)?),
+        };
+        if tilt_row.is_none() && self.accel.is_none() {
+            // A tilt-only file's row with neither tilt given: a failed reading.
+            flags |= Flag::INVALID_INPUT.0;
+        }
         let temp_c = match self.temp_c {
             Some(c) => self.reading(c, &mut flags)?,
             None => f64::NAN,
@@ -403,6 +456,30 @@ mod tests {
         assert_eq!(t, 10.25);
         assert_eq!(parse_timestamp("2026-12-13T00:00:00"), None);
         assert_eq!(parse_timestamp("2026-13-13 00:00:00"), None);
+    }
+
+    #[test]
+    fn tilt_only_rows_enter_as_their_gravity_vector() {
+        let text = "\"TOA5\",\"S\",\"CR6\",\"1\",\"OS\",\"P\",\"1\",\"Tilt\"\r\n\"TIMESTAMP\",\"RECORD\",\"TiltX\",\"TiltY\",\"T\"\r\n\"TS\",\"RN\",\"deg\",\"deg\",\"C\"\r\n\"\",\"\",\"Smp\",\"Smp\",\"Smp\"\r\n\"2026-12-13 00:00:00\",0,1.25,-3.5,12\r\n\"2026-12-13 00:00:01\",1,NAN,NAN,12\r\n";
+        let map = parse_mapping("tilt1_deg=TiltX,tilt2_deg=TiltY,temp_c=T").unwrap();
+        let mut r = Toa5Reader::from_reader(
+            Path::new("t.dat"),
+            Box::new(std::io::Cursor::new(text.as_bytes().to_vec())),
+            &map,
+            5,
+        )
+        .unwrap();
+        let s = r.next_sample().unwrap().unwrap();
+        let g = inclino_sdk::model::gravity_of_tilts(1.25f64.to_radians(), (-3.5f64).to_radians())
+            .unwrap();
+        assert_eq!(s.accel_raw, g);
+        assert!(s.mag_raw[0].is_nan());
+        assert_eq!(s.flags, 0);
+        let (t1, t2) = inclino_sdk::model::tilt_rad(&inclino_sdk::Vec3::from(s.accel_raw));
+        assert!((t1.to_degrees() - 1.25).abs() < 1e-12 && (t2.to_degrees() + 3.5).abs() < 1e-12);
+        let s = r.next_sample().unwrap().unwrap();
+        assert!(s.accel_raw[0].is_nan());
+        assert_eq!(s.flags, Flag::INVALID_INPUT.0);
     }
 
     #[test]
