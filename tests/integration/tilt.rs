@@ -189,3 +189,109 @@ fn a_tilt_sensor_file_with_a_triad_section_is_refused() {
         Some(&d.join("out.csv")),
     );
 }
+
+/// The mixed site with a movement stage and alarm levels on channel 5 (a tilt-only
+/// sensor): `inclino baseline` over the first 300 s, then `inclino process`: a 0.2 deg step
+/// of tilt1 at t = 400 s (3.49 mm/m, past the action level) raises the channel's alarm; the
+/// change before it is the noise it was given (health watches the channel too: a constant
+/// reading would be flagged `stuck`).
+#[test]
+fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
+    let dir = scratch();
+    let d = dir.path();
+    let tilt_sensor = put(
+        d,
+        "TILT-0005.toml",
+        "kind = \"tilt\"\nserial = \"TILT-0005\"\n",
+    );
+    let site = example_site(Some(tilt_sensor.to_str().unwrap())).replacen(
+        "date = \"2026-12-13\"",
+        "date = \"2026-12-13\"\nbaseline = \"baseline.toml\"",
+        1,
+    ) + "\n[[stages]]\ntype = \"movement\"\nsmoothing_samples = 1\n\n[[alarms]]\nchannels = [5]\nquantity = \"tilt\"\nunit = \"mm_per_m\"\nlevels = { alert = 0.5, alarm = 1.0, action = 2.0 }\npersistence_s = 5\nhysteresis = 0.1\n";
+    put(d, "site.toml", &site);
+    let raw = std::fs::read_to_string(repo().join("config/example/raw.csv")).unwrap();
+    let mut lines = raw.lines();
+    let header = lines.next().unwrap();
+    let mut mixed = format!("{header},tilt1_deg,tilt2_deg\n");
+    let mut last_t = None;
+    for line in lines {
+        mixed.push_str(&format!("{line},,\n"));
+        let t = line.split(',').nth(1).unwrap().to_string();
+        if last_t.as_ref() != Some(&t) {
+            // A little noise (a constant reading would be, rightly, `stuck`).
+            let k: u64 = t.parse::<f64>().unwrap() as u64;
+            let noise = |m: u64| ((k * m) % 17) as f64 * 5e-5 - 4e-4;
+            let step = if k >= 400 { 0.2 } else { 0.0 };
+            let (t1, t2) = (1.25 + step + noise(37), -2.5 + noise(23));
+            mixed.push_str(&format!("5,{t},,,,,,,13.5,{t1:?},{t2:?}\n"));
+            last_t = Some(t);
+        }
+    }
+    put(d, "raw.csv", &mixed);
+    let run = inclino(
+        d,
+        &[
+            "baseline",
+            "--config",
+            "site.toml",
+            "--input",
+            "raw.csv",
+            "--start",
+            "0",
+            "--duration",
+            "300",
+            "--output",
+            "baseline.toml",
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let baseline = std::fs::read_to_string(d.join("baseline.toml")).unwrap();
+    assert!(baseline.contains("id = 5"), "{baseline}");
+    let run = inclino(
+        d,
+        &[
+            "process",
+            "--config",
+            "site.toml",
+            "--input",
+            "raw.csv",
+            "--output",
+            "results.csv",
+            "--events",
+            "events.csv",
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let (h, rows) = read_results(&d.join("results.csv"));
+    let (ch, level, change) = (
+        column(&h, "channel"),
+        column(&h, "alarm_level"),
+        column(&h, "tilt1_change_deg"),
+    );
+    let t = column(&h, "t_s");
+    let mut before = 0;
+    let mut after = 0;
+    for r in rows.iter().filter(|r| r[ch] == "5") {
+        let t_s: f64 = r[t].parse().unwrap();
+        let dt1: f64 = r[change].parse().unwrap();
+        if t_s < 400.0 {
+            assert!(dt1.abs() < 1e-3, "t {t_s}: change {dt1}");
+            assert_eq!(r[level], "normal", "t {t_s}");
+            before += 1;
+        } else {
+            assert!((dt1 - 0.2).abs() < 1e-3, "t {t_s}: change {dt1}");
+            // The level rises once the change has lasted `persistence_s`.
+            if t_s >= 420.0 {
+                assert_eq!(r[level], "action", "t {t_s}: {r:?} {h:?}");
+                after += 1;
+            }
+        }
+    }
+    assert!(before >= 390 && after >= 170, "{before} {after}");
+    let events = std::fs::read_to_string(d.join("events.csv")).unwrap();
+    assert!(
+        events.lines().any(|l| l.contains(",5,alarm_raised,")),
+        "{events}"
+    );
+}
