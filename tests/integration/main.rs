@@ -29,3 +29,5 @@ mod rerun_monitoring;
 mod resume;
 mod round_trip;
 mod soft_iron;
+mod tilt;
+mod toa5_tail;
