@@ -68,6 +68,7 @@ fn site() -> SiteContext {
         accelerometer: Some(TriadCalibration::default()),
         magnetometer: None,
         gyro: None,
+        kind: Default::default(),
     };
     SiteContext {
         channels: vec![ChannelContext {
