@@ -402,7 +402,7 @@ fn the_checker_names_file_and_line_of_each_dangling_reference() {
         "src/lib.rs:2: cites docs/b.md",
         "src/lib.rs:3: cites \"Frames\" in docs/a.md",
         "src/lib.rs:4: cites NOTES.md",
-        "src/lib.rs:5: names ../shared",
+        &format!("src/lib.rs:5: names {beside}"),
     ];
     for e in expect {
         assert!(
