@@ -128,8 +128,9 @@ const DIP: f64 = 66.36;
 /// The `[rerun]` table of the default site, with every option at its default.
 const DEFAULT_RERUN: &str = r#"
 # How `inclino run` and `inclino view` draw this site in Rerun (plugins/rerun_sink;
-# docs/rerun.md). Without --config, `inclino run` writes inclino-default-<UTC time>.rrd in the
-# current folder; --rrd FILE, --viewer or --connect URL choose, --no-rerun turns it off.
+# docs/rerun.md). Without --config, `inclino run` writes inclino-default-<UTC time>.rrd in
+# ~/.local/state/inclino/recordings; --rrd FILE, --viewer or --connect URL choose, --no-rerun
+# turns it off.
 [rerun]
 display_rate_hz = 10.0        # points per channel per second of sample time, each the last sample of its interval with the interval's min and max; 0 = every sample
 send_interval_s = 1.0         # wall seconds between sends: the live view's lag (longer: fewer, larger chunks)

@@ -183,8 +183,9 @@ pub fn close_sink(
     }
 }
 
-/// `inclino-<site>-<UTC time>.rrd` in the current folder: a new name each run, so a
-/// recording is never overwritten.
+/// `inclino-<site>-<UTC time>.rrd` in the recordings folder (`recordings_dir`): a new
+/// name each run, so a recording is never overwritten, and none lands in the working
+/// folder (a demo run from a clone must not fill the source tree).
 pub fn default_recording(site: &str) -> PathBuf {
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -203,7 +204,29 @@ pub fn default_recording(site: &str) -> PathBuf {
             )
         })
         .unwrap_or_else(|_| now.to_string());
-    PathBuf::from(format!("inclino-{site}-{stamp}.rrd"))
+    let name = format!("inclino-{site}-{stamp}.rrd");
+    match recordings_dir() {
+        Some(dir) => dir.join(name),
+        None => PathBuf::from(name),
+    }
+}
+
+/// Where unasked-for recordings go: `$XDG_STATE_HOME/inclino/recordings`, else
+/// `~/.local/state/inclino/recordings` (the XDG base directory rule for state a program
+/// keeps between runs). Made if missing; `None` (the current folder) only when neither
+/// variable is set or the folder cannot be made, which the caller's printed path shows.
+fn recordings_dir() -> Option<PathBuf> {
+    let absolute = |v: std::ffi::OsString| Some(PathBuf::from(v)).filter(|p| p.is_absolute());
+    let state = std::env::var_os("XDG_STATE_HOME")
+        .and_then(absolute)
+        .or_else(|| {
+            std::env::var_os("HOME")
+                .and_then(absolute)
+                .map(|h| h.join(".local/state"))
+        })?;
+    let dir = state.join("inclino").join("recordings");
+    std::fs::create_dir_all(&dir).ok()?;
+    Some(dir)
 }
 
 /// The sink's options for a site.

@@ -685,10 +685,13 @@ fn a_view_process_streams_to_a_rerun_server_over_grpc() {
 fn run_with_no_arguments_leaves_a_recording_to_open() {
     let _serial = serial();
     let dir = scratch();
-    // The embedded default site itself (services inclino/default/...), for 2 s.
+    let state = scratch();
+    // The embedded default site itself (services inclino/default/...), for 2 s. The
+    // recording goes to the XDG state folder, not the working folder.
     let out = Command::new(env!("CARGO_BIN_EXE_inclino"))
         .args(["run", "--duration", "2"])
         .current_dir(dir.path())
+        .env("XDG_STATE_HOME", state.path())
         .output()
         .unwrap();
     let (stdout, stderr) = (
@@ -696,7 +699,13 @@ fn run_with_no_arguments_leaves_a_recording_to_open() {
         String::from_utf8_lossy(&out.stderr),
     );
     assert!(out.status.success(), "{stderr}");
-    let files: Vec<String> = std::fs::read_dir(dir.path())
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "nothing in the working folder"
+    );
+    let recordings = state.path().join("inclino").join("recordings");
+    let files: Vec<String> = std::fs::read_dir(&recordings)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
@@ -706,28 +715,53 @@ fn run_with_no_arguments_leaves_a_recording_to_open() {
         f.starts_with("inclino-default-") && f.ends_with("Z.rrd"),
         "{f}"
     );
+    let path = recordings.join(f).display().to_string();
     assert!(
-        stderr.contains(&format!("recording to {f}")),
+        stderr.contains(&format!("recording to {path}")),
         "said where, at the start: {stderr}"
     );
     assert!(
-        stderr.contains(&format!("`rerun {f}`")),
+        stderr.contains(&format!("`rerun {path}`")),
         "and how to open it: {stderr}"
     );
     assert!(
-        stdout.contains(&format!("recording written to {f}")),
+        stdout.contains(&format!("recording written to {path}")),
         "{stdout}"
     );
-    verify(&dir.path().join(f));
-    // --no-rerun: nothing.
+    verify(&recordings.join(f));
+    // Without XDG_STATE_HOME: ~/.local/state/inclino/recordings.
+    let home = scratch();
+    let out = Command::new(env!("CARGO_BIN_EXE_inclino"))
+        .args(["run", "--duration", "1", "--quiet"])
+        .current_dir(dir.path())
+        .env_remove("XDG_STATE_HOME")
+        .env("HOME", home.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    let under_home = home.path().join(".local/state/inclino/recordings");
+    assert_eq!(
+        std::fs::read_dir(&under_home).unwrap().count(),
+        1,
+        "{under_home:?}"
+    );
+    // --no-rerun: nothing, anywhere.
     let dir = scratch();
+    let state = scratch();
     let out = Command::new(env!("CARGO_BIN_EXE_inclino"))
         .args(["run", "--duration", "1", "--quiet", "--no-rerun"])
         .current_dir(dir.path())
+        .env("XDG_STATE_HOME", state.path())
         .output()
         .unwrap();
     assert!(out.status.success());
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    assert_eq!(std::fs::read_dir(state.path()).unwrap().count(), 0);
 }
 
 #[test]
