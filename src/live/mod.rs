@@ -292,6 +292,13 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
 /// How long a raw publisher waits for a full subscriber before dropping for it.
 pub const RAW_GRACE: Duration = Duration::from_millis(500);
 
+/// How long the pipeline waits for a full results subscriber before dropping for it. A
+/// subscriber descheduled for a few tens of milliseconds (2 cores, a replay at full speed)
+/// used to lose whole batches (`inclino bench`: "4096 samples missing"); one that hangs or
+/// died costs this once, then is struck (plugins/ipc `Delivery`). Shorter than `RAW_GRACE`,
+/// so a stalled results subscriber never makes the raw publisher drop for the pipeline.
+pub const RESULTS_GRACE: Duration = Duration::from_millis(300);
+
 fn pid_source_id(role: u64) -> u64 {
     (u64::from(std::process::id()) << 8) | role
 }
@@ -770,14 +777,16 @@ fn worker_loop(
     let event_topic = EventTopic::open(&node, &names.events, Limits::EVENTS)?;
     let mut raw_in = raw.subscriber(Limits::RAW.subscriber_buffer)?;
     let raw_wakeups = raw.wakeups()?;
-    // A slow consumer of results or events never stalls the pipeline.
+    // A slow consumer of results stalls the pipeline at most RESULTS_GRACE once; of
+    // events, never.
     // Each worker is its own source: subscribers follow each one's batch sequence.
     let source = pid_source_id(if partition.index == 0 {
         2
     } else {
         0x10 + u64::from(partition.index)
     });
-    let mut out = orientation.publisher(source, 4096, Delivery::DropForSlowSubscriber)?;
+    let mut out =
+        orientation.publisher(source, 4096, Delivery::WaitForSlowSubscriber(RESULTS_GRACE))?;
     let mut events = event_topic.publisher(source, 64, Delivery::DropForSlowSubscriber)?;
     // Live input may carry any triad; a sensor file decides which it has.
     let inputs = InputColumns {

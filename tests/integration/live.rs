@@ -312,6 +312,68 @@ pub(crate) fn simulator_site(dir: &Path, name: &str, speed: f64) -> PathBuf {
     path
 }
 
+/// `inclino bench` once reported "4096 samples missing": its subscriber was descheduled
+/// while the pipeline filled its buffer, and the pipeline dropped results for it at once.
+/// A subscriber paused (SIGSTOP) for less than the results grace now loses nothing.
+#[test]
+fn a_subscriber_paused_briefly_loses_no_result() {
+    const SIGSTOP: i32 = 19;
+    const SIGCONT: i32 = 18;
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let site_name = unique_site("paused");
+    // 64 channels at 10 Hz, 20 times real time: a batch about every 5 ms.
+    let site = simulator_site(d, &site_name, 20.0);
+    let sub = Proc::spawn(
+        "paused subscriber",
+        bin()
+            .args(["subscribe", "--site", &site_name, "--duration", "30"])
+            .args(["--buffer", "2", "--output"])
+            .arg(d.join("paused.csv"))
+            .arg("--ready-file")
+            .arg(d.join("paused.ready")),
+    );
+    wait_for(&d.join("paused.ready"), Duration::from_secs(20));
+    let pipeline = Proc::spawn(
+        "pipeline",
+        bin()
+            .args([
+                "run",
+                "--quiet",
+                "--duration",
+                "4",
+                "--no-rerun",
+                "--config",
+            ])
+            .arg(&site),
+    );
+    // Three pauses of 60 ms (about 12 batches each, against a buffer of 2).
+    std::thread::sleep(Duration::from_millis(1000));
+    for _ in 0..3 {
+        sub.signal(SIGSTOP);
+        std::thread::sleep(Duration::from_millis(60));
+        sub.signal(SIGCONT);
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let (code, out, err) = pipeline.finish(Duration::from_secs(30));
+    assert_eq!(code, Some(0), "pipeline: {err}");
+    let published: u64 = out
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("results published"))
+        .map(|v| v.trim().parse().unwrap())
+        .expect("summary");
+    assert!(published > 10_000, "{out}");
+    sub.signal(SIGTERM);
+    let (code, sub_out, err) = sub.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "{err}");
+    assert!(sub_out.contains("missed 0 batches"), "{sub_out}");
+    assert!(
+        sub_out.contains(&format!("received {published} samples")),
+        "{sub_out} vs {published}"
+    );
+}
+
 #[test]
 fn a_slow_or_dying_subscriber_disturbs_nobody_and_every_drop_is_counted() {
     let _serial = serial();

@@ -3,10 +3,11 @@
 //! of the same name that wakes subscribers, so nobody busy-polls.
 //!
 //! Delivery policy: the services disable iceoryx2's safe overflow, and each publisher says
-//! what happens at a full subscriber buffer (`Delivery`): results and events are dropped
-//! for that subscriber only, so a slow consumer never stalls the pipeline or the others;
-//! raw samples wait for a slow consumer up to a grace period (a short stall of acquisition
-//! beats a lost sample), then are dropped for it. Nothing is lost unseen: the publisher
+//! what happens at a full subscriber buffer (`Delivery`): raw samples and results wait for
+//! a slow consumer up to a grace period (a short stall beats a lost sample; a subscriber
+//! that stays full is then struck and dropped for at once, so it costs one grace, not one
+//! a batch), events are dropped for that subscriber at once; either way only that
+//! subscriber misses anything. Nothing is lost unseen: the publisher
 //! counts every delivery it could not make (connected subscribers minus recipients, per
 //! batch), and the subscriber counts the batches it missed from the header's sequence
 //! numbers.
@@ -582,6 +583,96 @@ mod tests {
             assert_eq!(samples[0], raw(b as u64 * 100));
         }
         assert_eq!(sub.batches_missed, 0);
+    }
+
+    #[test]
+    fn a_subscriber_that_pauses_shorter_than_the_grace_loses_nothing() {
+        // What `inclino bench` hit once in fourteen runs ("4096 samples missing"): the
+        // results subscriber descheduled while its buffer filled. Dropping at once loses
+        // the batches; waiting up to a grace delivers them all.
+        let (node, _) = node("inclino-test-node").unwrap();
+        for (delivery, expect_lost) in [
+            (Delivery::DropForSlowSubscriber, true),
+            (
+                Delivery::WaitForSlowSubscriber(std::time::Duration::from_secs(5)),
+                false,
+            ),
+        ] {
+            let name = unique("pause");
+            let topic = RawTopic::open(&node, &name, Limits::RAW).unwrap();
+            let mut publisher = topic.publisher(3, 4, delivery).unwrap();
+            // Ports stay on the thread that made them: the reader opens its own.
+            let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+            let (paused_tx, paused_rx) = std::sync::mpsc::channel();
+            let reader = std::thread::spawn(move || {
+                let (reader_node, _) = super::node("inclino-test-reader").unwrap();
+                let topic = RawTopic::open(&reader_node, &name, Limits::RAW).unwrap();
+                let mut sub = topic.subscriber(2).unwrap();
+                ready_tx.send(()).unwrap();
+                // The pause: nothing taken for 50 ms while 10 batches are published.
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                let mut seen = Vec::new();
+                let until = std::time::Instant::now() + std::time::Duration::from_secs(10);
+                while !seen.contains(&10) && std::time::Instant::now() < until {
+                    sub.receive_all(|h, _| seen.push(h.batch_seq)).unwrap();
+                    if seen.len() >= 2 {
+                        let _ = paused_tx.send(());
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+                (seen, sub.batches_missed)
+            });
+            ready_rx.recv().unwrap();
+            for b in 0..10u64 {
+                publisher.publish(&[raw(b)]).unwrap();
+            }
+            // The last batch once the reader is reading again: it marks the end.
+            paused_rx.recv().unwrap();
+            publisher.publish(&[raw(10)]).unwrap();
+            let (seen, missed) = reader.join().unwrap();
+            if expect_lost {
+                assert_eq!(seen, vec![0, 1, 10], "{delivery:?}");
+                assert_eq!(missed, 8, "{delivery:?}");
+                assert_eq!(publisher.drops().batches, 8, "{delivery:?}");
+            } else {
+                assert_eq!(seen, (0..=10).collect::<Vec<_>>(), "{delivery:?}");
+                assert_eq!(missed, 0);
+                assert_eq!(publisher.drops(), DropCounter::default());
+            }
+        }
+    }
+
+    #[test]
+    fn a_subscriber_that_never_reads_costs_one_grace_then_is_dropped_for() {
+        let (node, _) = node("inclino-test-node").unwrap();
+        let name = unique("hung");
+        let topic = RawTopic::open(&node, &name, Limits::RAW).unwrap();
+        let (hung_node, _) = super::node("inclino-test-hung").unwrap();
+        let hung_topic = RawTopic::open(&hung_node, &name, Limits::RAW).unwrap();
+        let mut hung = hung_topic.subscriber(2).unwrap();
+        let grace = std::time::Duration::from_millis(100);
+        let mut publisher = topic
+            .publisher(4, 4, Delivery::WaitForSlowSubscriber(grace))
+            .unwrap();
+        // It takes the first batch (so it is connected), then hangs.
+        publisher.publish(&[raw(0)]).unwrap();
+        hung.receive_all(|_, _| {}).unwrap();
+        let start = std::time::Instant::now();
+        for b in 1..51u64 {
+            publisher.publish(&[raw(b)]).unwrap();
+        }
+        let took = start.elapsed();
+        // Two fit its buffer; the third waits out the grace; the rest are dropped at once
+        // while it stays struck (not a grace each: 48 graces would be 4.8 s).
+        assert!(took >= grace, "{took:?}");
+        assert!(took < 20 * grace, "{took:?}");
+        assert_eq!(
+            publisher.drops(),
+            DropCounter {
+                batches: 48,
+                samples: 48
+            }
+        );
     }
 
     #[test]
