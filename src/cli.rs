@@ -102,6 +102,10 @@ pub enum Command {
         /// Create this file once the shared-memory ports are up.
         #[arg(long = "ready-file")]
         ready_file: Option<PathBuf>,
+        /// Pipeline roles: keep the counters in this JSON file (rewritten at every status
+        /// line and at the end; docs/live.md).
+        #[arg(long = "status-json", value_name = "FILE")]
+        status_json: Option<PathBuf>,
         /// Publisher role: wait until the raw service has this many subscribers.
         #[arg(long = "wait-for-subscribers", default_value_t = 0)]
         wait_for_subscribers: usize,
@@ -579,6 +583,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             role,
             quiet,
             ready_file,
+            status_json,
             wait_for_subscribers,
             workers,
             resume,
@@ -591,6 +596,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 duration_s: duration,
                 quiet,
                 ready_file,
+                status_json,
                 wait_for_subscribers,
                 workers: usize::from(workers),
                 before_close: None,

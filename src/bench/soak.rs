@@ -353,7 +353,9 @@ impl Soak<'_> {
             Role::Pipeline => {
                 cmd.args(["run", "--role", "pipeline", "--config"])
                     .arg(&self.site_path)
-                    .args(["--workers", &self.o.workers.to_string()]);
+                    .args(["--workers", &self.o.workers.to_string()])
+                    .arg("--status-json")
+                    .arg(status_path(&self.dir, n));
                 if self.o.resume {
                     cmd.arg("--checkpoint")
                         .arg(&self.checkpoint)
@@ -754,18 +756,13 @@ fn read_archive(
     })
 }
 
-/// The number after `key` in `line`.
-fn number_after(line: &str, key: &str) -> Option<u64> {
-    let rest = &line[line.find(key)? + key.len()..];
-    let digits: String = rest
-        .trim_start()
-        .chars()
-        .take_while(|c| c.is_ascii_digit())
-        .collect();
-    digits.parse().ok()
+/// Where pipeline instance `n` keeps its counters (`run --status-json`).
+fn status_path(dir: &Path, n: usize) -> PathBuf {
+    dir.join(format!("pipeline-{n}.status.json"))
 }
 
-/// A pipeline's counters from its last status line (every 10 s on stderr).
+/// A pipeline's counters from its status file (rewritten every 10 s and at the end, so a
+/// killed instance leaves its last interval's).
 #[derive(Debug, Clone, Default, serde::Serialize)]
 struct PipelineCounts {
     results: u64,
@@ -777,16 +774,18 @@ struct PipelineCounts {
     fault_episodes: u64,
 }
 
-fn last_status(log: &str) -> Option<PipelineCounts> {
-    let line = log.lines().rev().find(|l| l.starts_with("[inclino]"))?;
+fn last_status(path: &Path) -> Option<PipelineCounts> {
+    let text = std::fs::read(path).ok()?;
+    let s: crate::live::status::StatusSnapshot = serde_json::from_slice(&text).ok()?;
+    let c = &s.counters;
     Some(PipelineCounts {
-        results: number_after(line, "samples")?,
-        gaps: number_after(line, "gaps")?,
-        missing: number_after(line, "(missing")?,
-        duplicates: number_after(line, "duplicates")?,
-        raw_batches_missed: number_after(line, "drops: raw")?,
-        subscriber_samples_dropped: number_after(line, "subscribers")?,
-        fault_episodes: number_after(line, "faults")?,
+        results: c.processed,
+        gaps: c.gaps,
+        missing: c.missing,
+        duplicates: c.duplicates,
+        raw_batches_missed: c.raw_batches_missed,
+        subscriber_samples_dropped: c.subscriber_samples_dropped,
+        fault_episodes: s.fault_episodes.values().sum(),
     })
 }
 
@@ -1263,8 +1262,7 @@ fn report(
     let mut pipeline_counts = Vec::new();
     let mut total = PipelineCounts::default();
     for i in s.instances.iter().filter(|i| i.role == Role::Pipeline) {
-        let text = std::fs::read_to_string(&i.log).unwrap_or_default();
-        let c = last_status(&text).unwrap_or_default();
+        let c = last_status(&status_path(&s.dir, i.n)).unwrap_or_default();
         total.results += c.results;
         total.gaps += c.gaps;
         total.missing += c.missing;
@@ -1479,9 +1477,28 @@ mod tests {
     use super::*;
 
     #[test]
-    fn status_lines_parse() {
-        let log = "x\n[inclino]    10.0 s  samples 123  45/s  gaps 6 (missing 78)  duplicates 9  drops: raw 1 batches, subscribers 22 samples  anomalies 0  faults 3  unhealthy 0  events 7\nmore\n";
-        let c = last_status(log).unwrap();
+    fn the_status_file_is_read_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let counters = crate::live::Counters {
+            processed: 123,
+            gaps: 6,
+            missing: 78,
+            duplicates: 9,
+            raw_batches_missed: 1,
+            subscriber_samples_dropped: 22,
+            episodes: [1, 0, 1, 0, 0],
+            vanished: 1,
+            ..Default::default()
+        };
+        let snapshot = crate::live::status::StatusSnapshot::new(
+            &counters,
+            &crate::live::HealthBoard::default(),
+            10.0,
+            45.0,
+        );
+        let path = status_path(dir.path(), 3);
+        std::fs::write(&path, serde_json::to_vec(&snapshot).unwrap()).unwrap();
+        let c = last_status(&path).unwrap();
         assert_eq!(
             (
                 c.results,
@@ -1494,7 +1511,9 @@ mod tests {
             ),
             (123, 6, 78, 9, 1, 22, 3)
         );
-        assert!(last_status("no status\n").is_none());
+        assert!(last_status(&dir.path().join("none.json")).is_none());
+        std::fs::write(&path, b"{not json").unwrap();
+        assert!(last_status(&path).is_none());
     }
 
     #[test]

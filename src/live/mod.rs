@@ -59,6 +59,9 @@ pub struct LiveOptions {
     pub quiet: bool,
     /// Created once this process's ports are up (for scripts and tests to wait on).
     pub ready_file: Option<PathBuf>,
+    /// Pipeline roles: the counters as JSON (`status::StatusSnapshot`), rewritten
+    /// atomically at every status interval and at the end, for programs to read.
+    pub status_json: Option<PathBuf>,
     /// The publisher waits until the raw service has this many subscribers.
     pub wait_for_subscribers: usize,
     /// Pipeline threads; each takes the channels whose slot modulo `workers` is its index.
@@ -286,7 +289,39 @@ pub fn run(site: &Site, registry: &Registry, opts: &LiveOptions) -> Result<RunSu
         }
     }
     summary.wall_s = start.elapsed().as_secs_f64();
+    if opts.role != Role::Publisher {
+        let rate = summary.counters.processed as f64 / summary.wall_s.max(1e-9);
+        write_status_json(
+            opts,
+            &summary.counters,
+            &summary.health,
+            summary.wall_s,
+            rate,
+        );
+    }
     Ok(summary)
+}
+
+/// `--status-json`: the counters for programs (the soak), beside the human status line.
+/// A file that cannot be written is said on stderr and the run goes on: the counters
+/// are a report, not the data.
+fn write_status_json(
+    opts: &LiveOptions,
+    counters: &Counters,
+    health: &HealthBoard,
+    elapsed_s: f64,
+    rate: f64,
+) {
+    let Some(path) = &opts.status_json else {
+        return;
+    };
+    let snapshot = status::StatusSnapshot::new(counters, health, elapsed_s, rate);
+    let written = serde_json::to_vec_pretty(&snapshot)
+        .map_err(std::io::Error::other)
+        .and_then(|text| crate::atomic::write_atomic(path, &text));
+    if let Err(e) = written {
+        eprintln!("[inclino] warning: status file {}: {e}", path.display());
+    }
 }
 
 /// How long a raw publisher waits for a full subscriber before dropping for it.
@@ -954,6 +989,9 @@ fn worker_loop(
             last_processed = total.processed;
             last_status = Instant::now();
             let line = total.status_line(started.elapsed().as_secs_f64(), rate, &board);
+            if partition.index == 0 {
+                write_status_json(opts, &total, &board, started.elapsed().as_secs_f64(), rate);
+            }
             if opts.quiet || partition.index != 0 {
                 // Only the first worker prints, the sum of all.
             } else if tty {

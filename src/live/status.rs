@@ -38,8 +38,63 @@ pub const FAULT_NAMES: [&str; 6] = [
 ];
 const VANISHED_BIT: u8 = 1 << 5;
 
+/// What `run --status-json FILE` writes (docs/live.md): the counters by name, for
+/// programs, so nobody parses the human status line. `format` changes only when a field
+/// changes meaning or goes; new fields may be added.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StatusSnapshot {
+    pub format: u32,
+    /// Wall seconds since the pipeline started.
+    pub elapsed_s: f64,
+    /// Results a second over the last status interval (over the run, at the end).
+    pub results_per_s: f64,
+    pub counters: Counters,
+    /// Samples carrying each health flag, by the flag's name.
+    pub health_flagged: std::collections::BTreeMap<String, u64>,
+    /// Fault episodes begun, by kind.
+    pub fault_episodes: std::collections::BTreeMap<String, u64>,
+    /// Channels with a fault now, and which.
+    pub unhealthy_channels: Vec<UnhealthyChannel>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct UnhealthyChannel {
+    pub channel: u32,
+    pub faults: Vec<String>,
+}
+
+impl StatusSnapshot {
+    pub const FORMAT: u32 = 1;
+
+    pub fn new(counters: &Counters, health: &HealthBoard, elapsed_s: f64, rate: f64) -> Self {
+        Self {
+            format: Self::FORMAT,
+            elapsed_s,
+            results_per_s: rate,
+            counters: *counters,
+            health_flagged: HEALTH_FLAGS
+                .iter()
+                .zip(counters.health_flagged)
+                .map(|((_, name), n)| (name.to_string(), n))
+                .collect(),
+            fault_episodes: FAULT_NAMES
+                .iter()
+                .zip(counters.episodes.into_iter().chain([counters.vanished]))
+                .map(|(name, n)| (name.to_string(), n))
+                .collect(),
+            unhealthy_channels: health
+                .unhealthy()
+                .map(|(channel, faults)| UnhealthyChannel {
+                    channel,
+                    faults: faults.into_iter().map(str::to_string).collect(),
+                })
+                .collect(),
+        }
+    }
+}
+
 /// Counters of one run; every sample that is not processed is in one of them.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Counters {
     /// Raw samples received.
     pub received: u64,
@@ -68,12 +123,15 @@ pub struct Counters {
     pub anomalies: u64,
     /// Samples flagged `invalid_input`.
     pub invalid: u64,
-    /// Samples carrying each of `HEALTH_FLAGS`.
+    /// Samples carrying each of `HEALTH_FLAGS` (by name in `StatusSnapshot`).
+    #[serde(skip)]
     pub health_flagged: [u64; HEALTH_FLAGS.len()],
     /// Samples flagged `invalid_input` but not `saturated` (a saturated reading is
     /// invalid too, in the saturation's episode).
     pub invalid_unsaturated: u64,
-    /// Fault episodes begun (onset events), per kind of `FAULT_NAMES` but `vanished`.
+    /// Fault episodes begun (onset events), per kind of `FAULT_NAMES` but `vanished` (by
+    /// name in `StatusSnapshot`).
+    #[serde(skip)]
     pub episodes: [u64; EPISODES.len()],
     /// `channel_vanished` and `channel_appeared` events.
     pub vanished: u64,

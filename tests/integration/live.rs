@@ -346,7 +346,9 @@ fn a_subscriber_paused_briefly_loses_no_result() {
                 "--no-rerun",
                 "--config",
             ])
-            .arg(&site),
+            .arg(&site)
+            .arg("--status-json")
+            .arg(d.join("status.json")),
     );
     // Three pauses of 60 ms (about 12 batches each, against a buffer of 2).
     std::thread::sleep(Duration::from_millis(1000));
@@ -364,6 +366,22 @@ fn a_subscriber_paused_briefly_loses_no_result() {
         .map(|v| v.trim().parse().unwrap())
         .expect("summary");
     assert!(published > 10_000, "{out}");
+    // The status file holds the summary's counters by name (what the soak reads).
+    let status: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("status.json")).unwrap()).unwrap();
+    assert_eq!(status["format"], 1, "{status}");
+    assert_eq!(status["counters"]["processed"], published, "{status}");
+    assert_eq!(
+        status["counters"]["subscriber_batches_dropped"], 0,
+        "{status}"
+    );
+    let gaps: u64 = out
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("gaps (samples missing)"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .expect("gaps line");
+    assert_eq!(status["counters"]["gaps"], gaps, "{status}");
+    assert!(status["health_flagged"]["gap"].is_u64(), "{status}");
     sub.signal(SIGTERM);
     let (code, sub_out, err) = sub.finish(Duration::from_secs(20));
     assert_eq!(code, Some(0), "{err}");
