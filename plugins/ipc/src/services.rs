@@ -182,6 +182,10 @@ pub fn node(name: &str) -> Result<(Node<ipc::Service>, usize), OpenError> {
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
         .map_err(|e| OpenError::Node(explain_node_error(&config, &format!("{e:?}"))))?;
+    // iceoryx2 installs its SIGINT/SIGTERM handler at the first termination check, not
+    // when the node is made: until then a SIGTERM kills the process at once (a pipeline
+    // busy catching up from its archive died so, unsummarised). Check once now.
+    let _ = node.wait(std::time::Duration::ZERO);
     for warning in crate::access::harden_shared_memory(&config) {
         eprintln!("inclino: warning: {warning}");
     }
