@@ -17,6 +17,7 @@
 //! - `reader`: message by message, so that a damaged file yields what is before the damage;
 //! - `seal`: a `.partial` made complete.
 
+mod names;
 mod reader;
 mod seal;
 mod writer;
@@ -25,6 +26,7 @@ use std::path::PathBuf;
 
 use arrow_schema::{ArrowError, DataType, Field, Schema};
 
+pub use names::{FileName, list as list_files};
 pub use reader::{ArchiveReader, Damage, Ending, Recovered, read_all, read_recover};
 pub use seal::{SealOutcome, seal};
 pub use writer::{ArchiveWriter, RESERVE_NAME, Rotation, WriteSummary};

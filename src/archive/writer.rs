@@ -20,7 +20,7 @@ use arrow_ipc::writer::FileWriter;
 use arrow_schema::{ArrowError, Schema};
 use inclino_ipc::RawSample;
 
-use super::{ArchiveError, ROW_BYTES, SealOutcome, schema, seal};
+use super::{ArchiveError, FileName, ROW_BYTES, SealOutcome, schema, seal};
 
 /// The file kept in the folder to be deleted when the disk fills, so that the file then
 /// open can still be given its footer (24 bytes a batch: 256 kB seal a file of 10000).
@@ -211,13 +211,6 @@ pub struct ArchiveWriter {
     _lock: File,
 }
 
-/// The index in a name `raw-<index>-...arrow[.partial]`.
-fn index_of(name: &str) -> Option<u64> {
-    let rest = name.strip_prefix("raw-")?;
-    let (index, _) = rest.split_once('-')?;
-    index.parse().ok()
-}
-
 impl ArchiveWriter {
     /// Creates `dir` if needed and takes it (one writer a folder); seals the `.partial`
     /// files a writer that stopped without closing them left there; file indices continue
@@ -238,10 +231,9 @@ impl ArchiveWriter {
         let mut partials = Vec::new();
         for entry in std::fs::read_dir(dir).map_err(|e| dir_error(format!("cannot list: {e}")))? {
             let entry = entry.map_err(|e| dir_error(format!("cannot list: {e}")))?;
-            let name = entry.file_name().to_string_lossy().into_owned();
-            if let Some(i) = index_of(&name) {
-                next_index = next_index.max(i + 1);
-                if name.ends_with(".arrow.partial") {
+            if let Some(name) = FileName::parse(&entry.file_name().to_string_lossy()) {
+                next_index = next_index.max(name.index + 1);
+                if name.partial {
                     partials.push(entry.path());
                 }
             }
@@ -291,8 +283,8 @@ impl ArchiveWriter {
     }
 
     fn begin(&mut self, first_t_s: f64) -> Result<(), ArchiveError> {
-        // (The name's time is only a hint for finding a file by time: see `name_time`.)
-        let name = format!("raw-{:06}-{}.arrow", self.next_index, name_time(first_t_s));
+        // (The name's time is only a hint for finding a file by time: see `FileName`.)
+        let name = FileName::format(self.next_index, first_t_s);
         let target = self.dir.join(&name);
         let partial = self.dir.join(format!("{name}.partial"));
         self.next_index += 1;
@@ -590,37 +582,6 @@ impl Drop for ArchiveWriter {
         // seals when a writer next starts in this folder.
         if let Some(open) = self.open.take() {
             drop(open.writer);
-        }
-    }
-}
-
-/// The first row's time as a file name part: milliseconds where that is short, else
-/// scientific notation (a corrupt or odd clock of 1e200 s must not make a name longer than
-/// the file system allows; found by the archive property test). Both read back as f64.
-fn name_time(t_s: f64) -> String {
-    if t_s.abs() < 1e15 {
-        format!("{t_s:.3}")
-    } else {
-        format!("{t_s:.6e}")
-    }
-}
-
-#[cfg(test)]
-mod name_tests {
-    use super::name_time;
-
-    #[test]
-    fn file_name_times_are_short_and_read_back() {
-        assert_eq!(name_time(1_797_120_001.25), "1797120001.250");
-        assert_eq!(name_time(-0.5), "-0.500");
-        for t in [-3.1e213, 1e15, f64::MAX, f64::INFINITY, f64::NAN] {
-            let n = name_time(t);
-            assert!(n.len() <= 16, "{t}: {n}");
-            let back: f64 = n.parse().unwrap();
-            assert!(
-                back == t || (back - t).abs() <= 1e-6 * t.abs() || t.is_nan() && back.is_nan(),
-                "{t}: {n}"
-            );
         }
     }
 }

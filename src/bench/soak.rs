@@ -684,18 +684,8 @@ struct ArchiveRead {
 }
 
 fn archive_files(dir: &Path) -> Result<Vec<PathBuf>, BenchError> {
-    let mut files: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)
-        .map_err(|e| io_error(dir, e))?
-        .flatten()
-        .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let index = name.strip_prefix("raw-")?.split_once('-')?.0.parse().ok()?;
-            (name.ends_with(".arrow") || name.ends_with(".arrow.partial"))
-                .then(|| (index, e.path()))
-        })
-        .collect();
-    files.sort();
-    Ok(files.into_iter().map(|f| f.1).collect())
+    let files = crate::archive::list_files(dir).map_err(|e| io_error(dir, e))?;
+    Ok(files.into_iter().map(|(_, path)| path).collect())
 }
 
 fn read_archive(

@@ -261,41 +261,16 @@ fn cell<T: std::str::FromStr>(
     })
 }
 
-/// The archive's files in order (`raw-<index>-<first t_s>.arrow[.partial]`): (index,
-/// first t_s, path).
+/// The archive's files in order: (index, first t_s, path).
 fn archive_files(dir: &Path) -> Result<Vec<(u64, f64, PathBuf)>, ArchiveError> {
-    let dir_error = |reason: String| ArchiveError::Dir {
+    let files = crate::archive::list_files(dir).map_err(|e| ArchiveError::Dir {
         dir: dir.to_owned(),
-        reason,
-    };
-    let mut files = Vec::new();
-    let entries = match std::fs::read_dir(dir) {
-        Ok(entries) => entries,
-        // Not made yet (the recorder starts after the pipeline): nothing archived yet.
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(files),
-        Err(e) => return Err(dir_error(format!("cannot list: {e}"))),
-    };
-    for entry in entries {
-        let entry = entry.map_err(|e| dir_error(format!("cannot list: {e}")))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let stem = name
-            .strip_suffix(".arrow.partial")
-            .or_else(|| name.strip_suffix(".arrow"));
-        let Some((index, first_t_s)) = stem
-            .and_then(|s| s.strip_prefix("raw-"))
-            .and_then(|s| s.split_once('-'))
-        else {
-            continue;
-        };
-        let (Ok(index), Ok(first_t_s)) = (index.parse::<u64>(), first_t_s.parse::<f64>()) else {
-            continue;
-        };
-        files.push((index, first_t_s, entry.path()));
-    }
-    // A file being closed has both names for an instant: keep one.
-    files.sort_by(|a, b| a.0.cmp(&b.0).then(a.2.cmp(&b.2)));
-    files.dedup_by_key(|f| f.0);
-    Ok(files)
+        reason: format!("cannot list: {e}"),
+    })?;
+    Ok(files
+        .into_iter()
+        .map(|(name, path)| (name.index, name.first_t_s, path))
+        .collect())
 }
 
 /// Reads an archive folder forward from a time, again and again as the recorder adds to
