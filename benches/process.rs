@@ -24,7 +24,6 @@ use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, SamplingMode, Throughput};
@@ -38,29 +37,8 @@ use inclino::{Pipeline, Registry, Site};
 // ---------------------------------------------------------------------------------------
 // Counting allocator: checks that a pipeline pass (refill + stages) allocates nothing.
 
-struct CountingAlloc;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { std::alloc::System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
-        // SAFETY: `ptr` came from `alloc` above, i.e. from the system allocator.
-        unsafe { std::alloc::System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: as for `dealloc`.
-        unsafe { std::alloc::System.realloc(ptr, layout, size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+static GLOBAL: inclino_testkit::CountingAllocator = inclino_testkit::CountingAllocator;
 
 // ---------------------------------------------------------------------------------------
 // The synthetic site.
@@ -596,11 +574,11 @@ fn main() {
 
     // No allocation in a pass once the batch has its capacity.
     let mut batch = Batch::with_capacity(BATCH);
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = inclino_testkit::allocations_on_this_thread();
     pipeline_pass(&mut pipeline, raw, &mut batch, |b| {
         black_box(b);
     });
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocations = inclino_testkit::allocations_on_this_thread() - before;
     if allocations == 0 {
         println!("a pipeline pass allocates nothing (counting allocator)");
     } else {

@@ -2,61 +2,18 @@
 //! threads do not count) watches two channels learn their reference, an anomaly begin, be
 //! estimated and corrected, and end, batch after batch.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use inclino_anomaly::{AnomalyConfig, AnomalyStage};
 use inclino_sdk::model::{self, Orientation, Vec3};
+use inclino_sdk::rng::Rng;
 use inclino_sdk::{
     Batch, ChannelContext, EventKind, Flag, RawInput, SiteContext, SiteReference, StagePlugin,
 };
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|n| n.set(n.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.with(|n| n.set(n.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: inclino_testkit::CountingAllocator = inclino_testkit::CountingAllocator;
 
 fn allocations() -> u64 {
-    ALLOCATIONS.with(|n| n.get())
-}
-
-/// SplitMix64 + Box-Muller.
-struct Rng(u64);
-
-impl Rng {
-    fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    fn normal(&mut self) -> f64 {
-        let u1 = self.unit().max(f64::MIN_POSITIVE);
-        let u2 = self.unit();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
+    inclino_testkit::allocations_on_this_thread()
 }
 
 /// One sample as the orientation stage leaves it: ideal body components and the angles.
@@ -112,7 +69,7 @@ fn process_allocates_nothing() {
         ..Default::default()
     };
     let mut stage = AnomalyStage::build(AnomalyConfig::default(), &site).unwrap();
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let mut batch = Batch::with_capacity(128);
     let (mut allocated, mut onsets, mut estimates, mut cleared, mut corrected) = (0, 0, 0, 0, 0);
     let dt = [300.0, -500.0, 200.0];

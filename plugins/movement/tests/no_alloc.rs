@@ -2,42 +2,17 @@
 //! threads do not count) watches four channels through the median's warm-up, levels raised
 //! and cleared, flagged and NaN tilts, a silent channel and batch after batch.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use inclino_movement::{MovementConfig, MovementStage};
 use inclino_sdk::{
     AlarmQuantity, AlarmRule, AlarmUnit, Batch, ChannelBaseline, ChannelContext, ChannelMonitoring,
     EventKind, Flag, Monitoring, RawInput, SiteContext, StagePlugin,
 };
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|n| n.set(n.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.with(|n| n.set(n.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: inclino_testkit::CountingAllocator = inclino_testkit::CountingAllocator;
 
 fn allocations() -> u64 {
-    ALLOCATIONS.with(|n| n.get())
+    inclino_testkit::allocations_on_this_thread()
 }
 
 #[test]

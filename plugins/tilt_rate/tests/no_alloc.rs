@@ -2,39 +2,14 @@
 //! threads do not count) watches a run of four channels through warm-up, alarms raised and
 //! cleared, NaN tilts and batch after batch.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use inclino_sdk::{Batch, ChannelContext, EventKind, RawInput, SiteContext, StagePlugin};
 use inclino_tilt_rate::{TiltRateConfig, TiltRateStage};
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|n| n.set(n.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.with(|n| n.set(n.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: inclino_testkit::CountingAllocator = inclino_testkit::CountingAllocator;
 
 fn allocations() -> u64 {
-    ALLOCATIONS.with(|n| n.get())
+    inclino_testkit::allocations_on_this_thread()
 }
 
 #[test]
