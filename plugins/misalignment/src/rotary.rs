@@ -13,7 +13,7 @@
 
 use std::fmt::Write as _;
 
-use inclino_sdk::lsq::{self, LsqError};
+use inclino_sdk::lsq::{self, LsqError, fmt_sig};
 use inclino_sdk::model::wrap_360;
 use inclino_sdk::{Mat3, Orientation, TriadCalibration, TriadKind, Vec3};
 use nalgebra::{DMatrix, DVector};
@@ -316,7 +316,7 @@ pub fn fit_rotary(
                 LsqError::NotFinite => RotaryError::Overflow,
             })
             .and_then(|fit| {
-                if finite_fit(&fit) {
+                if fit.is_finite() {
                     Ok(fit)
                 } else {
                     Err(RotaryError::Overflow)
@@ -389,17 +389,6 @@ pub fn fit_rotary(
         azimuths_deg: distinct(positions.iter().map(|p| p.azimuth_deg), true),
         residuals,
     })
-}
-
-/// Every number of a solved fit is finite (huge inputs can overflow the arithmetic).
-fn finite_fit(fit: &lsq::LeastSquares) -> bool {
-    fit.params.iter().all(|v| v.is_finite())
-        && fit.residual_rms.is_finite()
-        && fit.condition_number.is_finite()
-        && fit
-            .covariance
-            .as_ref()
-            .is_none_or(|c| c.iter().all(|v| v.is_finite()))
 }
 
 /// Distinct values (within `ANGLE_TOL_DEG`), ascending; `circular` wraps into [0, 360) first
@@ -741,21 +730,6 @@ impl RotaryFit {
             sighting_angles: self.sightings_deg.len(),
             azimuths: self.azimuths_deg.len(),
         }
-    }
-}
-
-/// Seven significant digits, plain decimals where readable.
-fn fmt_sig(x: f64) -> String {
-    let a = x.abs();
-    if a != 0.0 && !(1e-3..1e6).contains(&a) {
-        format!("{x:.6e}")
-    } else {
-        let decimals = if a == 0.0 {
-            6
-        } else {
-            (6 - a.log10().floor() as i32).clamp(0, 9) as usize
-        };
-        format!("{x:.decimals$}")
     }
 }
 

@@ -21,11 +21,38 @@ pub struct LeastSquares {
 }
 
 impl LeastSquares {
+    /// Every number of the solved fit is finite (huge inputs can overflow the arithmetic):
+    /// a fit that is not is refused, never written into a sensor file.
+    pub fn is_finite(&self) -> bool {
+        self.params.iter().all(|v| v.is_finite())
+            && self.residual_rms.is_finite()
+            && self.condition_number.is_finite()
+            && self
+                .covariance
+                .as_ref()
+                .is_none_or(|c| c.iter().all(|v| v.is_finite()))
+    }
+
     /// 1-sigma standard error of each parameter; `None` when there is no redundancy.
     pub fn std_errors(&self) -> Option<Vec<f64>> {
         self.covariance
             .as_ref()
             .map(|c| (0..c.nrows()).map(|i| c[(i, i)].max(0.0).sqrt()).collect())
+    }
+}
+
+/// A fit report's number: seven significant digits, plain decimals where readable.
+pub fn fmt_sig(x: f64) -> String {
+    let a = x.abs();
+    if a != 0.0 && !(1e-3..1e6).contains(&a) {
+        format!("{x:.6e}")
+    } else {
+        let decimals = if a == 0.0 {
+            6
+        } else {
+            (6 - a.log10().floor() as i32).clamp(0, 9) as usize
+        };
+        format!("{x:.decimals$}")
     }
 }
 

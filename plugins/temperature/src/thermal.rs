@@ -15,7 +15,7 @@
 
 use std::fmt::Write as _;
 
-use inclino_sdk::lsq::{self, LsqError};
+use inclino_sdk::lsq::{self, LsqError, fmt_sig};
 use inclino_sdk::{
     CalibrationError, Orientation, TemperatureCoefficients, TriadCalibration, TriadKind, Vec3,
 };
@@ -244,7 +244,7 @@ pub fn fit_thermal(
             },
             LsqError::NotFinite => ThermalError::Overflow,
         })?;
-        if !finite_fit(&fit) {
+        if !fit.is_finite() {
             return Err(ThermalError::Overflow);
         }
         let mut params = [0.0; 4];
@@ -293,17 +293,6 @@ pub fn fit_thermal(
         temp_min_c,
         temp_max_c,
     })
-}
-
-/// Every number of a solved fit is finite (huge inputs can overflow the arithmetic).
-fn finite_fit(fit: &lsq::LeastSquares) -> bool {
-    fit.params.iter().all(|v| v.is_finite())
-        && fit.residual_rms.is_finite()
-        && fit.condition_number.is_finite()
-        && fit
-            .covariance
-            .as_ref()
-            .is_none_or(|c| c.iter().all(|v| v.is_finite()))
 }
 
 /// Groups of temperatures: sorted, a new group starts more than `TEMPERATURE_TOL_C` above
@@ -443,21 +432,6 @@ impl ThermalFit {
                 .as_ref()
                 .map(|s| [[s[0][2], s[0][3]], [s[1][2], s[1][3]], [s[2][2], s[2][3]]]),
         }
-    }
-}
-
-/// Seven significant digits, plain decimals where readable.
-fn fmt_sig(x: f64) -> String {
-    let a = x.abs();
-    if a != 0.0 && !(1e-3..1e6).contains(&a) {
-        format!("{x:.6e}")
-    } else {
-        let decimals = if a == 0.0 {
-            6
-        } else {
-            (6 - a.log10().floor() as i32).clamp(0, 9) as usize
-        };
-        format!("{x:.decimals$}")
     }
 }
 
