@@ -27,7 +27,9 @@ use inclino_ipc::{
     Delivery, EventTopic, Limits, OpenError, OrientationTopic, PublishError, RawTopic,
     ReceiveError, SiteServices,
 };
-use inclino_sdk::{Batch, Event, EventKind, EventLevel, InputColumns, RawInput, StageError};
+use inclino_sdk::{
+    Batch, ChannelShare, Event, EventKind, EventLevel, InputColumns, RawInput, StageError,
+};
 
 use crate::pipeline::{Admission, Intake, Pipeline, already_taken};
 use crate::registry::{Registry, StageBuildError};
@@ -446,24 +448,10 @@ impl SlotTable {
     }
 }
 
-/// Which channel slots a pipeline worker takes.
-#[derive(Debug, Clone, Copy)]
-struct Partition {
-    index: u32,
-    of: u32,
-}
-
-impl Partition {
-    #[inline]
-    fn takes(&self, slot: u32) -> bool {
-        self.of == 1 || slot % self.of == self.index
-    }
-}
-
 /// The pipeline's state between wake-ups.
 struct Worker {
     /// This worker takes the slots `slot % of == index`.
-    partition: Partition,
+    partition: ChannelShare,
     pipeline: Pipeline,
     batch: Batch,
     slots: SlotTable,
@@ -744,7 +732,7 @@ fn pipeline_loop(
             .map(|index| {
                 let shared = &shared;
                 scope.spawn(move || {
-                    let partition = Partition { index, of };
+                    let partition = ChannelShare { index, of };
                     let r = worker_loop(site, registry, opts, stop, source_done, partition, shared);
                     // One worker stopping (signal, error, end of input) stops them all.
                     stop.store(true, Ordering::SeqCst);
@@ -798,7 +786,7 @@ fn worker_loop(
     opts: &LiveOptions,
     stop: &AtomicBool,
     source_done: Option<&AtomicBool>,
-    partition: Partition,
+    partition: ChannelShare,
     shared: &Shared,
 ) -> Result<(Counters, HealthBoard, usize), RunError> {
     let (node, cleaned) = inclino_ipc::node(&format!(
@@ -829,16 +817,13 @@ fn worker_loop(
         gyro: true,
         temperature: true,
     };
-    let share = inclino_sdk::ChannelShare {
-        index: partition.index,
-        of: partition.of,
-    };
-    let pipeline = Pipeline::build_for_share(site, inputs, share, registry).map_err(|source| {
-        RunError::Build {
-            path: site.path.clone(),
-            source,
-        }
-    })?;
+    let pipeline =
+        Pipeline::build_for_share(site, inputs, partition, registry).map_err(|source| {
+            RunError::Build {
+                path: site.path.clone(),
+                source,
+            }
+        })?;
     let mut worker = Worker {
         partition,
         pipeline,
