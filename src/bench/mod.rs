@@ -4,6 +4,8 @@
 //! - `numpy`: the same mathematics vectorised (`scripts/bench_numpy.py`, embedded here);
 //! - `json_socket`: the same stages behind JSON over Unix sockets (`json_socket.rs`);
 //! - `ipc_ceiling`: the same processes and batches with no stage;
+//! - `ipc_floor`: the transport alone, two threads publishing and taking the same raw
+//!   slices (`ipc_floor.rs`): what `ipc_ceiling` costs beyond it is inclino's plumbing;
 //! - `memcpy`: copying the raw samples' bytes (the memory ceiling);
 //!
 //! and `--year`: a year of a 500-channel site at 1 Hz projected from a measured run, with
@@ -13,6 +15,7 @@
 
 pub mod coverage;
 pub mod end_to_end;
+pub mod ipc_floor;
 pub mod json_socket;
 pub mod soak;
 pub mod workload;
@@ -43,6 +46,8 @@ pub enum BenchError {
     Open(#[from] inclino_ipc::OpenError),
     #[error(transparent)]
     Receive(#[from] inclino_ipc::ReceiveError),
+    #[error(transparent)]
+    Publish(#[from] inclino_ipc::PublishError),
     #[error("cannot start {what}: {reason}")]
     Spawn { what: &'static str, reason: String },
     #[error("{what} {reason}; its output:\n{log}")]
@@ -289,6 +294,15 @@ pub fn run(o: &BenchOptions) -> Result<String, BenchError> {
 
     let memcpy_per_s = memcpy(&samples, if o.quick { 1.0 } else { 3.0 });
     say(&format!("memcpy: {} samples/s", mega(memcpy_per_s)));
+    let floor = ipc_floor::run(
+        &samples,
+        crate::commands::replay::BATCH,
+        if o.quick { 2.0 } else { 5.0 },
+    )?;
+    say(&format!(
+        "ipc_floor: {} samples/s (iceoryx2 alone, two threads)",
+        mega(floor.samples_per_s)
+    ));
 
     let end_to_end = |what: &'static str, site_path: &Path| -> Result<EndToEnd, BenchError> {
         let spec = EndToEndSpec {
@@ -379,6 +393,16 @@ pub fn run(o: &BenchOptions) -> Result<String, BenchError> {
             ),
         ),
         (
+            "ipc_floor",
+            Some(floor.samples_per_s),
+            format!(
+                "{} samples in {:.1} s, slices of {}, two threads, none lost",
+                floor.samples,
+                floor.seconds,
+                crate::commands::replay::BATCH
+            ),
+        ),
+        (
             "memcpy",
             Some(memcpy_per_s),
             format!("{} B a sample, one core", std::mem::size_of::<RawSample>()),
@@ -428,7 +452,12 @@ pub fn run(o: &BenchOptions) -> Result<String, BenchError> {
             "numpy_samples_per_s": rate("numpy"),
             "json_socket_samples_per_s": rate("json_socket"),
             "ipc_ceiling_samples_per_s": rate("ipc_ceiling"),
+            "ipc_floor_samples_per_s": rate("ipc_floor"),
             "memcpy_samples_per_s": rate("memcpy"),
+            "ipc_ceiling_over_ipc_floor": match (rate("ipc_ceiling").as_f64(), rate("ipc_floor").as_f64()) {
+                (Some(c), Some(f)) if f > 0.0 => serde_json::Value::from(c / f),
+                _ => serde_json::Value::Null,
+            },
             "inclino_over_numpy": ratio("numpy"),
             "inclino_over_json_socket": ratio("json_socket"),
             "inclino_over_ipc_ceiling": ratio("ipc_ceiling"),
@@ -451,6 +480,7 @@ pub fn run(o: &BenchOptions) -> Result<String, BenchError> {
                 "seconds": ceiling.seconds,
                 "pipeline_cpu_s": ceiling.pipeline_cpu_s,
             },
+            "ipc_floor": { "samples": floor.samples, "seconds": floor.seconds },
             "json_socket": { "samples": json.samples, "seconds": json.seconds },
             "numpy": match &numpy {
                 NumpyResult::Measured { version, .. } => serde_json::json!({ "version": version }),

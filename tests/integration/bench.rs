@@ -24,7 +24,14 @@ fn bench_quick_measures_everything_and_loses_nothing() {
     assert!(run.ok(), "bench failed:\n{}\n{}", run.stdout, run.stderr);
     // Progress while it runs, and the table.
     assert!(run.stderr.contains("bench: [5/5]"), "{}", run.stderr);
-    for row in ["inclino", "numpy", "json_socket", "ipc_ceiling", "memcpy"] {
+    for row in [
+        "inclino",
+        "numpy",
+        "json_socket",
+        "ipc_ceiling",
+        "ipc_floor",
+        "memcpy",
+    ] {
         assert!(
             run.stdout.lines().any(|l| l.starts_with(row)),
             "no {row} row in:\n{}",
@@ -44,10 +51,27 @@ fn bench_quick_measures_everything_and_loses_nothing() {
         "numpy_samples_per_s",
         "json_socket_samples_per_s",
         "ipc_ceiling_samples_per_s",
+        "ipc_floor_samples_per_s",
         "memcpy_samples_per_s",
     ] {
         assert!(rate(k) > 0.0, "{k} = {}", rate(k));
     }
+    // The transport alone: its rate is its samples over its seconds, and the plumbing's
+    // share is the ceiling over it.
+    let floor_samples = doc["ipc_floor"]["samples"].as_f64().unwrap();
+    let floor_seconds = doc["ipc_floor"]["seconds"].as_f64().unwrap();
+    assert!(
+        (rate("ipc_floor_samples_per_s") * floor_seconds - floor_samples).abs()
+            <= 1e-6 * floor_samples,
+        "ipc_floor: {doc:#}"
+    );
+    assert!(
+        (rate("ipc_ceiling_over_ipc_floor")
+            - rate("ipc_ceiling_samples_per_s") / rate("ipc_floor_samples_per_s"))
+        .abs()
+            <= 1e-9,
+        "{doc:#}"
+    );
     // Each end-to-end rate against its own run's counts: from the first result to the
     // last, the first arrival excluded (it starts the clock), so rate x seconds is at most
     // the results and more than none; JSON over sockets counts every sample but the first.
@@ -86,6 +110,7 @@ fn bench_quick_measures_everything_and_loses_nothing() {
         ("numpy", Some("inclino_over_numpy")),
         ("json_socket", Some("inclino_over_json_socket")),
         ("ipc_ceiling", Some("inclino_over_ipc_ceiling")),
+        ("ipc_floor", None),
         ("memcpy", None),
     ] {
         let (shown, shown_ratio) = printed
