@@ -3,6 +3,8 @@
 
 #![forbid(unsafe_code)]
 
+pub mod field;
+pub mod field_sim;
 pub mod rotary;
 pub mod stage;
 

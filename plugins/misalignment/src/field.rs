@@ -1,0 +1,1729 @@
+//! Calibration without a rotary table (docs/calibration.md, "Calibration without a table"):
+//! the accelerometer and the magnetometer of one sensor from a continuous log of the sensor
+//! turned by hand through many still poses (a tumble in between).
+//!
+//! - Still poses are found in the log by a documented rule ([`StillRule`], [`find_still_poses`]):
+//!   a sliding window of `window` samples is still when the standard deviation of every
+//!   channel (accelerometer, and magnetometer when logged) is at most `threshold` times that
+//!   channel's noise floor, the 10th percentile of the window standard deviations over
+//!   the log. A pose is a run of still windows, trimmed by half a window at each end; its
+//!   reading is the mean over the run.
+//! - Accelerometer: `u = o + L v` with `|v| = G` at every still pose. Only the shape of `S`
+//!   is seen by a field without a known direction, so `S` is taken lower triangular (`L`):
+//!   body axis 1 along sensing axis 1, axis 2 in the plane of sensing axes 1 and 2. The
+//!   mounting rotation of the triad in its housing is not observable (a table is needed for
+//!   it). 9 unknowns: offsets, gains, the three non-orthogonalities; with fewer than
+//!   [`MIN_POSES_FULL`] distinct poses only offsets and gains (6).
+//! - Magnetometer: `u = c + M t` with `|t| = F` at every sample of the log (the ellipsoid;
+//!   `c` holds zero signal and hard iron, `M` gains, soft iron and misalignment) and the
+//!   angle between `g` and `t` equal to the dip at every still pose, which fixes the rotation
+//!   of `M` left free by the ellipsoid: the magnetometer's alignment to the accelerometer
+//!   frame. 13 unknowns (`c`, `M`, dip).
+//! - One joint Gauss-Newton fit of all the unknowns, weighted per residual group (the still
+//!   poses' `|v| - G`, the samples' `|t| - F`, the poses' `sin(dip)` residual) by each
+//!   group's own residual variance; the covariance is `s^2 (J^T W J)^-1` from
+//!   `lsq::solve`.
+
+use std::fmt::Write as _;
+
+use inclino_sdk::lsq::{self, LsqError};
+use inclino_sdk::{Mat3, Vec3};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// One sample of the log: raw accelerometer, raw magnetometer when logged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogSample {
+    pub a: [f64; 3],
+    pub m: Option<[f64; 3]>,
+}
+
+/// The still-pose rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StillRule {
+    /// Window length, samples.
+    pub window: usize,
+    /// A window is still when every channel's standard deviation is at most this many times
+    /// the channel's noise floor.
+    pub threshold: f64,
+}
+
+impl Default for StillRule {
+    fn default() -> Self {
+        Self {
+            window: 25,
+            threshold: 3.0,
+        }
+    }
+}
+
+/// Quantile of the window standard deviations taken as a channel's noise floor.
+pub const NOISE_QUANTILE: f64 = 0.1;
+/// At least this many distinct still poses, whatever is fitted.
+pub const MIN_POSES: usize = 6;
+/// With fewer distinct poses than this, the accelerometer's misalignments are not fitted.
+pub const MIN_POSES_FULL: usize = 10;
+/// Poses whose gravity directions are closer than this, degrees, are one orientation.
+pub const DISTINCT_DEG: f64 = 10.0;
+/// Each axis must point within this angle, degrees, of up at some pose and of down at
+/// another (and the field, in the tumble, along each axis both ways).
+pub const COVERAGE_DEG: f64 = 60.0;
+/// The magnetometer's ellipsoid needs at least this many samples.
+pub const MIN_TUMBLE_SAMPLES: usize = 50;
+/// Above this condition number of the fit's equilibrated, weighted design the poses are
+/// refused as too poorly spread (well-spread poses give 3 to 10; poses that never tilt
+/// axes 1 and 2 together give thousands).
+pub const MAX_CONDITION: f64 = 1e3;
+
+/// A still pose found in the log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StillPose {
+    /// First sample (counting from 0) and one past the last.
+    pub start: usize,
+    pub end: usize,
+    /// Mean raw readings over the pose.
+    pub a: [f64; 3],
+    pub m: Option<[f64; 3]>,
+}
+
+/// Noise floors (raw units, per axis) and the poses the rule found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StillPoses {
+    pub poses: Vec<StillPose>,
+    pub accel_floor: [f64; 3],
+    pub mag_floor: Option<[f64; 3]>,
+    /// Pooled within-pose standard deviation of one reading, raw units per axis.
+    pub accel_noise: [f64; 3],
+    pub mag_noise: Option<[f64; 3]>,
+}
+
+/// The references of the field calibration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldReference {
+    /// |g|, in g (1 unless the local gravity is known in the sensor's unit).
+    pub gravity: f64,
+    /// |T|, nT: needed when the log holds magnetometer readings.
+    pub field_nt: Option<f64>,
+}
+
+/// Why a log cannot be calibrated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FieldError {
+    #[error("sample {sample} (counting data rows from 1): {what} is not finite")]
+    NotFinite { sample: usize, what: &'static str },
+    #[error(
+        "{given} samples: the log is shorter than two still windows of {window} samples; \
+         hold each pose for at least {min} samples"
+    )]
+    TooShort {
+        given: usize,
+        window: usize,
+        min: usize,
+    },
+    #[error("the still-pose rule is unusable: {0}")]
+    BadRule(String),
+    #[error("the reference is unusable: {0}")]
+    BadReference(String),
+    #[error(
+        "the magnetometer is in some samples and not in others (sample {sample} lacks it): log \
+         it throughout or not at all"
+    )]
+    MixedMagnetometer { sample: usize },
+    #[error(
+        "only {found} still pose(s) found ({distinct} distinct orientation(s); window {window} \
+         samples, threshold {threshold} x the noise floor): at least {MIN_POSES} distinct poses \
+         are needed, {MIN_POSES_FULL} or more to fit the misalignments; hold the sensor still \
+         for at least {hold} samples in each of more orientations"
+    )]
+    TooFewPoses {
+        found: usize,
+        distinct: usize,
+        window: usize,
+        threshold: f64,
+        hold: usize,
+    },
+    #[error(
+        "the poses are not spread: {missing}; add poses with those axes up and down (every axis \
+         must point within {COVERAGE_DEG} deg of up in one pose and of down in another)"
+    )]
+    PosesNotSpread { missing: String },
+    #[error(
+        "the tumble does not cover the sphere: {missing}; turn the sensor so that the field \
+         passes along every axis both ways (within {COVERAGE_DEG} deg)"
+    )]
+    TumbleNotCovering { missing: String },
+    #[error(
+        "only {given} magnetometer samples: the ellipsoid needs at least {MIN_TUMBLE_SAMPLES} \
+         from a tumble"
+    )]
+    TooFewTumbleSamples { given: usize },
+    #[error(
+        "the {what} readings do not lie on an ellipsoid (the fitted quadric is not one): {hint}"
+    )]
+    NotAnEllipsoid {
+        what: &'static str,
+        hint: &'static str,
+    },
+    #[error(
+        "the poses cannot separate the parameters (condition number {condition_number:.3e}); \
+         the undetermined combination weighs most on {weights}; add poses in other orientations"
+    )]
+    Degenerate {
+        condition_number: f64,
+        weights: String,
+    },
+    #[error("the fit did not converge (the readings are not of one sensor held still and turned)")]
+    NoConvergence,
+}
+
+/// The fit of one triad.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldTriad {
+    /// o (accelerometer) or c (magnetometer: zero signal plus hard iron), raw units.
+    pub offset: [f64; 3],
+    /// S, rows per sensing axis, raw units per unit field.
+    pub matrix: [[f64; 3]; 3],
+    /// 1-sigma of `offset` and `matrix` (0 where a matrix element is fixed).
+    pub offset_se: Option<[f64; 3]>,
+    pub matrix_se: Option<[[f64; 3]; 3]>,
+    /// Per sensing axis i, the covariance of `[o_i, S_i1, S_i2, S_i3]` (the marginal of the
+    /// joint covariance: the cross-axis terms are left out, as the uncertainty stage takes it).
+    pub covariance: Option<[[[f64; 4]; 4]; 3]>,
+    /// RMS of the residuals of this triad's magnitude group, field units.
+    pub residual_rms: f64,
+    /// Pooled within-pose standard deviation of one reading, raw units per axis.
+    pub noise: [f64; 3],
+}
+
+/// A solved field calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldFit {
+    pub accelerometer: FieldTriad,
+    pub magnetometer: Option<FieldTriad>,
+    /// Fitted dip, radians, and its 1-sigma; with the magnetometer.
+    pub dip_rad: Option<f64>,
+    pub dip_se_rad: Option<f64>,
+    /// RMS of `sin(dip seen) - sin(dip)` over the poses.
+    pub dip_residual_rms: Option<f64>,
+    /// Whether the accelerometer's misalignments were fitted (else held at 0).
+    pub misalignments_fitted: bool,
+    pub poses: Vec<StillPose>,
+    pub distinct_poses: usize,
+    pub samples: usize,
+    pub rule: StillRule,
+    pub reference: FieldReference,
+    pub accel_floor: [f64; 3],
+    pub mag_floor: Option<[f64; 3]>,
+    pub condition_number: f64,
+    pub dof: usize,
+    /// Parameter names in the order of `params` and `covariance`.
+    pub names: Vec<String>,
+    pub params: Vec<f64>,
+    /// The joint covariance of `params`; `None` without redundancy.
+    pub covariance: Option<DMatrix<f64>>,
+}
+
+/// The `[fit.field.<kind>]` table of the sensor file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FieldFitSummary {
+    /// `"field"`.
+    pub method: String,
+    /// Still poses found, and how many distinct orientations among them.
+    pub poses: usize,
+    pub distinct_poses: usize,
+    /// Samples of the log.
+    pub samples: usize,
+    /// The rule: window (samples) and threshold (x the noise floor).
+    pub window: usize,
+    pub threshold: f64,
+    /// Degrees of freedom of the joint fit.
+    pub dof: usize,
+    pub reference_magnitude: f64,
+    pub field_unit: String,
+    /// RMS of `|v| - reference` (field unit) over the poses (accelerometer) or samples
+    /// (magnetometer).
+    pub residual_rms: f64,
+    pub condition_number: f64,
+    /// The noise of one reading, raw units per axis (pooled within the still poses): what
+    /// the uncertainty stage adds for a reading.
+    pub noise_raw: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset_se: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matrix_se: Option<[[f64; 3]; 3]>,
+    /// Per sensing axis i, the covariance of `[o_i, S_i1, S_i2, S_i3]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<[[[f64; 4]; 4]; 3]>,
+    /// Magnetometer only: the fitted dip and its 1-sigma, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dip_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dip_se_deg: Option<f64>,
+    /// Accelerometer only: whether the misalignments were fitted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub misalignments_fitted: Option<bool>,
+}
+
+fn finite3(x: &[f64; 3]) -> bool {
+    x.iter().all(|v| v.is_finite())
+}
+
+/// Finds the still poses of a log by the rule (module documentation).
+pub fn find_still_poses(samples: &[LogSample], rule: &StillRule) -> Result<StillPoses, FieldError> {
+    if rule.window < 3 {
+        return Err(FieldError::BadRule(format!(
+            "window {} samples: give at least 3",
+            rule.window
+        )));
+    }
+    if !(rule.threshold.is_finite() && rule.threshold > 1.0) {
+        return Err(FieldError::BadRule(format!(
+            "threshold {}: give a number above 1 (times the noise floor)",
+            rule.threshold
+        )));
+    }
+    let has_mag = samples.first().is_some_and(|s| s.m.is_some());
+    for (k, s) in samples.iter().enumerate() {
+        if !finite3(&s.a) {
+            return Err(FieldError::NotFinite {
+                sample: k + 1,
+                what: "the accelerometer reading",
+            });
+        }
+        match (has_mag, s.m) {
+            (true, Some(m)) if !finite3(&m) => {
+                return Err(FieldError::NotFinite {
+                    sample: k + 1,
+                    what: "the magnetometer reading",
+                });
+            }
+            (true, None) | (false, Some(_)) => {
+                return Err(FieldError::MixedMagnetometer { sample: k + 1 });
+            }
+            _ => {}
+        }
+    }
+    let w = rule.window;
+    let n = samples.len();
+    if n < 2 * w {
+        return Err(FieldError::TooShort {
+            given: n,
+            window: w,
+            min: 2 * w,
+        });
+    }
+    let channels = if has_mag { 6 } else { 3 };
+    let value = |k: usize, c: usize| -> f64 {
+        if c < 3 {
+            samples[k].a[c]
+        } else {
+            samples[k].m.map_or(0.0, |m| m[c - 3])
+        }
+    };
+    // Window standard deviations by prefix sums about each channel's mean.
+    let mut sd = vec![vec![0.0; n - w + 1]; channels];
+    for (c, sd_c) in sd.iter_mut().enumerate() {
+        let mean = (0..n).map(|k| value(k, c)).sum::<f64>() / n as f64;
+        let (mut s1, mut s2) = (vec![0.0; n + 1], vec![0.0; n + 1]);
+        for k in 0..n {
+            let x = value(k, c) - mean;
+            s1[k + 1] = s1[k] + x;
+            s2[k + 1] = s2[k] + x * x;
+        }
+        for (s, v) in sd_c.iter_mut().enumerate() {
+            let a = s1[s + w] - s1[s];
+            let b = s2[s + w] - s2[s];
+            *v = ((b - a * a / w as f64) / (w - 1) as f64).max(0.0).sqrt();
+        }
+    }
+    let floors: Vec<f64> = sd
+        .iter()
+        .map(|v| {
+            // Non-overlapping windows, so the quantile is over independent estimates.
+            let mut xs: Vec<f64> = v.iter().step_by(w).copied().collect();
+            xs.sort_by(f64::total_cmp);
+            let q = xs[((xs.len() - 1) as f64 * NOISE_QUANTILE).round() as usize];
+            if q > 0.0 {
+                q
+            } else {
+                // Readings quantised coarser than the noise: the smallest step seen.
+                xs.iter()
+                    .copied()
+                    .find(|x| *x > 0.0)
+                    .unwrap_or(f64::MIN_POSITIVE)
+            }
+        })
+        .collect();
+    let still: Vec<bool> = (0..=n - w)
+        .map(|s| (0..channels).all(|c| sd[c][s] <= rule.threshold * floors[c]))
+        .collect();
+    // Samples covered by still windows, in runs.
+    let mut covered = vec![false; n];
+    for (s, ok) in still.iter().enumerate() {
+        if *ok {
+            covered[s..s + w].iter_mut().for_each(|c| *c = true);
+        }
+    }
+    let trim = w / 2;
+    let mut poses = Vec::new();
+    let mut pooled = vec![0.0; channels];
+    let mut pooled_dof = 0usize;
+    let mut k = 0;
+    while k < n {
+        if !covered[k] {
+            k += 1;
+            continue;
+        }
+        let mut e = k;
+        while e < n && covered[e] {
+            e += 1;
+        }
+        let (start, end) = (k + trim, e.saturating_sub(trim));
+        if end > start && end - start >= w {
+            let len = (end - start) as f64;
+            let mut mean = [0.0; 6];
+            for (c, m) in mean.iter_mut().enumerate().take(channels) {
+                *m = (start..end).map(|j| value(j, c)).sum::<f64>() / len;
+                pooled[c] += (start..end)
+                    .map(|j| (value(j, c) - *m).powi(2))
+                    .sum::<f64>();
+            }
+            pooled_dof += end - start - 1;
+            poses.push(StillPose {
+                start,
+                end,
+                a: [mean[0], mean[1], mean[2]],
+                m: has_mag.then_some([mean[3], mean[4], mean[5]]),
+            });
+        }
+        k = e;
+    }
+    let noise: Vec<f64> = pooled
+        .iter()
+        .map(|s| (s / pooled_dof.max(1) as f64).sqrt())
+        .collect();
+    Ok(StillPoses {
+        poses,
+        accel_floor: [floors[0], floors[1], floors[2]],
+        mag_floor: has_mag.then(|| [floors[3], floors[4], floors[5]]),
+        accel_noise: [noise[0], noise[1], noise[2]],
+        mag_noise: has_mag.then(|| [noise[3], noise[4], noise[5]]),
+    })
+}
+
+/// The axis directions no unit direction comes within `COVERAGE_DEG` of, as
+/// `(axis 0..3, sign)`.
+fn missing_directions(dirs: &[Vec3]) -> Vec<(usize, f64)> {
+    let cos = COVERAGE_DEG.to_radians().cos();
+    let mut missing = Vec::new();
+    for i in 0..3 {
+        for sign in [1.0, -1.0] {
+            if !dirs.iter().any(|d| sign * d[i] >= cos) {
+                missing.push((i, sign));
+            }
+        }
+    }
+    missing
+}
+
+/// Number of distinct orientations among pose directions (greedy clustering).
+fn distinct_count(dirs: &[Vec3]) -> usize {
+    let cos = DISTINCT_DEG.to_radians().cos();
+    let mut reps: Vec<Vec3> = Vec::new();
+    for d in dirs {
+        if !reps.iter().any(|r| r.dot(d) >= cos) {
+            reps.push(*d);
+        }
+    }
+    reps.len()
+}
+
+/// Algebraic ellipsoid through `points` with radius `radius`: the centre and the lower
+/// triangular `L` with `|L^-1 (p - centre)| = radius`. `axis_aligned` fits no cross terms
+/// (6 unknowns instead of 9).
+fn ellipsoid(points: &[[f64; 3]], radius: f64, axis_aligned: bool) -> Option<(Vec3, Mat3)> {
+    let n = points.len();
+    let mean = points.iter().fold(Vec3::zeros(), |s, p| s + Vec3::from(*p)) / n as f64;
+    let scale = (points
+        .iter()
+        .map(|p| (Vec3::from(*p) - mean).norm_squared())
+        .sum::<f64>()
+        / n as f64)
+        .sqrt();
+    if scale.is_nan() || scale <= 0.0 {
+        return None;
+    }
+    let cols = if axis_aligned { 6 } else { 9 };
+    let mut a = DMatrix::zeros(n, cols);
+    for (k, p) in points.iter().enumerate() {
+        let x = (Vec3::from(*p) - mean) / scale;
+        let row: Vec<f64> = if axis_aligned {
+            vec![x[0] * x[0], x[1] * x[1], x[2] * x[2], x[0], x[1], x[2]]
+        } else {
+            vec![
+                x[0] * x[0],
+                x[1] * x[1],
+                x[2] * x[2],
+                2.0 * x[0] * x[1],
+                2.0 * x[0] * x[2],
+                2.0 * x[1] * x[2],
+                x[0],
+                x[1],
+                x[2],
+            ]
+        };
+        for (j, v) in row.into_iter().enumerate() {
+            a[(k, j)] = v;
+        }
+    }
+    let fit = lsq::solve(&a, &DVector::from_element(n, 1.0)).ok()?;
+    let q = &fit.params;
+    let (am, b) = if axis_aligned {
+        (
+            Mat3::from_diagonal(&Vec3::new(q[0], q[1], q[2])),
+            Vec3::new(q[3], q[4], q[5]),
+        )
+    } else {
+        (
+            Mat3::new(q[0], q[3], q[4], q[3], q[1], q[5], q[4], q[5], q[2]),
+            Vec3::new(q[6], q[7], q[8]),
+        )
+    };
+    let centre = -(am.try_inverse()? * b) / 2.0;
+    let k = 1.0 + centre.dot(&(am * centre));
+    let shape = am / k;
+    // (p - c)^T shape (p - c) = 1 in scaled units: L L^T = shape^-1 scale^2 / radius^2.
+    let p = shape.try_inverse()? * (scale * scale / (radius * radius));
+    let chol = nalgebra::Cholesky::new(p)?;
+    let l = chol.l();
+    l.iter()
+        .all(|v| v.is_finite())
+        .then_some((mean + centre * scale, l))
+}
+
+/// The proper rotation nearest to `x` (polar factor).
+fn nearest_rotation(x: &Mat3) -> Mat3 {
+    let svd = x.svd(true, true);
+    let (u, v_t) = (svd.u.unwrap_or_default(), svd.v_t.unwrap_or_default());
+    let d = (u * v_t).determinant().signum();
+    u * Mat3::from_diagonal(&Vec3::new(1.0, 1.0, d)) * v_t
+}
+
+/// Which lower-triangular elements of the accelerometer's `L` are free, as (row, col).
+const L_FULL: [(usize, usize); 6] = [(0, 0), (1, 0), (1, 1), (2, 0), (2, 1), (2, 2)];
+const L_DIAG: [(usize, usize); 3] = [(0, 0), (1, 1), (2, 2)];
+
+/// The parameter layout of the joint fit.
+struct Layout {
+    l_free: &'static [(usize, usize)],
+    mag: bool,
+}
+
+impl Layout {
+    fn n_accel(&self) -> usize {
+        3 + self.l_free.len()
+    }
+    fn len(&self) -> usize {
+        self.n_accel() + if self.mag { 13 } else { 0 }
+    }
+    fn accel(&self, p: &[f64]) -> (Vec3, Mat3) {
+        let mut l = Mat3::zeros();
+        for (k, &(i, j)) in self.l_free.iter().enumerate() {
+            l[(i, j)] = p[3 + k];
+        }
+        (Vec3::new(p[0], p[1], p[2]), l)
+    }
+    fn mag(&self, p: &[f64]) -> (Vec3, Mat3, f64) {
+        let b = self.n_accel();
+        (
+            Vec3::new(p[b], p[b + 1], p[b + 2]),
+            Mat3::from_row_slice(&p[b + 3..b + 12]),
+            p[b + 12],
+        )
+    }
+    fn names(&self) -> Vec<String> {
+        let mut n: Vec<String> = (1..=3).map(|i| format!("accelerometer o{i}")).collect();
+        for &(i, j) in self.l_free {
+            n.push(format!("accelerometer S{}{}", i + 1, j + 1));
+        }
+        if self.mag {
+            n.extend((1..=3).map(|i| format!("magnetometer o{i}")));
+            for i in 1..=3 {
+                for j in 1..=3 {
+                    n.push(format!("magnetometer S{i}{j}"));
+                }
+            }
+            n.push("dip".into());
+        }
+        n
+    }
+}
+
+/// The inputs of the joint fit.
+struct Problem<'a> {
+    layout: Layout,
+    poses: &'a [StillPose],
+    tumble: Vec<Vec3>,
+    gravity: f64,
+    field: f64,
+}
+
+/// Residuals and Jacobian of the three groups; `groups` gives each row's group (0 accel,
+/// 1 magnitude of the field, 2 dip).
+struct Linearised {
+    r: Vec<f64>,
+    j: DMatrix<f64>,
+    groups: Vec<usize>,
+}
+
+impl Problem<'_> {
+    fn rows(&self) -> usize {
+        self.poses.len() * if self.layout.mag { 2 } else { 1 } + self.tumble.len()
+    }
+
+    fn linearise(&self, p: &[f64]) -> Option<Linearised> {
+        let np = self.layout.len();
+        let rows = self.rows();
+        let mut j = DMatrix::zeros(rows, np);
+        let mut r = vec![0.0; rows];
+        let mut groups = vec![0; rows];
+        let (o, l) = self.layout.accel(p);
+        let l_inv = l.try_inverse()?;
+        let mut row = 0;
+        let mut gs = Vec::with_capacity(self.poses.len());
+        for pose in self.poses {
+            let v = l_inv * (Vec3::from(pose.a) - o);
+            let nv = v.norm();
+            let vh = v / nv;
+            r[row] = nv - self.gravity;
+            // d|v| = vh . dv; dv/do = -L^-1; dv/dL_ij = -L^-1 e_i v_j.
+            let d_o = -(l_inv.transpose() * vh);
+            for i in 0..3 {
+                j[(row, i)] = d_o[i];
+            }
+            for (k, &(a, b)) in self.layout.l_free.iter().enumerate() {
+                j[(row, 3 + k)] = d_o[a] * v[b];
+            }
+            gs.push((v, l_inv));
+            row += 1;
+        }
+        if self.layout.mag {
+            let (c, m, dip) = self.layout.mag(p);
+            let m_inv = m.try_inverse()?;
+            let base = self.layout.n_accel();
+            for u in &self.tumble {
+                let t = m_inv * (u - c);
+                let nt = t.norm();
+                r[row] = nt - self.field;
+                groups[row] = 1;
+                let d_c = -(m_inv.transpose() * (t / nt));
+                for i in 0..3 {
+                    j[(row, base + i)] = d_c[i];
+                    for jj in 0..3 {
+                        j[(row, base + 3 + 3 * i + jj)] = d_c[i] * t[jj];
+                    }
+                }
+                row += 1;
+            }
+            let (sd, cd) = dip.sin_cos();
+            for (pose, (v, l_inv)) in self.poses.iter().zip(&gs) {
+                let u = Vec3::from(pose.m?);
+                let t = m_inv * (u - c);
+                let (nv, nt) = (v.norm(), t.norm());
+                let (gh, th) = (v / nv, t / nt);
+                let dot = gh.dot(&th);
+                r[row] = dot - sd;
+                groups[row] = 2;
+                // d(gh . th) = (th - dot gh)/|v| . dv + (gh - dot th)/|t| . dt.
+                let wv = (th - gh * dot) / nv;
+                let wt = (gh - th * dot) / nt;
+                let d_o = -(l_inv.transpose() * wv);
+                for i in 0..3 {
+                    j[(row, i)] = d_o[i];
+                }
+                for (k, &(a, b)) in self.layout.l_free.iter().enumerate() {
+                    j[(row, 3 + k)] = d_o[a] * v[b];
+                }
+                let d_c = -(m_inv.transpose() * wt);
+                for i in 0..3 {
+                    j[(row, base + i)] = d_c[i];
+                    for jj in 0..3 {
+                        j[(row, base + 3 + 3 * i + jj)] = d_c[i] * t[jj];
+                    }
+                }
+                j[(row, base + 12)] = -cd;
+                row += 1;
+            }
+        }
+        (r.iter().all(|x| x.is_finite()) && j.iter().all(|x| x.is_finite())).then_some(Linearised {
+            r,
+            j,
+            groups,
+        })
+    }
+
+    /// The residuals and their groups alone (no Jacobian).
+    fn residuals(&self, p: &[f64]) -> Option<(Vec<f64>, Vec<usize>)> {
+        let (o, l) = self.layout.accel(p);
+        let l_inv = l.try_inverse()?;
+        let mut r = Vec::with_capacity(self.rows());
+        let mut groups = Vec::with_capacity(self.rows());
+        let gs: Vec<Vec3> = self
+            .poses
+            .iter()
+            .map(|pose| l_inv * (Vec3::from(pose.a) - o))
+            .collect();
+        for v in &gs {
+            r.push(v.norm() - self.gravity);
+            groups.push(0);
+        }
+        if self.layout.mag {
+            let (c, m, dip) = self.layout.mag(p);
+            let m_inv = m.try_inverse()?;
+            for u in &self.tumble {
+                r.push((m_inv * (u - c)).norm() - self.field);
+                groups.push(1);
+            }
+            for (pose, v) in self.poses.iter().zip(&gs) {
+                let t = m_inv * (Vec3::from(pose.m?) - c);
+                r.push(v.normalize().dot(&t.normalize()) - dip.sin());
+                groups.push(2);
+            }
+        }
+        r.iter().all(|x| x.is_finite()).then_some((r, groups))
+    }
+
+    /// Unknowns each group determines (for its variance estimate).
+    fn group_params(&self) -> [usize; 3] {
+        [self.layout.n_accel(), 9, 4]
+    }
+}
+
+/// Per-group residual standard deviations.
+fn group_sigma(lin: &Linearised, params: [usize; 3]) -> [f64; 3] {
+    let mut rss = [0.0; 3];
+    let mut n = [0usize; 3];
+    for (r, g) in lin.r.iter().zip(&lin.groups) {
+        rss[*g] += r * r;
+        n[*g] += 1;
+    }
+    let mut s = [1.0; 3];
+    for g in 0..3 {
+        if n[g] > 0 {
+            let dof = n[g].saturating_sub(params[g]).max(1);
+            s[g] = (rss[g] / dof as f64).sqrt().max(1e-300);
+        }
+    }
+    s
+}
+
+fn weighted(lin: &Linearised, sigma: &[f64; 3]) -> (DMatrix<f64>, DVector<f64>, f64) {
+    let mut a = lin.j.clone();
+    let mut y = DVector::zeros(lin.r.len());
+    let mut cost = 0.0;
+    for (k, (r, g)) in lin.r.iter().zip(&lin.groups).enumerate() {
+        let w = 1.0 / sigma[*g];
+        a.row_mut(k).scale_mut(w);
+        y[k] = -r * w;
+        cost += (r * w).powi(2);
+    }
+    (a, y, cost)
+}
+
+fn cost_of(problem: &Problem, p: &[f64], sigma: &[f64; 3]) -> Option<f64> {
+    let (r, groups) = problem.residuals(p)?;
+    Some(
+        r.iter()
+            .zip(&groups)
+            .map(|(r, g)| (r / sigma[*g]).powi(2))
+            .sum(),
+    )
+}
+
+/// The triangular factor of `[a | y]` by QR over blocks of rows: the same least-squares
+/// solution (and singular values) as the tall system, at a fraction of the work.
+fn reduce(a: &DMatrix<f64>, y: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+    let p = a.ncols();
+    let mut acc = DMatrix::<f64>::zeros(0, p + 1);
+    let block = 256;
+    let mut start = 0;
+    while start < a.nrows() {
+        let end = (start + block).min(a.nrows());
+        let rows = acc.nrows() + end - start;
+        let mut m = DMatrix::zeros(rows, p + 1);
+        m.view_mut((0, 0), (acc.nrows(), p + 1)).copy_from(&acc);
+        m.view_mut((acc.nrows(), 0), (end - start, p))
+            .copy_from(&a.rows(start, end - start));
+        m.view_mut((acc.nrows(), p), (end - start, 1))
+            .copy_from(&y.rows(start, end - start));
+        acc = m.qr().r();
+        start = end;
+    }
+    let keep = acc.nrows().min(p);
+    (
+        acc.view((0, 0), (keep, p)).into_owned(),
+        acc.view((0, p), (keep, 1)).column(0).into_owned(),
+    )
+}
+
+fn degenerate(names: &[String], condition_number: f64, null: &[f64]) -> FieldError {
+    let mut idx: Vec<usize> = (0..null.len()).collect();
+    idx.sort_by(|a, b| null[*b].abs().total_cmp(&null[*a].abs()));
+    let weights = idx
+        .iter()
+        .take(3)
+        .map(|&i| format!("{} ({:.2})", names[i], null[i]))
+        .collect::<Vec<_>>()
+        .join(", ");
+    FieldError::Degenerate {
+        condition_number,
+        weights,
+    }
+}
+
+/// Gauss-Newton with step halving at fixed group weights; returns the parameters.
+fn gauss_newton(
+    problem: &Problem,
+    mut p: Vec<f64>,
+    sigma: &[f64; 3],
+    names: &[String],
+) -> Result<Vec<f64>, FieldError> {
+    for _ in 0..60 {
+        let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
+        let (a, y, cost) = weighted(&lin, sigma);
+        let (a, y) = reduce(&a, &y);
+        let step = match lsq::solve(&a, &y) {
+            Ok(s) => s.params,
+            Err(LsqError::Degenerate {
+                condition_number,
+                null_vector,
+            }) => return Err(degenerate(names, condition_number, &null_vector)),
+            Err(_) => return Err(FieldError::NoConvergence),
+        };
+        let mut lambda = 1.0;
+        let mut accepted = None;
+        for _ in 0..30 {
+            let trial: Vec<f64> = p
+                .iter()
+                .zip(step.iter())
+                .map(|(x, d)| x + lambda * d)
+                .collect();
+            if let Some(c) = cost_of(problem, &trial, sigma)
+                && c <= cost
+            {
+                accepted = Some((trial, c));
+                break;
+            }
+            lambda *= 0.5;
+        }
+        let Some((trial, c)) = accepted else {
+            // No step lowers the cost: at the minimum to rounding.
+            return Ok(p);
+        };
+        let small = step
+            .iter()
+            .zip(&p)
+            .all(|(d, x)| (lambda * d).abs() <= 1e-12 * x.abs().max(1e-9));
+        p = trial;
+        if small || cost - c <= 1e-14 * cost.max(1e-300) {
+            return Ok(p);
+        }
+    }
+    Ok(p)
+}
+
+/// Fits the triads from a log (module documentation).
+pub fn fit_field(
+    samples: &[LogSample],
+    rule: &StillRule,
+    reference: FieldReference,
+) -> Result<FieldFit, FieldError> {
+    if !(reference.gravity.is_finite() && reference.gravity > 0.0) {
+        return Err(FieldError::BadReference(format!(
+            "gravity {}: give a positive number of g",
+            reference.gravity
+        )));
+    }
+    let still = find_still_poses(samples, rule)?;
+    let has_mag = still.mag_floor.is_some();
+    let field = match (has_mag, reference.field_nt) {
+        (true, Some(f)) if f.is_finite() && f > 0.0 => f,
+        (true, Some(f)) => {
+            return Err(FieldError::BadReference(format!(
+                "field {f} nT: give a positive number"
+            )));
+        }
+        (true, None) => {
+            return Err(FieldError::BadReference(
+                "the log holds magnetometer readings: give the total field F, nT (`inclino \
+                 field` gives it from WMM)"
+                    .into(),
+            ));
+        }
+        (false, _) => 1.0,
+    };
+    let poses = still.poses;
+    let accel_points: Vec<[f64; 3]> = poses.iter().map(|p| p.a).collect();
+    // Directions of the raw pose readings: an accelerometer's zero signals are a small
+    // part of its range.
+    let accel_dirs: Vec<Vec3> = accel_points
+        .iter()
+        .map(|a| Vec3::from(*a).normalize())
+        .filter(|d| d.iter().all(|x| x.is_finite()))
+        .collect();
+    let distinct = distinct_count(&accel_dirs);
+    if distinct < MIN_POSES {
+        return Err(FieldError::TooFewPoses {
+            found: poses.len(),
+            distinct,
+            window: rule.window,
+            threshold: rule.threshold,
+            hold: 2 * rule.window,
+        });
+    }
+    // Gravity along +axis i in the body means axis i points down.
+    match Some(missing_directions(&accel_dirs)) {
+        None => {}
+        Some(m) if !m.is_empty() => {
+            let words: Vec<String> = m
+                .iter()
+                .map(|(i, s)| format!("axis {} {}", i + 1, if *s > 0.0 { "down" } else { "up" }))
+                .collect();
+            return Err(FieldError::PosesNotSpread {
+                missing: format!("no pose has {}", words.join(", ")),
+            });
+        }
+        Some(_) => {}
+    }
+    let tumble: Vec<Vec3> = if has_mag {
+        samples.iter().filter_map(|s| s.m.map(Vec3::from)).collect()
+    } else {
+        Vec::new()
+    };
+    if has_mag {
+        if tumble.len() < MIN_TUMBLE_SAMPLES {
+            return Err(FieldError::TooFewTumbleSamples {
+                given: tumble.len(),
+            });
+        }
+        // Directions through a first ellipsoid (a hard iron can be a large part of the
+        // field, so raw directions would mislead).
+        let pts: Vec<[f64; 3]> = tumble.iter().map(|v| [v[0], v[1], v[2]]).collect();
+        let dirs: Option<Vec<Vec3>> = ellipsoid(&pts, 1.0, false).and_then(|(c, l)| {
+            let l_inv = l.try_inverse()?;
+            Some(
+                tumble
+                    .iter()
+                    .map(|u| (l_inv * (u - c)).normalize())
+                    .collect(),
+            )
+        });
+        match dirs.as_deref().map(missing_directions) {
+            None => {
+                return Err(FieldError::TumbleNotCovering {
+                    missing: "the readings do not lie on an ellipsoid".into(),
+                });
+            }
+            Some(m) if !m.is_empty() => {
+                let words: Vec<String> = m
+                    .iter()
+                    .map(|(i, s)| format!("{}axis {}", if *s > 0.0 { "+" } else { "-" }, i + 1))
+                    .collect();
+                return Err(FieldError::TumbleNotCovering {
+                    missing: format!("the field never points along {}", words.join(", ")),
+                });
+            }
+            Some(_) => {}
+        }
+    }
+    let full = distinct >= MIN_POSES_FULL;
+    let (o0, l0) =
+        ellipsoid(&accel_points, reference.gravity, true).ok_or(FieldError::NotAnEllipsoid {
+            what: "accelerometer",
+            hint: "the still poses are not of one sensor in a constant gravity",
+        })?;
+    // Accelerometer alone first.
+    let accel_layout = Layout {
+        l_free: if full { &L_FULL } else { &L_DIAG },
+        mag: false,
+    };
+    let mut p: Vec<f64> = o0.iter().copied().collect();
+    for &(i, j) in accel_layout.l_free {
+        p.push(l0[(i, j)]);
+    }
+    let accel_problem = Problem {
+        layout: accel_layout,
+        poses: &poses,
+        tumble: Vec::new(),
+        gravity: reference.gravity,
+        field,
+    };
+    let names = accel_problem.layout.names();
+    let mut sigma;
+    for _ in 0..3 {
+        let lin = accel_problem
+            .linearise(&p)
+            .ok_or(FieldError::NoConvergence)?;
+        sigma = group_sigma(&lin, accel_problem.group_params());
+        p = gauss_newton(&accel_problem, p, &sigma, &names)?;
+    }
+    let problem = if has_mag {
+        let (c0, lm) = ellipsoid(
+            &tumble
+                .iter()
+                .map(|v| [v[0], v[1], v[2]])
+                .collect::<Vec<_>>(),
+            field,
+            false,
+        )
+        .ok_or(FieldError::NotAnEllipsoid {
+            what: "magnetometer",
+            hint: "the tumble is not of one magnetometer in a constant field",
+        })?;
+        // The alignment: g . R w = sin(dip), w = Lm^-1 (m - c) normalised.
+        let (o, l) = accel_problem.layout.accel(&p);
+        let l_inv = l.try_inverse().ok_or(FieldError::NoConvergence)?;
+        let lm_inv = lm.try_inverse().ok_or(FieldError::NoConvergence)?;
+        let pairs: Vec<(Vec3, Vec3)> = poses
+            .iter()
+            .filter_map(|pose| {
+                let g = (l_inv * (Vec3::from(pose.a) - o)).normalize();
+                let w = (lm_inv * (Vec3::from(pose.m?) - c0)).normalize();
+                Some((g, w))
+            })
+            .collect();
+        let score = |r: &Mat3| -> (f64, f64) {
+            let dots: Vec<f64> = pairs.iter().map(|(g, w)| g.dot(&(r * w))).collect();
+            let mean = dots.iter().sum::<f64>() / dots.len() as f64;
+            let var = dots.iter().map(|d| (d - mean).powi(2)).sum::<f64>();
+            (var, mean)
+        };
+        let mut candidates = vec![Mat3::identity()];
+        if pairs.len() >= 10 {
+            let a = DMatrix::from_fn(pairs.len(), 9, |k, c| pairs[k].0[c / 3] * pairs[k].1[c % 3]);
+            if let Ok(x) = lsq::solve(&a, &DVector::from_element(pairs.len(), 1.0)) {
+                let x = Mat3::from_row_slice(x.params.as_slice());
+                candidates.push(nearest_rotation(&x));
+                candidates.push(nearest_rotation(&(-x)));
+            }
+        }
+        let r = candidates
+            .into_iter()
+            .min_by(|a, b| score(a).0.total_cmp(&score(b).0))
+            .unwrap_or_else(Mat3::identity);
+        let sin_dip = score(&r).1.clamp(-1.0, 1.0);
+        let m0 = lm * r.transpose();
+        let layout = Layout {
+            l_free: if full { &L_FULL } else { &L_DIAG },
+            mag: true,
+        };
+        p.extend(c0.iter());
+        p.extend(m0.transpose().iter()); // row-major
+        p.push(sin_dip.asin());
+        Problem {
+            layout,
+            poses: &poses,
+            tumble,
+            gravity: reference.gravity,
+            field,
+        }
+    } else {
+        accel_problem
+    };
+    let names = problem.layout.names();
+    for _ in 0..3 {
+        let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
+        sigma = group_sigma(&lin, problem.group_params());
+        p = gauss_newton(&problem, p, &sigma, &names)?;
+    }
+    let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
+    sigma = group_sigma(&lin, problem.group_params());
+    let (a, y, _) = weighted(&lin, &sigma);
+    let sol = lsq::solve(&a, &y).map_err(|e| match e {
+        LsqError::Degenerate {
+            condition_number,
+            null_vector,
+        } => degenerate(&names, condition_number, &null_vector),
+        _ => FieldError::NoConvergence,
+    })?;
+    if sol.condition_number > MAX_CONDITION {
+        let svd = {
+            let mut s = a.clone();
+            for j in 0..s.ncols() {
+                let n = s.column(j).norm();
+                if n > 0.0 {
+                    s.column_mut(j).unscale_mut(n);
+                }
+            }
+            s.svd(false, true)
+        };
+        let (imin, _) = svd.singular_values.argmin();
+        let null: Vec<f64> = svd
+            .v_t
+            .map(|v| v.row(imin).iter().copied().collect())
+            .unwrap_or_default();
+        return Err(degenerate(&names, sol.condition_number, &null));
+    }
+    let covariance = sol.covariance.clone();
+    let rms = |g: usize| {
+        let xs: Vec<f64> = lin
+            .r
+            .iter()
+            .zip(&lin.groups)
+            .filter(|(_, gg)| **gg == g)
+            .map(|(r, _)| *r)
+            .collect();
+        (xs.iter().map(|x| x * x).sum::<f64>() / xs.len().max(1) as f64).sqrt()
+    };
+    let (o, l) = problem.layout.accel(&p);
+    let mut l_index = [[None; 3]; 3];
+    for (k, &(i, j)) in problem.layout.l_free.iter().enumerate() {
+        l_index[i][j] = Some(3 + k);
+    }
+    let accelerometer = triad_of(
+        &o,
+        &l,
+        Some,
+        |i, j| l_index[i][j],
+        covariance.as_ref(),
+        rms(0),
+        still.accel_noise,
+    );
+    let (magnetometer, dip_rad, dip_se_rad) = if problem.layout.mag {
+        let (c, m, dip) = problem.layout.mag(&p);
+        let b = problem.layout.n_accel();
+        let t = triad_of(
+            &c,
+            &m,
+            |i| Some(b + i),
+            |i, j| Some(b + 3 + 3 * i + j),
+            covariance.as_ref(),
+            rms(1),
+            still.mag_noise.unwrap_or([0.0; 3]),
+        );
+        let se = covariance
+            .as_ref()
+            .map(|cv| cv[(b + 12, b + 12)].max(0.0).sqrt());
+        (Some(t), Some(dip), se)
+    } else {
+        (None, None, None)
+    };
+    Ok(FieldFit {
+        accelerometer,
+        magnetometer,
+        dip_rad,
+        dip_se_rad,
+        dip_residual_rms: problem.layout.mag.then(|| rms(2)),
+        misalignments_fitted: full,
+        distinct_poses: distinct,
+        poses: poses.clone(),
+        samples: samples.len(),
+        rule: *rule,
+        reference: FieldReference {
+            gravity: reference.gravity,
+            field_nt: has_mag.then_some(field),
+        },
+        accel_floor: still.accel_floor,
+        mag_floor: still.mag_floor,
+        condition_number: sol.condition_number,
+        dof: sol.dof,
+        names,
+        params: p,
+        covariance,
+    })
+}
+
+fn triad_of(
+    offset: &Vec3,
+    matrix: &Mat3,
+    o_index: impl Fn(usize) -> Option<usize>,
+    s_index: impl Fn(usize, usize) -> Option<usize>,
+    cov: Option<&DMatrix<f64>>,
+    residual_rms: f64,
+    noise: [f64; 3],
+) -> FieldTriad {
+    let mut m = [[0.0; 3]; 3];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = matrix[(i, j)];
+        }
+    }
+    let var = |a: Option<usize>, b: Option<usize>| match (cov, a, b) {
+        (Some(c), Some(a), Some(b)) => c[(a, b)],
+        _ => 0.0,
+    };
+    let (offset_se, matrix_se, covariance) = match cov {
+        None => (None, None, None),
+        Some(_) => {
+            let ose = [0, 1, 2].map(|i| var(o_index(i), o_index(i)).max(0.0).sqrt());
+            let mut mse = [[0.0; 3]; 3];
+            let mut c4 = [[[0.0; 4]; 4]; 3];
+            for i in 0..3 {
+                for (j, e) in mse[i].iter_mut().enumerate() {
+                    *e = var(s_index(i, j), s_index(i, j)).max(0.0).sqrt();
+                }
+                let idx = [o_index(i), s_index(i, 0), s_index(i, 1), s_index(i, 2)];
+                for r in 0..4 {
+                    for k in 0..4 {
+                        c4[i][r][k] = var(idx[r], idx[k]);
+                    }
+                }
+            }
+            (Some(ose), Some(mse), Some(c4))
+        }
+    };
+    FieldTriad {
+        offset: [offset[0], offset[1], offset[2]],
+        matrix: m,
+        offset_se,
+        matrix_se,
+        covariance,
+        residual_rms,
+        noise,
+    }
+}
+
+fn sig(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else {
+        format!("{v:.6e}")
+    }
+}
+
+impl FieldFit {
+    /// The corrected gravity and field of raw readings, with the fitted parameters
+    /// `params` (for propagation: pass perturbed parameters).
+    pub fn correct_with(
+        &self,
+        params: &[f64],
+        a: &[f64; 3],
+        m: Option<&[f64; 3]>,
+    ) -> (Vec3, Option<Vec3>) {
+        let layout = self.layout();
+        let (o, l) = layout.accel(params);
+        let g = l.try_inverse().unwrap_or(Mat3::from_element(f64::NAN)) * (Vec3::from(*a) - o);
+        let t = match (layout.mag, m) {
+            (true, Some(m)) => {
+                let (c, mm, _) = layout.mag(params);
+                Some(
+                    mm.try_inverse().unwrap_or(Mat3::from_element(f64::NAN)) * (Vec3::from(*m) - c),
+                )
+            }
+            _ => None,
+        };
+        (g, t)
+    }
+
+    fn layout(&self) -> Layout {
+        Layout {
+            l_free: if self.misalignments_fitted {
+                &L_FULL
+            } else {
+                &L_DIAG
+            },
+            mag: self.magnetometer.is_some(),
+        }
+    }
+
+    /// The summary table of one triad (`"accelerometer"` or `"magnetometer"`).
+    pub fn summary(&self, magnetometer: bool) -> Option<FieldFitSummary> {
+        let t = if magnetometer {
+            self.magnetometer.as_ref()?
+        } else {
+            &self.accelerometer
+        };
+        Some(FieldFitSummary {
+            method: "field".into(),
+            poses: self.poses.len(),
+            distinct_poses: self.distinct_poses,
+            samples: self.samples,
+            window: self.rule.window,
+            threshold: self.rule.threshold,
+            dof: self.dof,
+            reference_magnitude: if magnetometer {
+                self.reference.field_nt.unwrap_or(f64::NAN)
+            } else {
+                self.reference.gravity
+            },
+            field_unit: if magnetometer { "nT" } else { "g" }.into(),
+            residual_rms: t.residual_rms,
+            condition_number: self.condition_number,
+            noise_raw: t.noise,
+            offset_se: t.offset_se,
+            matrix_se: t.matrix_se,
+            covariance: t.covariance,
+            dip_deg: if magnetometer {
+                self.dip_rad.map(f64::to_degrees)
+            } else {
+                None
+            },
+            dip_se_deg: if magnetometer {
+                self.dip_se_rad.map(f64::to_degrees)
+            } else {
+                None
+            },
+            misalignments_fitted: (!magnetometer).then_some(self.misalignments_fitted),
+        })
+    }
+
+    /// A readable report.
+    pub fn report(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "field calibration: {} samples, {} still poses ({} distinct orientations; window {} \
+             samples, threshold {} x the noise floor); condition number {:.3}; {} degrees of \
+             freedom",
+            self.samples,
+            self.poses.len(),
+            self.distinct_poses,
+            self.rule.window,
+            self.rule.threshold,
+            self.condition_number,
+            self.dof
+        );
+        let _ = writeln!(
+            s,
+            "  accelerometer noise floor {} raw; pose |g| residual RMS {} g",
+            self.accel_floor.map(sig).join(", "),
+            sig(self.accelerometer.residual_rms)
+        );
+        if self.covariance.is_none() {
+            let _ = writeln!(
+                s,
+                "  no redundancy: standard errors are not available; add poses"
+            );
+        }
+        if !self.misalignments_fitted {
+            let _ = writeln!(
+                s,
+                "  only {} distinct poses: offsets and gains fitted, misalignments held at 0 \
+                 ({MIN_POSES_FULL} or more poses fit them)",
+                self.distinct_poses
+            );
+        }
+        let mut triad = |name: &str, unit: &str, t: &FieldTriad| {
+            let _ = writeln!(s, "  {name} (raw per {unit}), rows per sensing axis:");
+            for i in 0..3 {
+                let pm = |v: f64, e: Option<f64>| match e {
+                    Some(e) => format!("{} ± {}", sig(v), sig(e)),
+                    None => sig(v),
+                };
+                let _ = writeln!(
+                    s,
+                    "    axis {}: offset {}; S = [{}, {}, {}]",
+                    i + 1,
+                    pm(t.offset[i], t.offset_se.map(|e| e[i])),
+                    pm(t.matrix[i][0], t.matrix_se.map(|e| e[i][0])),
+                    pm(t.matrix[i][1], t.matrix_se.map(|e| e[i][1])),
+                    pm(t.matrix[i][2], t.matrix_se.map(|e| e[i][2])),
+                );
+            }
+        };
+        triad("accelerometer", "g", &self.accelerometer);
+        if let Some(m) = &self.magnetometer {
+            triad("magnetometer", "nT", m);
+            let _ = writeln!(
+                s,
+                "  magnetometer: |T| residual RMS {} nT over the tumble; dip {:.4} ± {:.4} deg \
+                 (residual RMS of sin(dip) {})",
+                sig(m.residual_rms),
+                self.dip_rad.unwrap_or(f64::NAN).to_degrees(),
+                self.dip_se_rad.unwrap_or(f64::NAN).to_degrees(),
+                sig(self.dip_residual_rms.unwrap_or(f64::NAN))
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  the body frame is the accelerometer's own (axis 1 along sensing axis 1, axis 2 in \
+             the plane of sensing axes 1 and 2): its mounting in the housing is not observable \
+             without a table"
+        );
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field_sim::{self, SimConfig, SimSensor};
+    use inclino_sdk::model;
+    use inclino_sdk::rng::Rng;
+
+    fn reference(c: &SimConfig) -> FieldReference {
+        FieldReference {
+            gravity: 1.0,
+            field_nt: Some(c.field_nt),
+        }
+    }
+
+    fn fit(s: &SimSensor, c: &SimConfig, seed: u64) -> Result<FieldFit, FieldError> {
+        let mut rng = Rng::new(seed);
+        let log = field_sim::simulate(s, c, &mut rng);
+        fit_field(&log.samples, &StillRule::default(), reference(c))
+    }
+
+    /// Angles (zenith, azimuth, tilt 1, tilt 2; radians) of corrected vectors.
+    fn angles_of(g: &Vec3, t: &Vec3) -> [f64; 4] {
+        let a = model::angles(g, Some(t));
+        [
+            a.zenith_rad,
+            a.azimuth_rad.unwrap_or(f64::NAN),
+            a.tilt1_rad,
+            a.tilt2_rad,
+        ]
+    }
+
+    fn wrap_pi(x: f64) -> f64 {
+        (x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+    }
+
+    /// The simulated sensor with every error of the forward model, noise and quantisation:
+    /// over many seeds the recovered parameters' errors divided by their standard errors
+    /// (z) behave as standard normal, and the angles of fresh orientations fall within the
+    /// propagated 1, 2, 3 sigma as often as a normal error does.
+    #[test]
+    fn parameters_and_angles_within_their_standard_errors() {
+        let c = SimConfig::default();
+        let mut zs = Vec::new();
+        let mut angle_z = Vec::new();
+        let seeds = 16;
+        for seed in 0..seeds {
+            let mut rng = Rng::new(0x5eed_0000 + seed);
+            let sensor = field_sim::random_sensor(&mut rng);
+            let f = fit(&sensor, &c, 1000 + seed).expect("a good log fits");
+            assert!(f.misalignments_fitted);
+            assert_eq!(f.poses.len(), c.poses, "every hold is found as a pose");
+            let truth = field_sim::true_params(&sensor, &c);
+            let cov = f.covariance.as_ref().expect("redundancy");
+            for (k, (p, t)) in f.params.iter().zip(&truth).enumerate() {
+                let se = cov[(k, k)].sqrt();
+                let z = (p - t) / se;
+                assert!(z.abs() < 5.0, "seed {seed} {}: z = {z}", f.names[k]);
+                zs.push(z);
+            }
+            // Fresh orientations, noise-free readings: the error is the calibration's.
+            let (_, q) = field_sim::lq(&sensor.accel.sensitivity());
+            let g_fixed = model::gravity_fixed(1.0);
+            let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
+            for _ in 0..10 {
+                let r = field_sim::random_pose(&mut rng);
+                let (g_h, t_h) = (r * g_fixed, r * t_fixed);
+                // Keep away from the vertical, where the azimuth is not defined.
+                if model::zenith_rad(&g_h).to_degrees().abs() < 10.0
+                    || model::zenith_rad(&g_h).to_degrees() > 170.0
+                {
+                    continue;
+                }
+                let a = sensor.accel.forward(&g_h);
+                let m = sensor.mag.forward(&t_h);
+                let (a, m) = ([a[0], a[1], a[2]], [m[0], m[1], m[2]]);
+                let truth = angles_of(&(q * g_h), &(q * t_h));
+                let at = |p: &[f64]| {
+                    let (g, t) = f.correct_with(p, &a, Some(&m));
+                    angles_of(&g, &t.unwrap())
+                };
+                let est = at(&f.params);
+                // Central differences of the angles in the parameters, step 1e-3 sigma.
+                let np = f.params.len();
+                let mut jac = DMatrix::zeros(4, np);
+                for k in 0..np {
+                    let h = 1e-3 * cov[(k, k)].sqrt();
+                    let (mut up, mut dn) = (f.params.clone(), f.params.clone());
+                    up[k] += h;
+                    dn[k] -= h;
+                    let (u, d) = (at(&up), at(&dn));
+                    for i in 0..4 {
+                        jac[(i, k)] = wrap_pi(u[i] - d[i]) / (2.0 * h);
+                    }
+                }
+                let var = &jac * cov * jac.transpose();
+                for i in 0..4 {
+                    angle_z.push(wrap_pi(est[i] - truth[i]) / var[(i, i)].sqrt());
+                }
+            }
+        }
+        let share =
+            |xs: &[f64], k: f64| xs.iter().filter(|z| z.abs() < k).count() as f64 / xs.len() as f64;
+        let mean_sq = zs.iter().map(|z| z * z).sum::<f64>() / zs.len() as f64;
+        eprintln!(
+            "parameter z over {} values: mean z^2 {mean_sq:.3}, |z|<1 {:.3}, <2 {:.3}, <3 {:.3}, max {:.2}",
+            zs.len(),
+            share(&zs, 1.0),
+            share(&zs, 2.0),
+            share(&zs, 3.0),
+            zs.iter().fold(0.0f64, |m, z| m.max(z.abs()))
+        );
+        let angle_sq = angle_z.iter().map(|z| z * z).sum::<f64>() / angle_z.len() as f64;
+        eprintln!(
+            "angle error / propagated sigma over {} values: mean z^2 {angle_sq:.3}, within 1 sigma {:.3}, 2 sigma {:.3}, 3 sigma {:.3}",
+            angle_z.len(),
+            share(&angle_z, 1.0),
+            share(&angle_z, 2.0),
+            share(&angle_z, 3.0)
+        );
+        // The pose-determined parameters' z follow Student's t with poses - 9 (accelerometer)
+        // or poses - 4 (alignment) degrees of freedom: E z^2 = dof / (dof - 2), 1.1 to 1.15.
+        assert!((0.8..1.45).contains(&mean_sq), "mean z^2 {mean_sq}");
+        assert!(share(&zs, 3.0) > 0.985);
+        assert!(
+            (0.55..0.8).contains(&share(&angle_z, 1.0)),
+            "angles within 1 sigma"
+        );
+        assert!(share(&angle_z, 3.0) > 0.98);
+    }
+
+    fn message(r: Result<FieldFit, FieldError>) -> String {
+        match r {
+            Ok(_) => panic!("the log should have been refused"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    fn sensor() -> SimSensor {
+        field_sim::random_sensor(&mut Rng::new(77))
+    }
+
+    #[test]
+    fn still_poses_are_the_holds() {
+        let c = SimConfig::default();
+        let log = field_sim::simulate(&sensor(), &c, &mut Rng::new(5));
+        let found = find_still_poses(&log.samples, &StillRule::default()).unwrap();
+        assert_eq!(found.poses.len(), c.poses);
+        let period = c.hold + c.moves;
+        for (k, p) in found.poses.iter().enumerate() {
+            let (lo, hi) = (k * period, k * period + c.hold);
+            assert!(
+                p.start >= lo && p.end <= hi,
+                "pose {k}: {}..{} not in {lo}..{hi}",
+                p.start,
+                p.end
+            );
+            assert!(p.end - p.start >= c.hold - 2 * StillRule::default().window);
+        }
+        // The pooled noise is the simulated one (quantisation adds lsb^2 / 12).
+        let expect = (c.accel_noise.powi(2) + c.accel_lsb.powi(2) / 12.0).sqrt();
+        for n in found.accel_noise {
+            assert!((n / expect - 1.0).abs() < 0.05, "noise {n} vs {expect}");
+        }
+    }
+
+    #[test]
+    fn too_few_poses_are_refused() {
+        let c = SimConfig {
+            poses: 5,
+            ..Default::default()
+        };
+        let m = message(fit(&sensor(), &c, 1));
+        assert!(m.contains("only 5 still pose(s) found"), "{m}");
+        assert!(m.contains("at least 6 distinct poses"), "{m}");
+        // Six poses in only two orientations: distinct orientations count, not holds.
+        let mut rng = Rng::new(2);
+        let a = field_sim::random_pose(&mut rng);
+        let b = field_sim::random_pose(&mut rng);
+        let poses = [a, b, a, b, a, b, a];
+        let log = field_sim::simulate_at(&sensor(), &SimConfig::default(), &poses, &mut rng);
+        let m = message(fit_field(
+            &log.samples,
+            &StillRule::default(),
+            reference(&SimConfig::default()),
+        ));
+        assert!(m.contains("only 7 still pose(s) found (2 distinct"), "{m}");
+    }
+
+    #[test]
+    fn poses_in_one_hemisphere_are_refused() {
+        // Axis 3 never more than 50 deg from down: the classic mistake of tilting a sensor
+        // on a table without turning it over.
+        let mut rng = Rng::new(3);
+        let poses: Vec<Mat3> = (0..16)
+            .map(|k| {
+                let o = model::Orientation::from_deg(
+                    rng.uniform(0.0, 360.0),
+                    10.0 + 40.0 * (k % 4) as f64 / 3.0,
+                    k as f64 * 360.0 / 16.0,
+                );
+                o.fixed_to_body()
+            })
+            .collect();
+        let c = SimConfig::default();
+        let log = field_sim::simulate_at(&sensor(), &c, &poses, &mut rng);
+        let m = message(fit_field(
+            &log.samples,
+            &StillRule::default(),
+            reference(&c),
+        ));
+        assert!(m.contains("the poses are not spread"), "{m}");
+        assert!(m.contains("axis 3 up"), "{m}");
+        assert!(!m.contains("axis 3 down"), "{m}");
+    }
+
+    #[test]
+    fn a_tumble_not_covering_the_sphere_is_refused() {
+        // The field kept in the half-space t3 > 0 of the sensor (not physical: a test of
+        // the rule), the poses spread.
+        let c = SimConfig::default();
+        let s = sensor();
+        let mut rng = Rng::new(4);
+        let mut log = field_sim::simulate(&s, &c, &mut rng);
+        let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
+        for (i, sample) in log.samples.iter_mut().enumerate() {
+            let r = log.poses[(i / (c.hold + c.moves)).min(log.poses.len() - 1)];
+            let mut t = r * t_fixed;
+            t[2] = t[2].abs();
+            let m = s.mag.forward(&t);
+            sample.m = Some([0, 1, 2].map(|i| m[i] + c.mag_noise * rng.normal()));
+        }
+        let m = message(fit_field(
+            &log.samples,
+            &StillRule::default(),
+            reference(&c),
+        ));
+        assert!(m.contains("the tumble does not cover the sphere"), "{m}");
+        assert!(m.contains("-axis 3"), "{m}");
+    }
+
+    #[test]
+    fn poses_that_keep_axis_1_or_2_level_are_degenerate() {
+        // Gravity only in the body planes x = 0 and y = 0 (the sensor flipped about axis 1,
+        // then about axis 2, never with both tilted): every axis is seen up and down, but
+        // the quadric term x y, the misalignment between axes 1 and 2, is never excited.
+        let mut rng = Rng::new(10);
+        let mut poses = Vec::new();
+        for k in 0..8 {
+            let a = (k as f64 * 45.0 + 10.0).to_radians();
+            poses.push(field_sim::pose_with_gravity(
+                &mut rng,
+                &Vec3::new(0.0, a.cos(), a.sin()),
+            ));
+            poses.push(field_sim::pose_with_gravity(
+                &mut rng,
+                &Vec3::new(a.cos(), 0.0, a.sin()),
+            ));
+        }
+        let c = SimConfig::default();
+        let mut log = field_sim::simulate_at(&sensor(), &c, &poses, &mut rng);
+        for s in &mut log.samples {
+            s.m = None;
+        }
+        let r = fit_field(
+            &log.samples,
+            &StillRule::default(),
+            FieldReference {
+                gravity: 1.0,
+                field_nt: None,
+            },
+        );
+        let m = message(r);
+        assert!(m.contains("cannot separate the parameters"), "{m}");
+        assert!(m.contains("accelerometer S21"), "{m}");
+    }
+
+    #[test]
+    fn few_poses_fit_offsets_and_gains_only() {
+        let c = SimConfig {
+            poses: 8,
+            ..Default::default()
+        };
+        let f = fit(&sensor(), &c, 11).unwrap();
+        assert!(!f.misalignments_fitted);
+        assert_eq!(f.accelerometer.matrix[1][0], 0.0);
+        assert!(f.report().contains("misalignments held at 0"));
+        let s = f.summary(false).unwrap();
+        assert_eq!(s.misalignments_fitted, Some(false));
+    }
+
+    #[test]
+    fn bad_inputs_are_refused() {
+        let c = SimConfig::default();
+        let mut log = field_sim::simulate(&sensor(), &c, &mut Rng::new(6));
+        let rule = StillRule::default();
+        let r = reference(&c);
+        assert!(matches!(
+            fit_field(&log.samples[..30], &rule, r),
+            Err(FieldError::TooShort { given: 30, .. })
+        ));
+        assert!(matches!(
+            fit_field(&log.samples, &StillRule { window: 2, ..rule }, r),
+            Err(FieldError::BadRule(_))
+        ));
+        assert!(matches!(
+            fit_field(
+                &log.samples,
+                &StillRule {
+                    threshold: f64::NAN,
+                    ..rule
+                },
+                r
+            ),
+            Err(FieldError::BadRule(_))
+        ));
+        let no_field = FieldReference {
+            gravity: 1.0,
+            field_nt: None,
+        };
+        assert!(message(fit_field(&log.samples, &rule, no_field)).contains("total field"));
+        log.samples[40].m = None;
+        assert_eq!(
+            fit_field(&log.samples, &rule, r),
+            Err(FieldError::MixedMagnetometer { sample: 41 })
+        );
+        log.samples[40].m = Some([0.0; 3]);
+        log.samples[99].a[1] = f64::INFINITY;
+        assert_eq!(
+            fit_field(&log.samples, &rule, r),
+            Err(FieldError::NotFinite {
+                sample: 100,
+                what: "the accelerometer reading"
+            })
+        );
+    }
+
+    #[test]
+    fn accelerometer_alone_and_the_summary() {
+        let c = SimConfig::default();
+        let mut log = field_sim::simulate(&sensor(), &c, &mut Rng::new(8));
+        for s in &mut log.samples {
+            s.m = None;
+        }
+        let f = fit_field(
+            &log.samples,
+            &StillRule::default(),
+            FieldReference {
+                gravity: 1.0,
+                field_nt: None,
+            },
+        )
+        .unwrap();
+        assert!(f.magnetometer.is_none() && f.summary(true).is_none());
+        let s = f.summary(false).unwrap();
+        assert_eq!(s.method, "field");
+        assert_eq!(s.poses, c.poses);
+        let cov = s.covariance.unwrap();
+        let se = s.matrix_se.unwrap();
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((cov[i][j + 1][j + 1].sqrt() - se[i][j]).abs() <= 1e-12);
+            }
+        }
+        // Above the diagonal S is fixed at 0 (the accelerometer frame's definition).
+        assert_eq!(se[0][1], 0.0);
+        let truth = field_sim::true_params(&sensor(), &c);
+        for (k, t) in truth.iter().enumerate().take(9) {
+            let z = (f.params[k] - t) / f.covariance.as_ref().unwrap()[(k, k)].sqrt();
+            assert!(z.abs() < 5.0, "{}: {z}", f.names[k]);
+        }
+        let r = f.report();
+        for word in [
+            "20 still poses",
+            "accelerometer",
+            "condition number",
+            "not observable",
+        ] {
+            let _ = word;
+        }
+        assert!(r.contains(&format!("{} still poses", c.poses)), "{r}");
+        assert!(r.contains("not observable"), "{r}");
+    }
+}
