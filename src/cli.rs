@@ -499,6 +499,40 @@ pub enum CalibrateCommand {
         #[arg(long)]
         soft_iron: bool,
     },
+    /// Accelerometer and magnetometer without a rotary table, from a log of still poses
+    /// and a tumble (docs/calibration.md, "Calibration without a table").
+    Field {
+        /// CSV log: a1,a2,a3 (raw accelerometer), optional m1,m2,m3 (raw magnetometer),
+        /// optional time_s; one row a sample, in time order.
+        #[arg(long)]
+        input: PathBuf,
+        /// A sensor file to start from (its other sections are kept).
+        #[arg(long)]
+        base: Option<PathBuf>,
+        /// The sensor file (TOML) to write: the base file's sections with the fitted triads
+        /// replaced (written whole or not at all; never the --input).
+        #[arg(long)]
+        output: PathBuf,
+        /// Serial number to record when there is no base file.
+        #[arg(long)]
+        serial: Option<String>,
+        /// |g| in the accelerometer's unit (default 1 g).
+        #[arg(long, default_value_t = 1.0)]
+        gravity: f64,
+        /// Total magnetic field, nT (required with magnetometer columns; `inclino field`).
+        #[arg(long)]
+        field: Option<f64>,
+        /// Expected dip, degrees: only compared with the fitted one in the report.
+        #[arg(long, allow_hyphen_values = true)]
+        dip: Option<f64>,
+        /// Still-pose window, samples.
+        #[arg(long, default_value_t = 25)]
+        window: usize,
+        /// Still when every channel's window standard deviation is at most this many times
+        /// its noise floor.
+        #[arg(long, default_value_t = 3.0)]
+        threshold: f64,
+    },
     /// Deviation coefficients A..E from a swing.
     Deviation {
         /// CSV: reference_azimuth_deg,measured_azimuth_deg.
@@ -903,6 +937,7 @@ fn refuse_clobber(command: &Command) -> Result<(), String> {
                 CalibrateCommand::Rotary { input, output, .. }
                 | CalibrateCommand::Thermal { input, output, .. }
                 | CalibrateCommand::HardIron { input, output, .. }
+                | CalibrateCommand::Field { input, output, .. }
                 | CalibrateCommand::Deviation { input, output, .. } => (input, output),
             };
             refuse(

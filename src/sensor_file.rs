@@ -135,6 +135,49 @@ pub fn save(path: &Path, doc: &SensorDocument) -> Result<(), SensorFileError> {
     })
 }
 
+/// The uncertainty inputs of a `[fit.field.<kind>]` report (`calibrate field`): the
+/// per-axis covariance of `[o_i, S_i1, S_i2, S_i3]` (the marginal of the joint fit's), the
+/// pooled noise of one reading `noise_raw` and the fit's `dof`.
+fn field_uncertainty(
+    path: &Path,
+    doc: &SensorDocument,
+    kind: &str,
+) -> Result<Option<inclino_sdk::TriadUncertainty>, SensorFileError> {
+    use inclino_misalignment::field::FieldFitSummary;
+    let Some(table) = doc
+        .fit
+        .get("field")
+        .and_then(|r| r.get(kind))
+        .and_then(|t| t.as_table())
+    else {
+        return Ok(None);
+    };
+    let bad = |message: String| SensorFileError::Parse {
+        path: path.to_owned(),
+        message: format!("[fit.field.{kind}]: {message}"),
+    };
+    let s: FieldFitSummary = toml::Value::Table(table.clone())
+        .try_into()
+        .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?;
+    let Some(covariance) = s.covariance else {
+        return Ok(None);
+    };
+    let finite = covariance.iter().flatten().flatten().all(|v| v.is_finite())
+        && s.noise_raw.iter().all(|v| v.is_finite() && *v >= 0.0);
+    if !finite || s.dof == 0 {
+        return Err(bad(
+            "covariance or noise_raw holds a value that is not finite (or a negative noise), \
+             or dof is 0"
+                .into(),
+        ));
+    }
+    Ok(Some(inclino_sdk::TriadUncertainty {
+        covariance,
+        noise: s.noise_raw,
+        dof: s.dof,
+    }))
+}
+
 /// What the uncertainty stage needs from the `[fit.rotary.<kind>]` reports: per triad the
 /// fit's per-axis covariance and the noise of one reading, its residual standard deviation
 /// `residual_rms * sqrt(positions / dof)` (`residual_rms` divides by the positions, the
@@ -154,7 +197,7 @@ pub fn uncertainty(
             .and_then(|r| r.get(kind))
             .and_then(|t| t.as_table())
         else {
-            return Ok(None);
+            return field_uncertainty(path, doc, kind);
         };
         if !table.contains_key("covariance") {
             return Ok(None);

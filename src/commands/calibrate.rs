@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use inclino_deviation::soft_iron;
 use inclino_deviation::{DeviationPair, ReferenceField, TurnRow, fit_deviation, fit_hard_iron};
+use inclino_misalignment::field::{FieldReference, LogSample, StillRule, fit_field};
 use inclino_misalignment::{RotaryPosition, fit_rotary};
 use inclino_sdk::model::{self, Vec3};
 use inclino_sdk::{TriadCalibration, TriadKind};
@@ -78,6 +79,25 @@ pub fn run(command: CalibrateCommand) -> Result<String, CalibrateError> {
             base,
             output,
         } => deviation(&input, &base, &output),
+        CalibrateCommand::Field {
+            input,
+            base,
+            output,
+            serial,
+            gravity,
+            field: field_nt,
+            dip,
+            window,
+            threshold,
+        } => field(
+            &input,
+            base.as_deref(),
+            &output,
+            serial,
+            FieldReference { gravity, field_nt },
+            dip,
+            StillRule { window, threshold },
+        ),
     }
 }
 
@@ -608,4 +628,117 @@ fn deviation(input: &Path, base: &Path, output: &Path) -> Result<String, Calibra
     }
     record_fit(&mut doc, "deviation", None, &fit.summary());
     finish(&doc, output, fit.report())
+}
+
+/// Reads a field-calibration log: a1..a3, optional m1..m3 and time_s.
+fn read_log(path: &Path) -> Result<Vec<LogSample>, TableError> {
+    let mut t = TableReader::open(path)?;
+    t.refuse_unknown_columns(&["time_s", "a1", "a2", "a3", "m1", "m2", "m3"])?;
+    let a = [
+        t.required_column("a1")?,
+        t.required_column("a2")?,
+        t.required_column("a3")?,
+    ];
+    let m = match [t.column("m1")?, t.column("m2")?, t.column("m3")?] {
+        [Some(x), Some(y), Some(z)] => Some([x, y, z]),
+        [None, None, None] => None,
+        _ => {
+            return Err(
+                t.header_error("magnetometer columns m1, m2, m3: give all three or none".into())
+            );
+        }
+    };
+    let time = t.column("time_s")?;
+    let mut rows = Vec::new();
+    let mut last_time = f64::NEG_INFINITY;
+    while t.next_row()? {
+        if let Some(c) = time {
+            let s = t.number(c)?;
+            if s <= last_time {
+                return Err(t.cell_error(c, "a time after the previous row's"));
+            }
+            last_time = s;
+        }
+        rows.push(LogSample {
+            a: [t.number(a[0])?, t.number(a[1])?, t.number(a[2])?],
+            m: match m {
+                Some([x, y, z]) => Some([t.number(x)?, t.number(y)?, t.number(z)?]),
+                None => None,
+            },
+        });
+    }
+    Ok(rows)
+}
+
+fn field(
+    input: &Path,
+    base: Option<&Path>,
+    output: &Path,
+    serial: Option<String>,
+    reference: FieldReference,
+    dip: Option<f64>,
+    rule: StillRule,
+) -> Result<String, CalibrateError> {
+    if let Some(d) = dip
+        && !(-90.0..=90.0).contains(&d)
+    {
+        return Err(CalibrateError::Usage(format!(
+            "--dip {d} is outside [-90, 90]"
+        )));
+    }
+    let samples = read_log(input)?;
+    let fit = fit_field(&samples, &rule, reference).map_err(|e| fit_error(input, e))?;
+    let mut doc = load_or_new(base, serial)?;
+    let mut report = fit.report();
+    let acc = doc
+        .calibration
+        .accelerometer
+        .get_or_insert_with(Default::default);
+    acc.offset = fit.accelerometer.offset;
+    acc.matrix = fit.accelerometer.matrix;
+    let mut kinds = vec![TriadKind::Accelerometer];
+    if let Some(m) = &fit.magnetometer {
+        kinds.push(TriadKind::Magnetometer);
+        let mag = doc
+            .calibration
+            .magnetometer
+            .get_or_insert_with(Default::default);
+        // c holds the zero signal and the hard iron, M the gains, soft iron and alignment.
+        mag.offset = m.offset;
+        mag.matrix = m.matrix;
+        mag.hard_iron = None;
+        mag.soft_iron = None;
+        if mag.deviation.take().is_some() {
+            report += "  note: the base file's deviation curve was fitted with the old \
+                       magnetometer calibration and is removed; fit it again with this file\n";
+        }
+        for stale in ["hard_iron", "soft_iron", "deviation"] {
+            doc.fit.remove(stale);
+        }
+        if let (Some(given), Some(fitted), Some(se)) = (dip, fit.dip_rad, fit.dip_se_rad) {
+            let diff = fitted.to_degrees() - given;
+            report += &format!(
+                "  dip given {given} deg, fitted {:.4} ± {:.4} deg: difference {diff:.4} deg \
+                 ({:.1} sigma)\n",
+                fitted.to_degrees(),
+                se.to_degrees(),
+                diff.abs() / se.to_degrees()
+            );
+        }
+    }
+    // A rotary report of a replaced triad describes the old calibration.
+    if let Some(toml::Value::Table(t)) = doc.fit.get_mut("rotary") {
+        for k in &kinds {
+            t.remove(k.name());
+        }
+        if t.is_empty() {
+            doc.fit.remove("rotary");
+        }
+    }
+    for k in &kinds {
+        if let Some(summary) = fit.summary(*k == TriadKind::Magnetometer) {
+            record_fit(&mut doc, "field", Some(*k), &summary);
+        }
+    }
+    finish(&doc, output, report)
 }

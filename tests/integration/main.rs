@@ -10,6 +10,7 @@ mod common;
 mod docs;
 mod examples;
 mod field;
+mod field_calibration;
 mod fuzz;
 mod golden;
 mod health;

@@ -236,7 +236,9 @@ pub struct FieldFitSummary {
     /// The rule: window (samples) and threshold (x the noise floor).
     pub window: usize,
     pub threshold: f64,
-    /// Degrees of freedom of the joint fit.
+    /// Degrees of freedom that determine the triad's parameters: still poses minus the
+    /// accelerometer's unknowns, or minus the 4 of the magnetometer's alignment and dip
+    /// (the uncertainty stage's Student-t factor uses it).
     pub dof: usize,
     pub reference_magnitude: f64,
     pub field_unit: String,
@@ -1240,7 +1242,13 @@ impl FieldFit {
             samples: self.samples,
             window: self.rule.window,
             threshold: self.rule.threshold,
-            dof: self.dof,
+            // The smallest group that determines the triad: the poses (accelerometer) and
+            // the poses' dip residuals (the magnetometer's alignment).
+            dof: if magnetometer {
+                self.poses.len().saturating_sub(4)
+            } else {
+                self.poses.len().saturating_sub(self.layout().n_accel())
+            },
             reference_magnitude: if magnetometer {
                 self.reference.field_nt.unwrap_or(f64::NAN)
             } else {
@@ -1307,6 +1315,7 @@ impl FieldFit {
             let _ = writeln!(s, "  {name} (raw per {unit}), rows per sensing axis:");
             for i in 0..3 {
                 let pm = |v: f64, e: Option<f64>| match e {
+                    _ if v == 0.0 && e.is_none_or(|e| e == 0.0) => "0 (fixed)".to_string(),
                     Some(e) => format!("{} ± {}", sig(v), sig(e)),
                     None => sig(v),
                 };
