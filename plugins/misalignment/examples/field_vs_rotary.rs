@@ -193,11 +193,10 @@ fn main() {
         rms(&rotary.mag_matrix)
     );
     let names = ["zenith", "azimuth", "tilt 1", "tilt 2"];
-    for i in 0..4 {
+    for (i, name) in names.iter().enumerate() {
         let max = |e: &Errors| e.angles[i].iter().fold(0.0f64, |m, x| m.max(x.abs()));
         println!(
-            "| {} (max), deg: accelerometer frame / housing | {:.4} ({:.4}) / {:.4} ({:.4}) | {:.4} ({:.4}) |",
-            names[i],
+            "| {name} (max), deg: accelerometer frame / housing | {:.4} ({:.4}) / {:.4} ({:.4}) | {:.4} ({:.4}) |",
             rms(&field.angles[i]),
             max(&field),
             rms(&field_housing.angles[i]),
