@@ -655,7 +655,7 @@ fn read_log(path: &Path) -> Result<Vec<LogSample>, TableError> {
         if let Some(c) = time {
             let s = t.number(c)?;
             if s <= last_time {
-                return Err(t.cell_error(c, "a time after the previous row's"));
+                return Err(t.cell_error(c, "is not after the previous row's time"));
             }
             last_time = s;
         }

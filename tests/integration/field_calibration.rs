@@ -210,6 +210,16 @@ fn bad_logs_are_refused_naming_file_and_line() {
         &["bad.csv:5:", "a2", "abc"],
         Some(&out),
     );
+    // Time going back on line 8.
+    let mut lines: Vec<String> = log_csv(&log.samples).lines().map(String::from).collect();
+    lines[7] = lines[7].replacen("0.12,", "0.1,", 1);
+    assert!(lines[7].starts_with("0.1,"), "{}", lines[7]);
+    put(d, "back.csv", &(lines.join("\n") + "\n"));
+    assert_refused(
+        &run_with("back.csv"),
+        &["back.csv:8:", "time_s", "not after the previous row's time"],
+        Some(&out),
+    );
     // Only two magnetometer columns.
     put(d, "two.csv", "a1,a2,a3,m1,m2\n0,0,1,1,2\n");
     assert_refused(&run_with("two.csv"), &["two.csv", "m1, m2, m3"], Some(&out));
