@@ -239,3 +239,69 @@ pub fn uncertainty(
         magnetometer: triad("magnetometer")?,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn doc_with(field_table: &str) -> SensorDocument {
+        let mut doc = SensorDocument::default();
+        let t: toml::Table = toml::from_str(field_table).unwrap();
+        doc.fit.insert("field".into(), toml::Value::Table(t));
+        doc
+    }
+
+    const ACCEL: &str = r#"
+[accelerometer]
+method = "field"
+poses = 24
+distinct_poses = 24
+samples = 3780
+window = 25
+threshold = 3.0
+dof = 15
+reference_magnitude = 1.0
+field_unit = "g"
+residual_rms = 1e-4
+condition_number = 4.0
+noise_raw = [1e-3, 2e-3, 3e-3]
+covariance = [
+  [[1e-9, 0.0, 0.0, 0.0], [0.0, 2e-9, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]],
+  [[1e-9, 0.0, 0.0, 0.0], [0.0, 2e-9, 0.0, 0.0], [0.0, 0.0, 3e-9, 0.0], [0.0, 0.0, 0.0, 0.0]],
+  [[1e-9, 0.0, 0.0, 0.0], [0.0, 2e-9, 0.0, 0.0], [0.0, 0.0, 3e-9, 0.0], [0.0, 0.0, 0.0, 4e-9]],
+]
+"#;
+
+    /// `[fit.field.<kind>]` feeds the uncertainty stage when there is no rotary report:
+    /// its covariance, `noise_raw` and `dof` as written.
+    #[test]
+    fn the_field_report_gives_the_uncertainty_inputs() {
+        let doc = doc_with(ACCEL);
+        let u = uncertainty(Path::new("S.toml"), &doc).unwrap();
+        let a = u.accelerometer.expect("the field report is read");
+        assert_eq!(a.noise, [1e-3, 2e-3, 3e-3]);
+        assert_eq!(a.dof, 15);
+        assert_eq!(a.covariance[2][3][3], 4e-9);
+        assert!(u.magnetometer.is_none());
+        // Malformed: named by its table.
+        let bad = ACCEL.replace(
+            "noise_raw = [1e-3, 2e-3, 3e-3]",
+            "noise_raw = [1e-3, -2e-3, 3e-3]",
+        );
+        let e = uncertainty(Path::new("S.toml"), &doc_with(&bad))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("S.toml") && e.contains("[fit.field.accelerometer]"),
+            "{e}"
+        );
+        let bad = ACCEL.replace("dof = 15\n", "");
+        let e = uncertainty(Path::new("S.toml"), &doc_with(&bad))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("[fit.field.accelerometer]") && e.contains("dof"),
+            "{e}"
+        );
+    }
+}
