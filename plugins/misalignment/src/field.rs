@@ -1388,13 +1388,13 @@ mod tests {
         (x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
     }
 
-    /// The simulated sensor with every error of the forward model, noise and quantisation:
-    /// over many seeds the recovered parameters' errors divided by their standard errors
-    /// (z) behave as standard normal, and the angles of fresh orientations fall within the
-    /// propagated 1, 2, 3 sigma as often as a normal error does.
-    #[test]
-    fn parameters_and_angles_within_their_standard_errors() {
-        let c = SimConfig::default();
+    /// The z-scores of the parameters and the angle errors over propagated sigma, over 16
+    /// simulated sensors with `poses` poses each.
+    fn z_scores(poses: usize) -> (Vec<f64>, Vec<f64>) {
+        let c = SimConfig {
+            poses,
+            ..Default::default()
+        };
         let mut zs = Vec::new();
         let mut angle_z = Vec::new();
         let seeds = 16;
@@ -1453,27 +1453,45 @@ mod tests {
                 }
             }
         }
-        let share =
-            |xs: &[f64], k: f64| xs.iter().filter(|z| z.abs() < k).count() as f64 / xs.len() as f64;
+        (zs, angle_z)
+    }
+
+    fn share(xs: &[f64], k: f64) -> f64 {
+        xs.iter().filter(|z| z.abs() < k).count() as f64 / xs.len() as f64
+    }
+
+    /// Prints the distributions; returns mean z^2 of the parameters and of the angles.
+    fn summarise(zs: &[f64], angle_z: &[f64]) -> (f64, f64) {
         let mean_sq = zs.iter().map(|z| z * z).sum::<f64>() / zs.len() as f64;
         eprintln!(
             "parameter z over {} values: mean z^2 {mean_sq:.3}, |z|<1 {:.3}, <2 {:.3}, <3 {:.3}, max {:.2}",
             zs.len(),
-            share(&zs, 1.0),
-            share(&zs, 2.0),
-            share(&zs, 3.0),
+            share(zs, 1.0),
+            share(zs, 2.0),
+            share(zs, 3.0),
             zs.iter().fold(0.0f64, |m, z| m.max(z.abs()))
         );
         let angle_sq = angle_z.iter().map(|z| z * z).sum::<f64>() / angle_z.len() as f64;
         eprintln!(
             "angle error / propagated sigma over {} values: mean z^2 {angle_sq:.3}, within 1 sigma {:.3}, 2 sigma {:.3}, 3 sigma {:.3}",
             angle_z.len(),
-            share(&angle_z, 1.0),
-            share(&angle_z, 2.0),
-            share(&angle_z, 3.0)
+            share(angle_z, 1.0),
+            share(angle_z, 2.0),
+            share(angle_z, 3.0)
         );
-        // The pose-determined parameters' z follow Student's t with poses - 9 (accelerometer)
-        // or poses - 4 (alignment) degrees of freedom: E z^2 = dof / (dof - 2), 1.1 to 1.15.
+        (mean_sq, angle_sq)
+    }
+
+    /// The simulated sensor with every error of the forward model, noise and quantisation,
+    /// 24 poses: over 16 sensors the recovered parameters' errors divided by their standard
+    /// errors (z) and the angle errors of fresh orientations over their propagated sigma.
+    /// The pose-determined parameters' z follow Student's t with poses - 9 (accelerometer)
+    /// or poses - 4 (alignment) degrees of freedom, so the tails are a little heavier than
+    /// normal (E z^2 = dof / (dof - 2) = 1.15 and 1.11 for those).
+    #[test]
+    fn parameters_and_angles_within_their_standard_errors() {
+        let (zs, angle_z) = z_scores(24);
+        let (mean_sq, _) = summarise(&zs, &angle_z);
         assert!((0.8..1.45).contains(&mean_sq), "mean z^2 {mean_sq}");
         assert!(share(&zs, 3.0) > 0.985);
         assert!(
@@ -1481,6 +1499,19 @@ mod tests {
             "angles within 1 sigma"
         );
         assert!(share(&angle_z, 3.0) > 0.98);
+    }
+
+    /// The same with 48 poses (a longer check, run with `-- --ignored`): with more degrees
+    /// of freedom the z are normal, mean z^2 near 1 and 99 % within 3.
+    #[test]
+    #[ignore = "about 100 s in a debug build; the 24-pose test runs always"]
+    fn with_48_poses_the_standard_errors_are_normal() {
+        let (zs, angle_z) = z_scores(48);
+        let (mean_sq, angle_sq) = summarise(&zs, &angle_z);
+        assert!((0.8..1.2).contains(&mean_sq), "mean z^2 {mean_sq}");
+        assert!((0.7..1.2).contains(&angle_sq), "angles mean z^2 {angle_sq}");
+        assert!(share(&zs, 3.0) > 0.99);
+        assert!((0.6..0.78).contains(&share(&angle_z, 1.0)));
     }
 
     fn message(r: Result<FieldFit, FieldError>) -> String {
