@@ -1766,4 +1766,38 @@ mod tests {
         assert!(r.contains(&format!("{} still poses", c.poses)), "{r}");
         assert!(r.contains("not observable"), "{r}");
     }
+
+    /// Logs that are not of a sensor turned by hand give an error, never a panic or a fit.
+    #[test]
+    fn garbage_logs_are_refused_without_panicking() {
+        let mut rng = Rng::new(12);
+        let r = FieldReference {
+            gravity: 1.0,
+            field_nt: Some(50_000.0),
+        };
+        let rule = StillRule::default();
+        let make = |f: &mut dyn FnMut(usize) -> LogSample| (0..2000).map(f).collect::<Vec<_>>();
+        let logs = [
+            make(&mut |_| LogSample {
+                a: [0.0, 0.0, 1.0],
+                m: Some([1.0, 2.0, 3.0]),
+            }),
+            make(&mut |_| LogSample {
+                a: [rng.normal(), rng.normal(), rng.normal()],
+                m: Some([rng.normal(), rng.normal(), rng.normal()]),
+            }),
+            make(&mut |k| LogSample {
+                a: [1e300 * (k % 3) as f64, -1e300, 1e-300],
+                m: Some([1e300, 0.0, -1e300 * (k % 5) as f64]),
+            }),
+            make(&mut |k| LogSample {
+                a: [(k / 100) as f64, 0.0, 0.0],
+                m: Some([0.0, (k / 50) as f64, 0.0]),
+            }),
+        ];
+        for (i, log) in logs.iter().enumerate() {
+            let out = fit_field(log, &rule, r);
+            assert!(out.is_err(), "log {i} fitted: {:?}", out.map(|f| f.params));
+        }
+    }
 }
