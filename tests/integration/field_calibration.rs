@@ -253,4 +253,27 @@ fn bad_logs_are_refused_naming_file_and_line() {
         ],
     );
     assert_refused(&run, &["log.csv", "total field"], Some(&out));
+    // The log as the output: refused before anything is written.
+    let run = inclino(
+        d,
+        &[
+            "calibrate",
+            "field",
+            "--input",
+            "log.csv",
+            "--output",
+            "log.csv",
+            "--field",
+            "50000",
+        ],
+    );
+    assert_refused(
+        &run,
+        &["--output log.csv is the same file as --input"],
+        None,
+    );
+    assert_eq!(
+        std::fs::read_to_string(d.join("log.csv")).unwrap(),
+        log_csv(&log.samples)
+    );
 }
