@@ -697,6 +697,11 @@ fn field(
     acc.offset = fit.accelerometer.offset;
     acc.matrix = fit.accelerometer.matrix;
     let mut kinds = vec![TriadKind::Accelerometer];
+    if fit.magnetometer.is_none() && doc.calibration.magnetometer.is_some() {
+        report += "  note: the base file's magnetometer is kept as it was; it was calibrated \
+                   against the housing, while this accelerometer is in its own frame: log the \
+                   magnetometer too to align the two\n";
+    }
     if let Some(m) = &fit.magnetometer {
         kinds.push(TriadKind::Magnetometer);
         let mag = doc
