@@ -135,6 +135,49 @@ pub fn save(path: &Path, doc: &SensorDocument) -> Result<(), SensorFileError> {
     })
 }
 
+/// The uncertainty inputs of a `[fit.field.<kind>]` report (`calibrate field`): the
+/// per-axis covariance of `[o_i, S_i1, S_i2, S_i3]` (the marginal of the joint fit's), the
+/// pooled noise of one reading `noise_raw` and the fit's `dof`.
+fn field_uncertainty(
+    path: &Path,
+    doc: &SensorDocument,
+    kind: &str,
+) -> Result<Option<inclino_sdk::TriadUncertainty>, SensorFileError> {
+    use inclino_misalignment::field::FieldFitSummary;
+    let Some(table) = doc
+        .fit
+        .get("field")
+        .and_then(|r| r.get(kind))
+        .and_then(|t| t.as_table())
+    else {
+        return Ok(None);
+    };
+    let bad = |message: String| SensorFileError::Parse {
+        path: path.to_owned(),
+        message: format!("[fit.field.{kind}]: {message}"),
+    };
+    let s: FieldFitSummary = toml::Value::Table(table.clone())
+        .try_into()
+        .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?;
+    let Some(covariance) = s.covariance else {
+        return Ok(None);
+    };
+    let finite = covariance.iter().flatten().flatten().all(|v| v.is_finite())
+        && s.noise_raw.iter().all(|v| v.is_finite() && *v >= 0.0);
+    if !finite || s.dof == 0 {
+        return Err(bad(
+            "covariance or noise_raw holds a value that is not finite (or a negative noise), \
+             or dof is 0"
+                .into(),
+        ));
+    }
+    Ok(Some(inclino_sdk::TriadUncertainty {
+        covariance,
+        noise: s.noise_raw,
+        dof: s.dof,
+    }))
+}
+
 /// What the uncertainty stage needs from the `[fit.rotary.<kind>]` reports: per triad the
 /// fit's per-axis covariance and the noise of one reading, its residual standard deviation
 /// `residual_rms * sqrt(positions / dof)` (`residual_rms` divides by the positions, the
@@ -154,7 +197,7 @@ pub fn uncertainty(
             .and_then(|r| r.get(kind))
             .and_then(|t| t.as_table())
         else {
-            return Ok(None);
+            return field_uncertainty(path, doc, kind);
         };
         if !table.contains_key("covariance") {
             return Ok(None);
@@ -195,4 +238,70 @@ pub fn uncertainty(
         accelerometer: triad("accelerometer")?,
         magnetometer: triad("magnetometer")?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn doc_with(field_table: &str) -> SensorDocument {
+        let mut doc = SensorDocument::default();
+        let t: toml::Table = toml::from_str(field_table).unwrap();
+        doc.fit.insert("field".into(), toml::Value::Table(t));
+        doc
+    }
+
+    const ACCEL: &str = r#"
+[accelerometer]
+method = "field"
+poses = 24
+distinct_poses = 24
+samples = 3780
+window = 25
+threshold = 3.0
+dof = 15
+reference_magnitude = 1.0
+field_unit = "g"
+residual_rms = 1e-4
+condition_number = 4.0
+noise_raw = [1e-3, 2e-3, 3e-3]
+covariance = [
+  [[1e-9, 0.0, 0.0, 0.0], [0.0, 2e-9, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]],
+  [[1e-9, 0.0, 0.0, 0.0], [0.0, 2e-9, 0.0, 0.0], [0.0, 0.0, 3e-9, 0.0], [0.0, 0.0, 0.0, 0.0]],
+  [[1e-9, 0.0, 0.0, 0.0], [0.0, 2e-9, 0.0, 0.0], [0.0, 0.0, 3e-9, 0.0], [0.0, 0.0, 0.0, 4e-9]],
+]
+"#;
+
+    /// `[fit.field.<kind>]` feeds the uncertainty stage when there is no rotary report:
+    /// its covariance, `noise_raw` and `dof` as written.
+    #[test]
+    fn the_field_report_gives_the_uncertainty_inputs() {
+        let doc = doc_with(ACCEL);
+        let u = uncertainty(Path::new("S.toml"), &doc).unwrap();
+        let a = u.accelerometer.expect("the field report is read");
+        assert_eq!(a.noise, [1e-3, 2e-3, 3e-3]);
+        assert_eq!(a.dof, 15);
+        assert_eq!(a.covariance[2][3][3], 4e-9);
+        assert!(u.magnetometer.is_none());
+        // Malformed: named by its table.
+        let bad = ACCEL.replace(
+            "noise_raw = [1e-3, 2e-3, 3e-3]",
+            "noise_raw = [1e-3, -2e-3, 3e-3]",
+        );
+        let e = uncertainty(Path::new("S.toml"), &doc_with(&bad))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("S.toml") && e.contains("[fit.field.accelerometer]"),
+            "{e}"
+        );
+        let bad = ACCEL.replace("dof = 15\n", "");
+        let e = uncertainty(Path::new("S.toml"), &doc_with(&bad))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("[fit.field.accelerometer]") && e.contains("dof"),
+            "{e}"
+        );
+    }
 }
