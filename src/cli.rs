@@ -260,6 +260,62 @@ pub enum Command {
         /// samples in memory, written once it can be; samples beyond are counted lost.
         #[arg(long = "backlog-mb", default_value_t = 64.0)]
         backlog_mb: f64,
+        /// Record the site's results and events instead, into day-partitioned Parquet
+        /// files, each result once across pipeline restarts (docs/results-archive.md).
+        #[arg(long)]
+        results: bool,
+    },
+    /// A raw archive through the site's pipeline at full speed into a results archive.
+    Reprocess {
+        /// The site file.
+        #[arg(long)]
+        config: PathBuf,
+        /// The raw archive folder (`inclino record --output`).
+        #[arg(long)]
+        archive: PathBuf,
+        /// Folder of the results archive (created if needed).
+        #[arg(long)]
+        output: PathBuf,
+        /// Only samples at or after this time: Unix seconds or a UTC date
+        /// YYYY-MM-DD[THH:MM[:SS]].
+        #[arg(long, value_parser = crate::commands::reprocess::parse_time)]
+        from: Option<f64>,
+        /// Only samples before this time.
+        #[arg(long, value_parser = crate::commands::reprocess::parse_time)]
+        to: Option<f64>,
+        /// Close a results file once its journal reaches this many MB.
+        #[arg(long = "rotate-mb", default_value_t = 256.0)]
+        rotate_mb: f64,
+        /// No progress lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Aggregates of result columns by channel and interval, from a results archive.
+    Query {
+        /// The results archive folder.
+        #[arg(long)]
+        archive: PathBuf,
+        /// Channel ids and ranges, `1,5-9` (default: every channel).
+        #[arg(long)]
+        channels: Option<String>,
+        /// Results at or after this time: Unix seconds or a UTC date YYYY-MM-DD[THH:MM[:SS]].
+        #[arg(long, value_parser = crate::commands::reprocess::parse_time)]
+        from: Option<f64>,
+        /// Results before this time.
+        #[arg(long, value_parser = crate::commands::reprocess::parse_time)]
+        to: Option<f64>,
+        /// The interval: `1h`, `1d`, `15m`, `30s` (aligned to the Unix epoch, UTC).
+        #[arg(long)]
+        every: String,
+        /// Statistics: mean, min, max, pNN (percentiles).
+        #[arg(long = "stat", default_value = "mean,min,max,p95")]
+        stats: String,
+        /// Result columns (the archive's names).
+        #[arg(long, default_value = "tilt_change_deg,temp_c")]
+        columns: String,
+        /// A .csv or .parquet file.
+        #[arg(long)]
+        output: PathBuf,
     },
     /// Import a raw samples CSV or a Campbell Scientific TOA5 file into the archive format.
     Import {
@@ -727,18 +783,62 @@ pub fn run(cli: Cli) -> Result<String, String> {
             ready_file,
             flush_s,
             backlog_mb,
-        } => crate::commands::record::record(&crate::commands::record::RecordOptions {
-            site,
+            results,
+        } => {
+            let o = crate::commands::record::RecordOptions {
+                site,
+                output,
+                rotate_mb,
+                rotate_s,
+                duration_s: duration,
+                count,
+                ready_file,
+                flush_s,
+                backlog_mb,
+            };
+            if results {
+                crate::commands::record::record_results(&o)
+            } else {
+                crate::commands::record::record(&o)
+            }
+            .map_err(|e| e.to_string())
+        }
+        Command::Query {
+            archive,
+            channels,
+            from,
+            to,
+            every,
+            stats,
+            columns,
             output,
+        } => crate::commands::query::query(&crate::commands::query::QueryOptions {
+            archive,
+            channels,
+            from_s: from,
+            to_s: to,
+            every,
+            stats,
+            columns,
+            output,
+        }),
+        Command::Reprocess {
+            config,
+            archive,
+            output,
+            from,
+            to,
             rotate_mb,
-            rotate_s,
-            duration_s: duration,
-            count,
-            ready_file,
-            flush_s,
-            backlog_mb,
-        })
-        .map_err(|e| e.to_string()),
+            quiet,
+        } => crate::commands::reprocess::reprocess(&crate::commands::reprocess::ReprocessOptions {
+            config,
+            archive,
+            output,
+            from_s: from,
+            to_s: to,
+            rotate_mb,
+            quiet,
+        }),
         Command::Import {
             input,
             output,

@@ -227,3 +227,168 @@ fn report(o: &RecordOptions, summary: &WriteSummary, batches: u64, missed: u64) 
     }
     text
 }
+
+/// `inclino record --results`: a site's results and events into the results archive
+/// (`crate::results_archive`), each result once across pipeline restarts (the repeat rule
+/// of `inclino subscribe`), each event once (an event equal to one of the last 65 536).
+pub fn record_results(o: &RecordOptions) -> Result<String, RecordError> {
+    use crate::commands::subscribe::{EventRepeats, Repeats};
+    use crate::results_archive::ResultsArchiveWriter;
+    use inclino_ipc::{EventTopic, OrientationTopic};
+
+    if o.rotate_s.is_some() {
+        return Err(RecordError::Option(
+            "--rotate-s: not with --results (its files are a day's, or --rotate-mb's)".into(),
+        ));
+    }
+    let rotation = rotation(o.rotate_mb, None).map_err(RecordError::Option)?;
+    if !(o.flush_s.is_finite() && o.flush_s > 0.0) {
+        return Err(RecordError::Option(format!(
+            "--flush-s {}: give a time in seconds above 0",
+            o.flush_s
+        )));
+    }
+    if !(o.backlog_mb.is_finite() && o.backlog_mb >= 0.0) {
+        return Err(RecordError::Option(format!(
+            "--backlog-mb {}: give a size in MB, 0 or more",
+            o.backlog_mb
+        )));
+    }
+    let row_bytes = std::mem::size_of::<inclino_ipc::OrientationSample>() as f64;
+    let backlog_rows = (o.backlog_mb * 1024.0 * 1024.0 / row_bytes) as u64;
+    let mut archive = ResultsArchiveWriter::create(&o.output, rotation.max_bytes)
+        .map_err(|e| RecordError::Option(e.to_string()))?
+        .with_backlog_rows(backlog_rows);
+    for said in archive.recovered() {
+        eprintln!("inclino record: {said}");
+    }
+    let (node, _) = inclino_ipc::node(&format!("inclino-record-{}", std::process::id()))?;
+    let names = SiteServices::for_site(&o.site);
+    let topic = OrientationTopic::open(&node, &names.orientation, Limits::ORIENTATION)?;
+    let mut sub = topic.subscriber(Limits::ORIENTATION.subscriber_buffer)?;
+    let wakeups = topic.wakeups()?;
+    let event_topic = EventTopic::open(&node, &names.events, Limits::EVENTS)?;
+    let mut event_sub = event_topic.subscriber(Limits::EVENTS.subscriber_buffer)?;
+    if let Some(p) = &o.ready_file {
+        let _ = std::fs::write(p, b"ready\n");
+    }
+    let started = Instant::now();
+    let flush_every = Duration::from_secs_f64(o.flush_s);
+    let mut last_flush = Instant::now();
+    let mut last_status = Instant::now();
+    let mut repeats = Repeats::default();
+    let mut event_repeats = EventRepeats::default();
+    let mut received = 0u64;
+    let mut failing = false;
+    loop {
+        wakeups.wait(Duration::from_millis(100));
+        sub.receive_all(|_, samples| {
+            received += samples.len() as u64;
+            for s in samples {
+                if repeats.is_new(s.channel, s.seq, s.t_s) {
+                    archive.push_result(s);
+                }
+            }
+        })?;
+        event_sub.receive_all(|_, events| {
+            for e in events {
+                if event_repeats.is_new(e) {
+                    archive.push_event(e);
+                }
+            }
+        })?;
+        let due = if failing {
+            last_flush.elapsed() >= RETRY_EVERY
+        } else {
+            last_flush.elapsed() >= flush_every
+        };
+        if due {
+            last_flush = Instant::now();
+            match archive.flush() {
+                Ok(()) if failing => {
+                    failing = false;
+                    eprintln!(
+                        "inclino record: writing again; {} results and events were lost while it could not be written",
+                        archive.summary().lost
+                    );
+                }
+                Ok(()) => {}
+                Err(e) if !failing => {
+                    failing = true;
+                    last_status = Instant::now();
+                    eprintln!(
+                        "inclino record: error: {}; recording goes on: up to {} MB of results are held in memory (then counted lost) and the write is tried again every {} s",
+                        explain_results(&e),
+                        o.backlog_mb,
+                        RETRY_EVERY.as_secs()
+                    );
+                }
+                Err(e) if last_status.elapsed() >= STATUS_EVERY => {
+                    last_status = Instant::now();
+                    eprintln!(
+                        "inclino record: still cannot write ({}); {} rows held in memory, {} lost so far",
+                        explain_results(&e),
+                        archive.pending_rows(),
+                        archive.summary().lost
+                    );
+                }
+                Err(_) => {}
+            }
+        }
+        let kept = received - repeats.dropped;
+        let done_count = o.count.is_some_and(|c| kept >= c);
+        let out_of_time = o
+            .duration_s
+            .is_some_and(|d| started.elapsed().as_secs_f64() >= d);
+        if done_count || out_of_time || node.wait(Duration::ZERO).is_err() {
+            break;
+        }
+    }
+    let (summary, error) = archive.finish();
+    let mut text = format!(
+        "recorded {} results (repeats dropped {}) and {} events (events repeated dropped {}) into {} file(s) in {}; missed {} result batches; archived {} rows, not archived {}\n",
+        summary.results,
+        repeats.dropped,
+        summary.events,
+        event_repeats.dropped,
+        summary.files.len(),
+        o.output.display(),
+        sub.batches_missed,
+        summary.archived,
+        summary.lost
+    );
+    for f in &summary.files {
+        text.push_str(&format!("  {}\n", f.display()));
+    }
+    if sub.batches_missed > 0 {
+        eprintln!(
+            "inclino record: warning: {} result batches were published but never reached the recorder (its buffer was full)",
+            sub.batches_missed
+        );
+    }
+    if summary.lost > 0 || error.is_some() {
+        print!("{text}");
+        return Err(RecordError::NotArchived {
+            lost: summary.lost,
+            reason: error.map_or_else(
+                || "the archive could not be written".into(),
+                |e| explain_results(&e),
+            ),
+        });
+    }
+    Ok(text)
+}
+
+fn explain_results(e: &crate::results_archive::ResultsArchiveError) -> String {
+    let full = e.io_error().is_some_and(|io| {
+        matches!(
+            io.kind(),
+            std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded
+        )
+    });
+    if full {
+        format!("{e} [ENOSPC: the disk is full]")
+    } else {
+        e.to_string()
+    }
+}

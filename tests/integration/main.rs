@@ -26,6 +26,7 @@ mod plugins;
 mod record;
 mod rerun;
 mod rerun_monitoring;
+mod results_archive;
 mod resume;
 mod round_trip;
 mod soft_iron;

@@ -168,6 +168,17 @@ fn killed_and_resumed(case: Case) {
             .arg(d.join("record.ready")),
     );
     wait_for(&d.join("record.ready"), Duration::from_secs(20));
+    // The results archive, recorded beside the subscriber across the restart.
+    let results_recorder = Proc::spawn(
+        "results recorder",
+        bin()
+            .args(["record", "--results", "--site", &name, "--flush-s", "0.2"])
+            .arg("--output")
+            .arg(d.join("results-archive"))
+            .arg("--ready-file")
+            .arg(d.join("record-results.ready")),
+    );
+    wait_for(&d.join("record-results.ready"), Duration::from_secs(20));
     let sub = subscriber(&name, d, "results");
     let first = pipeline(&site, d, "first", true, case);
     // Every pipeline worker and the recorder: a subscriber not connected yet misses a new
@@ -226,6 +237,20 @@ fn killed_and_resumed(case: Case) {
     assert_eq!(code, Some(0), "second pipeline: {resumed_log}");
     let sub_summary = stop(sub, "subscriber");
     let _ = stop(recorder, "recorder");
+    let recorded = stop(results_recorder, "results recorder");
+    assert!(recorded.contains("missed 0 result batches"), "{recorded}");
+    // The results archive, read by pyarrow and DuckDB, holds what the subscriber wrote:
+    // every row once, each value to the bit, and the same events.
+    let said = crate::results_archive::check(&[
+        "csv".as_ref(),
+        d.join("results-archive").as_os_str(),
+        d.join("results.csv").as_os_str(),
+        d.join("results-events.csv").as_os_str(),
+        crate::common::repo()
+            .join("plugins/python/results_schema.json")
+            .as_os_str(),
+    ]);
+    eprintln!("results archive: {said}; recorder: {recorded}");
 
     // The reference: the archive replayed, as fast as it goes, into a site whose pipeline
     // never stopped.

@@ -1,0 +1,347 @@
+//! `inclino query`: aggregates of result columns by channel and interval, computed from
+//! the results archive (docs/results-archive.md, "Query"). Only the day folders the range
+//! needs are listed and opened; every file read is checked (schema, row group CRC-32s).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
+use arrow_schema::{DataType, Field, Schema};
+
+use crate::commands::reprocess::inside;
+use crate::results_archive::{RESULT_F64, day_range, list_files, read_results};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Stat {
+    Mean,
+    Min,
+    Max,
+    /// A percentile, 0..=100 (linear between the two nearest ranks).
+    P(f64),
+}
+
+impl Stat {
+    fn name(&self) -> String {
+        match self {
+            Stat::Mean => "mean".into(),
+            Stat::Min => "min".into(),
+            Stat::Max => "max".into(),
+            Stat::P(p) => format!("p{p}"),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct QueryOptions {
+    pub archive: PathBuf,
+    pub channels: Option<String>,
+    pub from_s: Option<f64>,
+    pub to_s: Option<f64>,
+    pub every: String,
+    pub stats: String,
+    pub columns: String,
+    pub output: PathBuf,
+}
+
+/// `1h`, `1d`, `15m`, `30s`, `3600` (seconds): the interval, seconds.
+pub fn parse_every(text: &str) -> Result<f64, String> {
+    let bad = || format!("--every `{text}`: give a number with s, m, h or d (`1h`, `1d`, `15m`)");
+    let (n, unit) = match text.char_indices().last() {
+        Some((i, c)) if c.is_ascii_alphabetic() => (&text[..i], c),
+        _ => (text, 's'),
+    };
+    let n: f64 = n.parse().map_err(|_| bad())?;
+    let factor = match unit {
+        's' => 1.0,
+        'm' => 60.0,
+        'h' => 3600.0,
+        'd' => 86_400.0,
+        _ => return Err(bad()),
+    };
+    let s = n * factor;
+    if !(s.is_finite() && s > 0.0) {
+        return Err(bad());
+    }
+    Ok(s)
+}
+
+/// `1,5-9`: the channel ids.
+pub fn parse_channels(text: &str) -> Result<Vec<u32>, String> {
+    let mut out = Vec::new();
+    for part in text.split(',').map(str::trim) {
+        let bad = || format!("--channels `{part}`: give ids and ranges, `1,5-9`");
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let a: u32 = a.trim().parse().map_err(|_| bad())?;
+                let b: u32 = b.trim().parse().map_err(|_| bad())?;
+                if a > b {
+                    return Err(bad());
+                }
+                out.extend(a..=b);
+            }
+            None => out.push(part.parse().map_err(|_| bad())?),
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
+
+pub fn parse_stats(text: &str) -> Result<Vec<Stat>, String> {
+    text.split(',')
+        .map(str::trim)
+        .map(|s| match s {
+            "mean" => Ok(Stat::Mean),
+            "min" => Ok(Stat::Min),
+            "max" => Ok(Stat::Max),
+            p if p.starts_with('p') => p[1..]
+                .parse::<f64>()
+                .ok()
+                .filter(|p| (0.0..=100.0).contains(p))
+                .map(Stat::P)
+                .ok_or_else(|| format!("--stat `{s}`: a percentile is p0 to p100 (`p95`)")),
+            _ => Err(format!("--stat `{s}`: give mean, min, max or pNN")),
+        })
+        .collect()
+}
+
+/// The value at `q` (0..=1) of sorted values, linear between the two nearest ranks (as
+/// numpy's default and DuckDB's `quantile_cont`).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let pos = q * (sorted.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    let (a, b) = (sorted[lo], sorted[hi]);
+    a + (b - a) * (pos - lo as f64)
+}
+
+#[derive(Default)]
+struct Cell {
+    n: u64,
+    sum: f64,
+    min: f64,
+    max: f64,
+    values: Vec<f64>,
+}
+
+pub fn query(o: &QueryOptions) -> Result<String, String> {
+    let every = parse_every(&o.every)?;
+    let stats = parse_stats(&o.stats)?;
+    let channels = o.channels.as_deref().map(parse_channels).transpose()?;
+    let columns: Vec<(usize, &str)> = o
+        .columns
+        .split(',')
+        .map(str::trim)
+        .map(|c| {
+            RESULT_F64
+                .iter()
+                .position(|n| *n == c)
+                .map(|i| (i, RESULT_F64[i]))
+                .ok_or_else(|| {
+                    format!(
+                        "--columns `{c}`: not a results column; one of {}",
+                        RESULT_F64.join(", ")
+                    )
+                })
+        })
+        .collect::<Result<_, _>>()?;
+    if let (Some(a), Some(b)) = (o.from_s, o.to_s)
+        && a >= b
+    {
+        return Err(format!("--from {a} is not before --to {b}"));
+    }
+    let format = match o.output.extension().and_then(|e| e.to_str()) {
+        Some("csv") => "csv",
+        Some("parquet") => "parquet",
+        _ => {
+            return Err(format!(
+                "--output {}: name a .csv or a .parquet file",
+                o.output.display()
+            ));
+        }
+    };
+    let started = std::time::Instant::now();
+    let (from_day, to_day) = day_range(o.from_s, o.to_s);
+    let files = list_files(&o.archive, from_day, to_day).map_err(|e| e.to_string())?;
+    let keep_values = stats.iter().any(|s| matches!(s, Stat::P(_)));
+    // (channel, interval index, column) -> cell.
+    let mut cells: BTreeMap<(u32, i64, usize), Cell> = BTreeMap::new();
+    let mut rows_read = 0u64;
+    for f in &files.results {
+        let rows = read_results(f).map_err(|e| e.to_string())?;
+        rows_read += rows.len() as u64;
+        for r in &rows {
+            if !inside(r.t_s, o.from_s, o.to_s) {
+                continue;
+            }
+            if channels
+                .as_ref()
+                .is_some_and(|c| c.binary_search(&r.channel).is_err())
+            {
+                continue;
+            }
+            let k = (r.t_s / every).floor() as i64;
+            let values = crate::results_archive::result_values(r);
+            for (ci, (i, _)) in columns.iter().enumerate() {
+                let x = values[*i];
+                if !x.is_finite() {
+                    continue;
+                }
+                let c = cells.entry((r.channel, k, ci)).or_insert_with(|| Cell {
+                    min: f64::INFINITY,
+                    max: f64::NEG_INFINITY,
+                    ..Default::default()
+                });
+                c.n += 1;
+                c.sum += x;
+                c.min = c.min.min(x);
+                c.max = c.max.max(x);
+                if keep_values {
+                    c.values.push(x);
+                }
+            }
+        }
+    }
+    // Long format: one row a (channel, interval, column).
+    let mut out_channel = Vec::new();
+    let mut out_start = Vec::new();
+    let mut out_date = Vec::new();
+    let mut out_column = Vec::new();
+    let mut out_count = Vec::new();
+    let mut out_stats: Vec<Vec<f64>> = vec![Vec::new(); stats.len()];
+    for ((channel, k, ci), mut c) in cells {
+        let start = k as f64 * every;
+        out_channel.push(channel);
+        out_start.push(start);
+        out_date.push(utc(start));
+        out_column.push(columns[ci].1.to_string());
+        out_count.push(c.n);
+        if keep_values {
+            c.values.sort_by(f64::total_cmp);
+        }
+        for (s, col) in stats.iter().zip(out_stats.iter_mut()) {
+            col.push(match s {
+                Stat::Mean => c.sum / c.n as f64,
+                Stat::Min => c.min,
+                Stat::Max => c.max,
+                Stat::P(p) => quantile(&c.values, p / 100.0),
+            });
+        }
+    }
+    let names: Vec<String> = stats.iter().map(Stat::name).collect();
+    let out_error =
+        |e: &dyn std::fmt::Display| format!("{}: cannot write: {e}", o.output.display());
+    if format == "csv" {
+        let mut text = format!("channel,start_s,start,column,count,{}\n", names.join(","));
+        for i in 0..out_channel.len() {
+            text.push_str(&format!(
+                "{},{},{},{},{}",
+                out_channel[i], out_start[i], out_date[i], out_column[i], out_count[i]
+            ));
+            for col in &out_stats {
+                text.push(',');
+                text.push_str(&format!("{}", col[i]));
+            }
+            text.push('\n');
+        }
+        crate::atomic::write_atomic(&o.output, text.as_bytes()).map_err(|e| out_error(&e))?;
+    } else {
+        let mut fields = vec![
+            Field::new("channel", DataType::UInt32, false),
+            Field::new("start_s", DataType::Float64, false),
+            Field::new("start", DataType::Utf8, false),
+            Field::new("column", DataType::Utf8, false),
+            Field::new("count", DataType::UInt64, false),
+        ];
+        for n in &names {
+            fields.push(Field::new(n, DataType::Float64, false));
+        }
+        let schema = Arc::new(Schema::new(fields));
+        let mut arrays: Vec<ArrayRef> = vec![
+            Arc::new(UInt32Array::from(out_channel.clone())),
+            Arc::new(Float64Array::from(out_start.clone())),
+            Arc::new(StringArray::from(out_date.clone())),
+            Arc::new(StringArray::from(out_column.clone())),
+            Arc::new(UInt64Array::from(out_count.clone())),
+        ];
+        for col in &out_stats {
+            arrays.push(Arc::new(Float64Array::from(col.clone())));
+        }
+        let batch = RecordBatch::try_new(schema.clone(), arrays).map_err(|e| out_error(&e))?;
+        let mut file = crate::atomic::AtomicFile::create(&o.output).map_err(|e| out_error(&e))?;
+        let mut bytes = Vec::new();
+        {
+            let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, schema, None)
+                .map_err(|e| out_error(&e))?;
+            w.write(&batch).map_err(|e| out_error(&e))?;
+            w.close().map_err(|e| out_error(&e))?;
+        }
+        file.write_all(&bytes).map_err(|e| out_error(&e))?;
+        file.flush().map_err(|e| out_error(&e))?;
+        file.commit().map_err(|e| out_error(&e))?;
+    }
+    Ok(format!(
+        "{} rows into {} from {} results read in {} file(s) of {} day folder(s) in {:.3} s\n",
+        out_channel.len(),
+        o.output.display(),
+        rows_read,
+        files.results.len(),
+        count_days(&files.results),
+        started.elapsed().as_secs_f64()
+    ))
+}
+
+fn count_days(files: &[PathBuf]) -> usize {
+    let mut days: Vec<&Path> = files.iter().filter_map(|f| f.parent()).collect();
+    days.dedup();
+    days.len()
+}
+
+/// `YYYY-MM-DDTHH:MM:SSZ` of Unix seconds (whole seconds).
+fn utc(t_s: f64) -> String {
+    let s = t_s.floor() as i64;
+    let (y, m, d) = crate::results_archive::civil_from_days(s.div_euclid(86_400));
+    let r = s.rem_euclid(86_400);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        r / 3600,
+        r % 3600 / 60,
+        r % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_parse() {
+        assert_eq!(parse_every("1h").unwrap(), 3600.0);
+        assert_eq!(parse_every("1d").unwrap(), 86_400.0);
+        assert_eq!(parse_every("90").unwrap(), 90.0);
+        assert!(parse_every("0h").is_err() && parse_every("1w").is_err());
+        assert_eq!(parse_channels("1,5-7,3").unwrap(), vec![1, 3, 5, 6, 7]);
+        assert!(parse_channels("7-5").is_err());
+        assert_eq!(
+            parse_stats("mean,p95").unwrap(),
+            vec![Stat::Mean, Stat::P(95.0)]
+        );
+        assert!(parse_stats("median").is_err());
+        assert_eq!(utc(1_797_379_200.0 + 3723.5), "2026-12-16T01:02:03Z");
+    }
+
+    #[test]
+    fn quantiles_are_linear_between_ranks() {
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(quantile(&v, 0.0), 1.0);
+        assert_eq!(quantile(&v, 1.0), 5.0);
+        assert_eq!(quantile(&v, 0.5), 3.0);
+        assert!((quantile(&v, 0.95) - 4.8).abs() < 1e-12);
+        assert_eq!(quantile(&[7.0], 0.95), 7.0);
+    }
+}

@@ -1,0 +1,264 @@
+//! The results archive (`inclino record --results`, `inclino reprocess`): read back by
+//! pyarrow and DuckDB (tests/integration/results_archive.py, every row, schema and
+//! types), and `reprocess` of a recorded run equal, bit for bit, to the live results.
+//! A pipeline restarted in the middle leaving each result once is checked in resume.rs.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use crate::common::{inclino, repo, scratch};
+use crate::live::{Proc, SIGTERM, bin, example_site, serial, unique_site, wait_for};
+
+/// Runs the checker with `args`; its stdout.
+pub fn check(args: &[&std::ffi::OsStr]) -> String {
+    let out = Command::new("python3")
+        .arg(repo().join("tests/integration/results_archive.py"))
+        .args(args)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "results_archive.py {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The example site as a pipeline fed over shared memory.
+fn ipc_site(dir: &Path, name: &str) -> PathBuf {
+    let text = std::fs::read_to_string(example_site(dir, name, "1.0")).unwrap();
+    let cut = text.find("\n[source]").unwrap();
+    let text = format!("{}\n[source]\ntype = \"ipc\"\n", &text[..cut]);
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn reprocess_of_a_recorded_run_equals_the_live_results_bit_for_bit() {
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let raw = d.join("raw");
+    let run = inclino(
+        d,
+        &[
+            "import",
+            "--input",
+            repo().join("config/example/raw.csv").to_str().unwrap(),
+            "--output",
+            raw.to_str().unwrap(),
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let files: Vec<PathBuf> = {
+        let mut f: Vec<PathBuf> = std::fs::read_dir(&raw)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "arrow"))
+            .collect();
+        f.sort();
+        f
+    };
+    // Live: the archive replayed into a pipeline, its results recorded.
+    let name = unique_site("results-live");
+    let site = ipc_site(d, &name);
+    let live = d.join("live");
+    let recorder = Proc::spawn(
+        "results recorder",
+        bin()
+            .args(["record", "--results", "--site", &name, "--output"])
+            .arg(&live)
+            .args(["--count", "2400", "--duration", "60", "--flush-s", "0.2"])
+            .arg("--ready-file")
+            .arg(d.join("rec.ready")),
+    );
+    wait_for(&d.join("rec.ready"), Duration::from_secs(20));
+    let pipeline = Proc::spawn(
+        "pipeline",
+        bin()
+            .args(["run", "--role", "pipeline", "--quiet", "--config"])
+            .arg(&site)
+            .arg("--ready-file")
+            .arg(d.join("pipeline.ready")),
+    );
+    wait_for(&d.join("pipeline.ready"), Duration::from_secs(20));
+    let (code, _, err) = Proc::spawn(
+        "replay",
+        bin()
+            .args(["replay", "--site", &name, "--speed", "max", "--quiet"])
+            .arg("--recording")
+            .args(&files),
+    )
+    .finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "replay: {err}");
+    let (code, out, err) = recorder.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "recorder: {err}");
+    assert!(
+        out.contains("recorded 2400 results (repeats dropped 0)"),
+        "{out}"
+    );
+    assert!(out.contains("missed 0 result batches"), "{out}");
+    pipeline.signal(SIGTERM);
+    let (code, out, err) = pipeline.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "pipeline: {err}");
+    assert!(out.contains("results published          2400"), "{out}");
+
+    // Offline: the same raw archive through `reprocess`.
+    let again = d.join("reprocessed");
+    let run = inclino(
+        d,
+        &[
+            "reprocess",
+            "--config",
+            site.to_str().unwrap(),
+            "--archive",
+            raw.to_str().unwrap(),
+            "--output",
+            again.to_str().unwrap(),
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    assert!(
+        run.stdout.contains("reprocessed 2400 samples"),
+        "{}",
+        run.stdout
+    );
+    assert!(run.stdout.contains(": 2400 results and"), "{}", run.stdout);
+    // Progress with the time left, on stderr.
+    assert!(run.stderr.contains("100.0% file"), "{}", run.stderr);
+    assert!(run.stderr.contains("s left"), "{}", run.stderr);
+
+    let said = check(&["read".as_ref(), live.as_os_str()]);
+    assert!(said.starts_with("results 2400 events "), "{said}");
+    let said = check(&["same".as_ref(), live.as_os_str(), again.as_os_str()]);
+    assert!(said.contains("results 2400 equal"), "{said}");
+
+    // And a range: only what is inside, and the rows equal to the whole run's there.
+    let part = d.join("part");
+    let run = inclino(
+        d,
+        &[
+            "reprocess",
+            "--config",
+            site.to_str().unwrap(),
+            "--archive",
+            raw.to_str().unwrap(),
+            "--output",
+            part.to_str().unwrap(),
+            "--to",
+            "1970-01-01T00:00:30",
+            "--quiet",
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    assert!(run.stderr.is_empty(), "{}", run.stderr);
+    let inside = inclino::results_archive::list_files(&part, None, None).unwrap();
+    let rows: Vec<_> = inside
+        .results
+        .iter()
+        .flat_map(|f| inclino::results_archive::read_results(f).unwrap())
+        .collect();
+    assert!(!rows.is_empty() && rows.iter().all(|r| r.t_s < 30.0));
+}
+
+/// `inclino query`'s aggregates equal DuckDB's over the same archive (its own reading of
+/// every file); only the days asked for are opened.
+#[test]
+fn query_aggregates_equal_duckdbs() {
+    let dir = scratch();
+    let d = dir.path();
+    let raw = d.join("raw");
+    let run = inclino(
+        d,
+        &[
+            "import",
+            "--input",
+            repo().join("config/example/raw.csv").to_str().unwrap(),
+            "--output",
+            raw.to_str().unwrap(),
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let site = example_site(d, &unique_site("query"), "1.0");
+    let results = d.join("results");
+    let run = inclino(
+        d,
+        &[
+            "reprocess",
+            "--config",
+            site.to_str().unwrap(),
+            "--archive",
+            raw.to_str().unwrap(),
+            "--output",
+            results.to_str().unwrap(),
+            "--quiet",
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let out = d.join("q.csv");
+    let run = inclino(
+        d,
+        &[
+            "query",
+            "--archive",
+            results.to_str().unwrap(),
+            "--channels",
+            "1,3-4",
+            "--from",
+            "30",
+            "--to",
+            "1970-01-01T00:09:00",
+            "--every",
+            "1m",
+            "--stat",
+            "mean,min,max,p95",
+            "--columns",
+            "tilt1_deg,azimuth_deg,temp_c",
+            "--output",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    assert!(
+        run.stdout.contains("in 1 file(s) of 1 day folder(s)"),
+        "{}",
+        run.stdout
+    );
+    let said = check(&[
+        "query".as_ref(),
+        results.as_os_str(),
+        out.as_os_str(),
+        "60".as_ref(),
+        "tilt1_deg,azimuth_deg,temp_c".as_ref(),
+        "1,3,4".as_ref(),
+        "30".as_ref(),
+        "540".as_ref(),
+    ]);
+    // 3 channels x 9 intervals (the first holds 30..60) x the columns with finite values.
+    assert!(said.starts_with("aggregates "), "{said}");
+    let n: usize = said.split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!(n >= 3 * 2 * 9, "{said}");
+    // A range of days the archive does not have opens nothing.
+    let run = inclino(
+        d,
+        &[
+            "query",
+            "--archive",
+            results.to_str().unwrap(),
+            "--from",
+            "2026-01-01",
+            "--every",
+            "1d",
+            "--output",
+            d.join("none.parquet").to_str().unwrap(),
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    assert!(
+        run.stdout.contains("0 results read in 0 file(s)"),
+        "{}",
+        run.stdout
+    );
+}
