@@ -290,6 +290,13 @@ pub enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Checks every file of an archive folder (results: schema and row group CRC-32s;
+    /// raw: structure).
+    Verify {
+        /// The archive folder.
+        #[arg(long)]
+        archive: PathBuf,
+    },
     /// Aggregates of result columns by channel and interval, from a results archive.
     Query {
         /// The results archive folder.
@@ -803,6 +810,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             }
             .map_err(|e| e.to_string())
         }
+        Command::Verify { archive } => crate::commands::verify::verify(&archive),
         Command::Query {
             archive,
             channels,

@@ -14,4 +14,5 @@ pub mod replay;
 pub mod reprocess;
 pub mod run;
 pub mod subscribe;
+pub mod verify;
 pub mod view;

@@ -262,3 +262,160 @@ fn query_aggregates_equal_duckdbs() {
         run.stdout
     );
 }
+
+/// Bad options and a changed file: one message naming the option, the file, the row group.
+#[test]
+fn bad_options_and_a_changed_value_are_refused_naming_what() {
+    use crate::common::assert_refused;
+    let dir = scratch();
+    let d = dir.path();
+    let raw = d.join("raw");
+    let r = inclino(
+        d,
+        &[
+            "import",
+            "--input",
+            repo().join("config/example/raw.csv").to_str().unwrap(),
+            "--output",
+            raw.to_str().unwrap(),
+        ],
+    );
+    assert!(r.ok(), "{}", r.stderr);
+    let site = example_site(d, &unique_site("bad"), "1.0");
+    let site = site.to_str().unwrap();
+    let results = d.join("results");
+    let results_s = results.to_str().unwrap();
+    let r = inclino(
+        d,
+        &[
+            "reprocess",
+            "--config",
+            site,
+            "--archive",
+            raw.to_str().unwrap(),
+            "--output",
+            results_s,
+            "--quiet",
+        ],
+    );
+    assert!(r.ok(), "{}", r.stderr);
+    let r = inclino(d, &["verify", "--archive", results_s]);
+    assert!(r.ok(), "{}", r.stderr);
+    assert!(
+        r.stdout.starts_with("verified 2 file(s), 2402 rows"),
+        "{}",
+        r.stdout
+    );
+    let r = inclino(d, &["verify", "--archive", raw.to_str().unwrap()]);
+    assert!(
+        r.ok() && r.stdout.contains("2400 samples, structure checked"),
+        "{}",
+        r.stdout
+    );
+
+    let q = d.join("q.csv");
+    let q = q.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["--every", "1w"], "--every `1w`"),
+        (
+            vec!["--every", "1h", "--channels", "3-1"],
+            "--channels `3-1`",
+        ),
+        (vec!["--every", "1h", "--stat", "median"], "--stat `median`"),
+        (
+            vec!["--every", "1h", "--columns", "tilt"],
+            "--columns `tilt`: not a results column",
+        ),
+        (
+            vec!["--every", "1h", "--from", "100", "--to", "50"],
+            "--from 100 is not before --to 50",
+        ),
+    ] {
+        let mut all = vec!["query", "--archive", results_s, "--output", q];
+        all.extend(args);
+        assert_refused(&inclino(d, &all), &[needle], Some(Path::new(q)));
+    }
+    assert_refused(
+        &inclino(
+            d,
+            &[
+                "query",
+                "--archive",
+                results_s,
+                "--every",
+                "1h",
+                "--output",
+                "q.txt",
+            ],
+        ),
+        &["--output q.txt: name a .csv or a .parquet file"],
+        None,
+    );
+    assert_refused(
+        &inclino(
+            d,
+            &[
+                "reprocess",
+                "--config",
+                site,
+                "--archive",
+                d.join("none").to_str().unwrap(),
+                "--output",
+                "x",
+            ],
+        ),
+        &["none: cannot list"],
+        None,
+    );
+
+    // One value changed inside the results file (the file rewritten by pyarrow with its
+    // metadata kept, as an edit would): verify and query name the file and row group.
+    let file = inclino::results_archive::list_files(&results, None, None)
+        .unwrap()
+        .results[0]
+        .clone();
+    let code = format!(
+        "import pyarrow.parquet as pq, pyarrow as pa, pyarrow.compute as pc\n\
+         f = {:?}\n\
+         t = pq.read_table(f)\n\
+         kv = pq.ParquetFile(f).metadata.metadata\n\
+         z = t.column('zenith_deg').to_pylist(); z[1234] += 1e-9\n\
+         t = t.set_column(t.schema.get_field_index('zenith_deg'), t.schema.field('zenith_deg'), pa.array(z))\n\
+         md = dict(t.schema.metadata); md[b'inclino.row_group_crc32'] = kv[b'inclino.row_group_crc32']\n\
+         t = t.replace_schema_metadata(md)\n\
+         pq.write_table(t, f)\n",
+        file.display().to_string()
+    );
+    let out = Command::new("python3")
+        .args(["-c", &code])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = inclino(d, &["verify", "--archive", results_s]);
+    assert_eq!(r.code, Some(1), "{}", r.stdout);
+    assert!(r.stderr.contains("1 of 2 file(s) fail"), "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("row group 0 (rows 0 to 2399) fails its check"),
+        "{}",
+        r.stderr
+    );
+    assert!(r.stderr.contains(&*file.to_string_lossy()), "{}", r.stderr);
+    let r = inclino(
+        d,
+        &[
+            "query",
+            "--archive",
+            results_s,
+            "--every",
+            "1h",
+            "--output",
+            q,
+        ],
+    );
+    assert_refused(&r, &["row group 0", "fails its check"], Some(Path::new(q)));
+}
