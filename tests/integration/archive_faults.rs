@@ -383,14 +383,14 @@ fn a_recorder_killed_with_sigkill_leaves_a_partial_that_replays_and_is_sealed_on
 }
 
 /// A tmpfs of `size`, mounted at `dir/disk` and unmounted on drop.
-struct Tmpfs {
-    path: PathBuf,
+pub(crate) struct Tmpfs {
+    pub(crate) path: PathBuf,
 }
 
 impl Tmpfs {
     /// `None`, with the reason reported as a skip of `test`, when it cannot be mounted
     /// (not root, no mount).
-    fn mount(test: &str, dir: &Path, size: &str) -> Option<Tmpfs> {
+    pub(crate) fn mount(test: &str, dir: &Path, size: &str) -> Option<Tmpfs> {
         let path = dir.join("disk");
         std::fs::create_dir_all(&path).unwrap();
         let out = Command::new("mount")

@@ -419,3 +419,115 @@ fn bad_options_and_a_changed_value_are_refused_naming_what() {
     );
     assert_refused(&r, &["row group 0", "fails its check"], Some(Path::new(q)));
 }
+
+fn result(seq: u64) -> inclino::ipc::OrientationSample {
+    let mut r = zero_result();
+    r.channel = 1 + (seq % 4) as u32;
+    r.seq = seq;
+    r.t_s = 1_797_379_200.0 + seq as f64 * 0.1;
+    r.zenith_deg = seq as f64 * 1e-3;
+    r
+}
+
+/// A result of zeros, every field.
+fn zero_result() -> inclino::ipc::OrientationSample {
+    inclino::ipc::OrientationSample {
+        t_s: 0.0,
+        seq: 0,
+        channel: 0,
+        flags: 0,
+        zenith_deg: 0.0,
+        azimuth_deg: 0.0,
+        sighting_deg: 0.0,
+        heading_deg: 0.0,
+        tilt1_deg: 0.0,
+        tilt2_deg: 0.0,
+        gravity_g: 0.0,
+        field_nt: 0.0,
+        dip_deg: 0.0,
+        true_azimuth_deg: 0.0,
+        gyro_azimuth_deg: 0.0,
+        temp_c: 0.0,
+        zenith_sd_deg: 0.0,
+        azimuth_sd_deg: 0.0,
+        sighting_sd_deg: 0.0,
+        tilt1_change_deg: 0.0,
+        tilt2_change_deg: 0.0,
+        tilt_change_deg: 0.0,
+        tilt_change_direction_deg: 0.0,
+        tilt_change_rate_deg_per_day: 0.0,
+        displacement_mm: 0.0,
+        alarm_level: 0,
+        reserved: 0,
+    }
+}
+
+/// The results writer on a disk that fills for real (a small tmpfs, as root): the failed
+/// write leaves the journal as it was, the rows are held up to the backlog and the rest
+/// counted lost, and once there is room again everything held is written.
+#[test]
+fn a_full_disk_holds_the_results_up_to_the_backlog_and_writes_them_once_it_can() {
+    use inclino::results_archive::{ResultsArchiveWriter, list_files, read_results};
+    let test = "results_archive::a_full_disk_holds_the_results_up_to_the_backlog";
+    let dir = scratch();
+    let Some(disk) = crate::archive_faults::Tmpfs::mount(test, dir.path(), "1m") else {
+        return;
+    };
+    let out = disk.path.join("results");
+    let mut w = ResultsArchiveWriter::create(&out, 1 << 30)
+        .unwrap()
+        .with_backlog_rows(1500);
+    for i in 0..1000 {
+        w.push_result(&result(i));
+    }
+    w.flush().unwrap();
+    let journal = list_files(&out, None, None).unwrap().unfinished[0].clone();
+    let before = std::fs::metadata(&journal).unwrap().len();
+    // The disk filled by another program.
+    let filler = disk.path.join("filler");
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&filler).unwrap();
+        let chunk = vec![0u8; 4096];
+        while f.write_all(&chunk).is_ok() {}
+    }
+    for i in 1000..2000 {
+        w.push_result(&result(i));
+    }
+    let e = w.flush().unwrap_err();
+    assert_eq!(
+        e.io_error().map(std::io::Error::kind),
+        Some(std::io::ErrorKind::StorageFull),
+        "{e}"
+    );
+    assert!(e.to_string().contains(&*journal.to_string_lossy()), "{e}");
+    assert_eq!(
+        std::fs::metadata(&journal).unwrap().len(),
+        before,
+        "cut back"
+    );
+    assert_eq!(w.pending_rows(), 1000);
+    // While it cannot write: 500 more held (the backlog), 500 counted lost.
+    for i in 2000..3000 {
+        w.push_result(&result(i));
+    }
+    assert_eq!(w.pending_rows(), 1500);
+    assert_eq!(w.summary().lost, 500);
+    assert!(w.flush().is_err(), "still full");
+    std::fs::remove_file(&filler).unwrap();
+    w.flush().unwrap();
+    let (summary, err) = w.finish();
+    assert!(err.is_none(), "{err:?}");
+    assert_eq!((summary.archived, summary.lost), (2500, 500));
+    let files = list_files(&out, None, None).unwrap();
+    assert!(files.unfinished.is_empty(), "{:?}", files.unfinished);
+    let rows: Vec<_> = files
+        .results
+        .iter()
+        .flat_map(|f| read_results(f).unwrap())
+        .collect();
+    let seqs: Vec<u64> = rows.iter().map(|r| r.seq).collect();
+    let want: Vec<u64> = (0..2500).collect();
+    assert_eq!(seqs, want, "every row held, in order, once");
+    assert!(rows.iter().all(|r| r.zenith_deg == r.seq as f64 * 1e-3));
+}
