@@ -190,8 +190,21 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
             continue;
         }
         let raw = crate::archive::read_all(f).map_err(|e| e.to_string())?;
-        for s in &raw {
+        for (i, s) in raw.iter().enumerate() {
             samples += 1;
+            if !o.quiet && i % 65_536 == 0 && last_progress.elapsed() >= progress_every {
+                last_progress = Instant::now();
+                let part = bytes as f64 * i as f64 / raw.len() as f64;
+                say_progress(
+                    started,
+                    done_bytes as f64 + part,
+                    total_bytes,
+                    k,
+                    files.len(),
+                    samples,
+                    tty,
+                );
+            }
             if !inside(s.t_s, o.from_s, o.to_s) {
                 outside += 1;
                 continue;
@@ -219,31 +232,15 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
         done_bytes += bytes;
         if !o.quiet && (last_progress.elapsed() >= progress_every || k + 1 == files.len()) {
             last_progress = Instant::now();
-            let elapsed = started.elapsed().as_secs_f64();
-            let fraction = done_bytes as f64 / total_bytes.max(1) as f64;
-            let left = if fraction > 0.0 {
-                elapsed * (1.0 - fraction) / fraction
-            } else {
-                f64::NAN
-            };
-            let bar_width = 30;
-            let filled = ((fraction * bar_width as f64) as usize).min(bar_width);
-            let line = format!(
-                "reprocess [{}{}] {:5.1}% file {}/{} {} samples, {:.0} samples/s, about {:.0} s left",
-                "#".repeat(filled),
-                " ".repeat(bar_width - filled),
-                100.0 * fraction,
-                k + 1,
+            say_progress(
+                started,
+                done_bytes as f64,
+                total_bytes,
+                k,
                 files.len(),
                 samples,
-                samples as f64 / elapsed.max(1e-9),
-                left
+                tty,
             );
-            if tty {
-                eprint!("\r{line}");
-            } else {
-                eprintln!("{line}");
-            }
         }
     }
     if tty && !o.quiet {
@@ -268,6 +265,44 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
         text.push_str(&format!("  {}\n", f.display()));
     }
     Ok(text)
+}
+
+/// One progress line: a bar, the share of the archive's bytes done, samples, the rate and
+/// the time left at that rate.
+fn say_progress(
+    started: Instant,
+    done_bytes: f64,
+    total_bytes: u64,
+    file: usize,
+    files: usize,
+    samples: u64,
+    tty: bool,
+) {
+    let elapsed = started.elapsed().as_secs_f64();
+    let fraction = (done_bytes / total_bytes.max(1) as f64).clamp(0.0, 1.0);
+    let left = if fraction > 0.0 {
+        elapsed * (1.0 - fraction) / fraction
+    } else {
+        f64::NAN
+    };
+    let bar_width = 30;
+    let filled = ((fraction * bar_width as f64) as usize).min(bar_width);
+    let line = format!(
+        "reprocess [{}{}] {:5.1}% file {}/{} {} samples, {:.0} samples/s, about {:.0} s left",
+        "#".repeat(filled),
+        " ".repeat(bar_width - filled),
+        100.0 * fraction,
+        file + 1,
+        files,
+        samples,
+        samples as f64 / elapsed.max(1e-9),
+        left
+    );
+    if tty {
+        eprint!("\r{line}");
+    } else {
+        eprintln!("{line}");
+    }
 }
 
 /// Whether `t_s` is in `from <= t_s < to` (a NaN time is in no range).

@@ -73,11 +73,15 @@ pub struct ArchiveFiles {
     pub unfinished: Vec<PathBuf>,
 }
 
-/// Days (days since 1970-01-01) covering the Unix times `from..to` (`None`: unbounded).
+/// The days (since 1970-01-01, inclusive) that hold the Unix times `from <= t < to`
+/// (`None`: unbounded): a `to` at midnight needs not that day.
 pub fn day_range(from_s: Option<f64>, to_s: Option<f64>) -> (Option<i64>, Option<i64>) {
     (
         from_s.map(|t| (t / 86_400.0).floor() as i64),
-        to_s.map(|t| (t / 86_400.0).floor() as i64),
+        to_s.map(|t| {
+            let d = (t / 86_400.0).floor();
+            (if d * 86_400.0 == t { d - 1.0 } else { d }) as i64
+        }),
     )
 }
 

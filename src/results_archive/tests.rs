@@ -45,6 +45,15 @@ fn days_are_utc_dates() {
     assert_eq!(day_of(DAY - 0.001), "2026-12-15");
     assert_eq!(day_of(951_782_400.0), "2000-02-29");
     assert_eq!(day_of(f64::NAN), "undated");
+    assert_eq!(
+        day_range(Some(86_400.0), Some(2.0 * 86_400.0)),
+        (Some(1), Some(1))
+    );
+    assert_eq!(
+        day_range(Some(86_399.5), Some(86_400.5)),
+        (Some(0), Some(1))
+    );
+    assert_eq!(day_range(None, None), (None, None));
     for d in [-800_000i64, -1, 0, 1, 11_016, 20_804, 3_000_000] {
         let (y, m, dd) = civil_from_days(d);
         assert_eq!(days_from_civil(y, m, dd), d);
