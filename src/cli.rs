@@ -291,7 +291,7 @@ pub enum Command {
         quiet: bool,
     },
     /// Checks every file of an archive folder (results: schema and row group CRC-32s;
-    /// raw: structure).
+    /// raw: structure and record batch CRC-32s).
     Verify {
         /// The archive folder.
         #[arg(long)]

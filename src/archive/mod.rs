@@ -33,6 +33,12 @@ pub use writer::{ArchiveWriter, RESERVE_NAME, Rotation, WriteSummary};
 pub const ARCHIVE_KEY: &str = "inclino.archive";
 pub const ARCHIVE_VERSION: &str = "raw/1";
 
+/// The footer's custom metadata key of the record batches' CRC-32s (8 hex digits each,
+/// comma separated, in batch order): each batch's columns in schema order, each column's
+/// values as little-endian bytes. Files written before it have none and are read
+/// unchecked.
+pub const BATCH_CRC_KEY: &str = "inclino.batch_crc32";
+
 /// The f64 columns after `flags`, in order.
 pub const F64_COLUMNS: [&str; 10] = [
     "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
@@ -85,6 +91,15 @@ pub enum ArchiveError {
     },
     #[error("{dir}: {reason}")]
     Dir { dir: PathBuf, reason: String },
+    #[error(
+        "{path}: record batch {batch} fails its check: CRC-32 {found:08x}, written {expected:08x}: a value in it changed after it was written"
+    )]
+    Checksum {
+        path: PathBuf,
+        batch: usize,
+        found: u32,
+        expected: u32,
+    },
 }
 
 impl ArchiveError {

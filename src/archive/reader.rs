@@ -97,6 +97,10 @@ pub struct ArchiveReader<R: Read = BufReader<File>> {
     columns: [usize; 14],
     blocks: Blocks,
     rows: u64,
+    /// Each record batch's CRC-32, as read.
+    crcs: Vec<u32>,
+    /// The CRC-32s the footer lists (`None`: a file written before them).
+    written_crcs: Option<Vec<u32>>,
     /// Where the schema message ends.
     after_schema: u64,
     ending: Ending,
@@ -193,6 +197,8 @@ impl<R: Read> ArchiveReader<R> {
             columns: [0; 14],
             blocks: Vec::new(),
             rows: 0,
+            crcs: Vec::new(),
+            written_crcs: None,
             after_schema: 8,
             ending: Ending::Open,
         };
@@ -419,6 +425,7 @@ impl<R: Read> ArchiveReader<R> {
                 return match self.read_footer() {
                     Ok(()) => {
                         self.ending = Ending::Complete;
+                        self.check_crcs()?;
                         Ok(None)
                     }
                     Err(b) => Err(self.damaged(offset + 8, b)),
@@ -431,7 +438,37 @@ impl<R: Read> ArchiveReader<R> {
         let batch = decoded.map_err(|b| self.damaged(offset, b))?;
         self.blocks.push(block);
         self.rows += batch.num_rows() as u64;
+        self.crcs
+            .push(crate::results_archive::read::ColumnHashers::of(&batch));
         Ok(Some(batch))
+    }
+
+    /// Each record batch's CRC-32 as read (for the footer of a sealed file).
+    pub(super) fn crcs(&self) -> &[u32] {
+        &self.crcs
+    }
+
+    /// Whether the footer lists the batches' CRC-32s (files written before them do not).
+    pub fn checked(&self) -> bool {
+        self.written_crcs.is_some()
+    }
+
+    /// At the end of a complete file: each batch's CRC-32 against the footer's.
+    fn check_crcs(&self) -> Result<(), ArchiveError> {
+        let Some(written) = &self.written_crcs else {
+            return Ok(());
+        };
+        for (batch, (found, expected)) in self.crcs.iter().zip(written).enumerate() {
+            if found != expected {
+                return Err(ArchiveError::Checksum {
+                    path: self.path.clone(),
+                    batch,
+                    found: *found,
+                    expected: *expected,
+                });
+            }
+        }
+        Ok(())
     }
 
     fn decode(&self, message: Message) -> Result<RecordBatch, Bad> {
@@ -516,6 +553,33 @@ impl<R: Read> ArchiveReader<R> {
         }
         if footer.dictionaries().is_some_and(|d| !d.is_empty()) {
             return Err(bad("the footer lists dictionary batches".into()));
+        }
+        let crcs = footer.custom_metadata().and_then(|kv| {
+            kv.iter()
+                .find(|k| k.key() == Some(super::BATCH_CRC_KEY))
+                .map(|k| k.value().unwrap_or_default().to_string())
+        });
+        if let Some(text) = crcs {
+            let parsed: Result<Vec<u32>, _> = text
+                .split(',')
+                .filter(|s| !s.is_empty())
+                .map(|s| u32::from_str_radix(s, 16))
+                .collect();
+            let parsed = parsed.map_err(|_| {
+                bad(format!(
+                    "the footer's `{}` is malformed",
+                    super::BATCH_CRC_KEY
+                ))
+            })?;
+            if parsed.len() != self.blocks.len() {
+                return Err(bad(format!(
+                    "the footer's `{}` has {} checks for {} record batches",
+                    super::BATCH_CRC_KEY,
+                    parsed.len(),
+                    self.blocks.len()
+                )));
+            }
+            self.written_crcs = Some(parsed);
         }
         Ok(())
     }

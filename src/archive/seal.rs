@@ -189,7 +189,21 @@ fn footer<R: std::io::Read>(reader: &ArchiveReader<R>) -> Vec<u8> {
     let dictionaries = fbb.create_vector::<Block>(&[]);
     let record_batches = fbb.create_vector(&blocks);
     let schema = IpcSchemaEncoder::new().schema_to_fb_offset(&mut fbb, reader.schema());
+    // The batches' CRC-32s, from the batches as read now (`writer` computes them before
+    // writing; for a sealed file they date from the seal).
+    let crcs: Vec<String> = reader.crcs().iter().map(|c| format!("{c:08x}")).collect();
+    let key = fbb.create_string(super::BATCH_CRC_KEY);
+    let value = fbb.create_string(&crcs.join(","));
+    let kv = arrow_ipc::KeyValue::create(
+        &mut fbb,
+        &arrow_ipc::KeyValueArgs {
+            key: Some(key),
+            value: Some(value),
+        },
+    );
+    let custom = fbb.create_vector(&[kv]);
     let mut builder = FooterBuilder::new(&mut fbb);
+    builder.add_custom_metadata(custom);
     builder.add_version(MetadataVersion::V5);
     builder.add_schema(schema);
     builder.add_dictionaries(dictionaries);

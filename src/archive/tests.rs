@@ -293,3 +293,121 @@ fn a_huge_declared_length_is_reported_not_allocated() {
         assert!(d.reason.contains(says), "{d}");
     }
 }
+
+/// Flips the lowest bit of the first f64 in the file equal to `v`; false when none is.
+fn flip_value(path: &Path, v: f64) -> bool {
+    let mut bytes = std::fs::read(path).unwrap();
+    let needle = v.to_le_bytes();
+    let Some(at) = bytes.windows(8).position(|w| w == needle) else {
+        return false;
+    };
+    bytes[at] ^= 1;
+    std::fs::write(path, bytes).unwrap();
+    true
+}
+
+#[test]
+fn a_value_changed_inside_a_batch_fails_the_batch_check_and_an_older_file_reads_unchecked() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = one_file(dir.path(), 2000);
+    let mut r = ArchiveReader::open(&path).unwrap();
+    let mut out = Vec::new();
+    while r.next_batch(&mut out).unwrap() {}
+    assert!(r.checked(), "the footer lists the batches' CRC-32s");
+    let batches = r.batches();
+    assert!(batches >= 2, "{batches}");
+    // Sample 1234's a1, in some batch after the first.
+    assert!(flip_value(&path, 1234.0 * 1e-3));
+    let e = read_all(&path).unwrap_err().to_string();
+    assert!(e.contains("fails its check: CRC-32"), "{e}");
+    assert!(e.contains(&*path.to_string_lossy()), "{e}");
+    let batch: usize = e
+        .split("record batch ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{e}"));
+    assert!(batch > 0 && batch < batches, "{e}");
+
+    // A file written before the checks (no footer key): read as before, unchecked.
+    let old = dir.path().join("old.arrow");
+    let schema = std::sync::Arc::new(schema());
+    let mut w =
+        arrow_ipc::writer::FileWriter::try_new(std::fs::File::create(&old).unwrap(), &schema)
+            .unwrap();
+    let samples: Vec<RawSample> = (0..10).map(sample).collect();
+    let cols: Vec<arrow_array::ArrayRef> = {
+        use arrow_array::{Float64Array, UInt32Array, UInt64Array};
+        let f = |g: &dyn Fn(&RawSample) -> f64| -> arrow_array::ArrayRef {
+            std::sync::Arc::new(Float64Array::from(
+                samples.iter().map(g).collect::<Vec<_>>(),
+            ))
+        };
+        vec![
+            std::sync::Arc::new(UInt32Array::from(
+                samples.iter().map(|s| s.channel).collect::<Vec<_>>(),
+            )),
+            std::sync::Arc::new(UInt64Array::from(
+                samples.iter().map(|s| s.seq).collect::<Vec<_>>(),
+            )),
+            f(&|s| s.t_s),
+            std::sync::Arc::new(UInt32Array::from(
+                samples.iter().map(|s| s.flags).collect::<Vec<_>>(),
+            )),
+            f(&|s| s.accel_raw[0]),
+            f(&|s| s.accel_raw[1]),
+            f(&|s| s.accel_raw[2]),
+            f(&|s| s.mag_raw[0]),
+            f(&|s| s.mag_raw[1]),
+            f(&|s| s.mag_raw[2]),
+            f(&|s| s.gyro_raw[0]),
+            f(&|s| s.gyro_raw[1]),
+            f(&|s| s.gyro_raw[2]),
+            f(&|s| s.temp_c),
+        ]
+    };
+    w.write(&arrow_array::RecordBatch::try_new(schema.clone(), cols).unwrap())
+        .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let mut r = ArchiveReader::open(&old).unwrap();
+    let mut got = Vec::new();
+    while r.next_batch(&mut got).unwrap() {}
+    assert!(!r.checked());
+    assert!(same(&got, &samples));
+}
+
+#[test]
+fn a_sealed_file_carries_the_checks_of_its_batches() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut w = ArchiveWriter::create(dir.path(), Rotation::default()).unwrap();
+    for i in 0..600 {
+        w.push(&sample(i)).unwrap();
+        if i % 200 == 199 {
+            w.flush().unwrap();
+        }
+    }
+    drop(w);
+    let partial = dir.path().join(
+        names(dir.path())
+            .into_iter()
+            .find(|n| n.ends_with(".partial"))
+            .unwrap(),
+    );
+    let SealOutcome::Sealed { path, .. } = seal(&partial).unwrap() else {
+        panic!("not sealed")
+    };
+    let mut r = ArchiveReader::open(&path).unwrap();
+    let mut got = Vec::new();
+    while r.next_batch(&mut got).unwrap() {}
+    assert!(r.checked());
+    assert_eq!(got.len(), 600);
+    assert!(
+        flip_value(&path, 250.0 * 1e-3),
+        "sample 250's a1, in the second batch"
+    );
+    assert!(matches!(
+        read_all(&path),
+        Err(ArchiveError::Checksum { batch: 1, .. })
+    ));
+}

@@ -23,7 +23,8 @@ use inclino_ipc::RawSample;
 use super::{ArchiveError, ROW_BYTES, SealOutcome, schema, seal};
 
 /// The file kept in the folder to be deleted when the disk fills, so that the file then
-/// open can still be given its footer (24 bytes a batch: 256 kB seal a file of 10000).
+/// open can still be given its footer (about 33 bytes a batch with its CRC-32: 256 kB seal
+/// a file of 7 900).
 pub const RESERVE_NAME: &str = ".inclino-reserve";
 const RESERVE_BYTES: usize = 256 << 10;
 
@@ -106,6 +107,8 @@ struct OpenFile {
     partial: PathBuf,
     target: PathBuf,
     writer: FileWriter<BufWriter<Guard>>,
+    /// Each batch's CRC-32, computed from its columns before they are written.
+    crcs: Vec<u32>,
 }
 
 /// Column buffers for one record batch.
@@ -321,6 +324,7 @@ impl ArchiveWriter {
             partial,
             target,
             writer,
+            crcs: Vec::new(),
         });
         Ok(())
     }
@@ -387,8 +391,10 @@ impl ArchiveWriter {
             return Ok(());
         };
         let arrow = |e| arrow_error(&open.partial, e);
+        let crc = crate::results_archive::read::ColumnHashers::of(batch);
         open.writer.write(batch).map_err(arrow)?;
         open.writer.flush().map_err(arrow)?;
+        open.crcs.push(crc);
         self.summary.archived += batch.num_rows() as u64;
         Ok(())
     }
@@ -404,6 +410,9 @@ impl ArchiveWriter {
             path: partial.clone(),
             source,
         };
+        let crcs: Vec<String> = open.crcs.iter().map(|c| format!("{c:08x}")).collect();
+        open.writer
+            .write_metadata(super::BATCH_CRC_KEY, crcs.join(","));
         open.writer.finish().map_err(arrow)?;
         open.writer
             .get_ref()

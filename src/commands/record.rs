@@ -344,6 +344,14 @@ pub fn record_results(o: &RecordOptions) -> Result<String, RecordError> {
             break;
         }
     }
+    // The events of the last results received may have come after them.
+    event_sub.receive_all(|_, events| {
+        for e in events {
+            if event_repeats.is_new(e) {
+                archive.push_event(e);
+            }
+        }
+    })?;
     let (summary, error) = archive.finish();
     let mut text = format!(
         "recorded {} results (repeats dropped {}) and {} events (events repeated dropped {}) into {} file(s) in {}; missed {} result batches; archived {} rows, not archived {}\n",

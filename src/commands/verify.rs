@@ -1,7 +1,8 @@
 //! `inclino verify --archive DIR`: every file of a results archive read whole and checked
 //! (its schema and each row group's CRC-32), or every file of a raw archive read message
-//! by message (its structure: lengths, markers, schema, footer; `raw/1` files carry no
-//! checksum of their values). Exit status 1 when any file fails, naming it and why.
+//! by message (its structure: lengths, markers, schema, footer; and each record batch's
+//! CRC-32, in files written since the batch checks). Exit status 1 when any file fails,
+//! naming it and why.
 
 use std::path::Path;
 
@@ -53,14 +54,24 @@ pub fn verify(dir: &Path) -> Result<String, String> {
         if !name.ends_with(".arrow") {
             continue;
         }
-        match crate::archive::read_all(f) {
-            Ok(s) => {
+        let read = || -> Result<(u64, bool), crate::archive::ArchiveError> {
+            let mut r = crate::archive::ArchiveReader::open(f)?;
+            let mut samples = Vec::new();
+            while r.next_batch(&mut samples)? {}
+            Ok((samples.len() as u64, r.checked()))
+        };
+        match read() {
+            Ok((n, checked)) => {
                 good += 1;
-                rows += s.len() as u64;
+                rows += n;
                 text.push_str(&format!(
-                    "  ok {} ({} samples, structure checked; raw/1 has no checksum of its values)\n",
+                    "  ok {} ({n} samples, {})\n",
                     f.display(),
-                    s.len()
+                    if checked {
+                        "every record batch's CRC-32 checked"
+                    } else {
+                        "structure checked: written before the batch checks, it has none"
+                    }
                 ));
             }
             Err(e) => bad.push(e.to_string()),

@@ -15,7 +15,7 @@
 //! - `writer`: per-day files, journals, backlog while the disk refuses writes;
 //! - `read`: listing by day, reading back with the checks.
 
-mod read;
+pub(crate) mod read;
 mod writer;
 
 use std::path::PathBuf;

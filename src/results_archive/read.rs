@@ -32,14 +32,14 @@ pub enum ReadError {
 
 /// One CRC-32 per column, combined in column order: the CRC of each column's values
 /// (little-endian), column after column, over any split of the rows into batches.
-pub(super) struct ColumnHashers(Vec<crc32fast::Hasher>);
+pub(crate) struct ColumnHashers(Vec<crc32fast::Hasher>);
 
 impl ColumnHashers {
-    pub(super) fn new(columns: usize) -> Self {
+    pub(crate) fn new(columns: usize) -> Self {
         Self((0..columns).map(|_| crc32fast::Hasher::new()).collect())
     }
 
-    pub(super) fn update(&mut self, batch: &RecordBatch) {
+    pub(crate) fn update(&mut self, batch: &RecordBatch) {
         for (h, c) in self.0.iter_mut().zip(batch.columns()) {
             let data = c.to_data();
             let width = match c.data_type() {
@@ -52,7 +52,14 @@ impl ColumnHashers {
         }
     }
 
-    pub(super) fn finish(self) -> u32 {
+    /// The CRC-32 of one batch's columns.
+    pub(crate) fn of(batch: &RecordBatch) -> u32 {
+        let mut h = Self::new(batch.num_columns());
+        h.update(batch);
+        h.finish()
+    }
+
+    pub(crate) fn finish(self) -> u32 {
         let mut it = self.0.into_iter();
         let Some(mut first) = it.next() else {
             return 0;

@@ -70,7 +70,7 @@ fn reprocess_of_a_recorded_run_equals_the_live_results_bit_for_bit() {
         bin()
             .args(["record", "--results", "--site", &name, "--output"])
             .arg(&live)
-            .args(["--count", "2400", "--duration", "60", "--flush-s", "0.2"])
+            .args(["--duration", "60", "--flush-s", "0.2"])
             .arg("--ready-file")
             .arg(d.join("rec.ready")),
     );
@@ -93,6 +93,13 @@ fn reprocess_of_a_recorded_run_equals_the_live_results_bit_for_bit() {
     )
     .finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "replay: {err}");
+    pipeline.signal(SIGTERM);
+    let (code, out, err) = pipeline.finish(Duration::from_secs(20));
+    assert_eq!(code, Some(0), "pipeline: {err}");
+    assert!(out.contains("results published          2400"), "{out}");
+    // Stopped once the pipeline has published everything, its events included.
+    std::thread::sleep(Duration::from_millis(300));
+    recorder.signal(SIGTERM);
     let (code, out, err) = recorder.finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "recorder: {err}");
     assert!(
@@ -100,10 +107,6 @@ fn reprocess_of_a_recorded_run_equals_the_live_results_bit_for_bit() {
         "{out}"
     );
     assert!(out.contains("missed 0 result batches"), "{out}");
-    pipeline.signal(SIGTERM);
-    let (code, out, err) = pipeline.finish(Duration::from_secs(20));
-    assert_eq!(code, Some(0), "pipeline: {err}");
-    assert!(out.contains("results published          2400"), "{out}");
 
     // Offline: the same raw archive through `reprocess`.
     let again = d.join("reprocessed");
@@ -308,7 +311,9 @@ fn bad_options_and_a_changed_value_are_refused_naming_what() {
     );
     let r = inclino(d, &["verify", "--archive", raw.to_str().unwrap()]);
     assert!(
-        r.ok() && r.stdout.contains("2400 samples, structure checked"),
+        r.ok()
+            && r.stdout
+                .contains("2400 samples, every record batch's CRC-32 checked"),
         "{}",
         r.stdout
     );
