@@ -289,6 +289,10 @@ pub enum Command {
         /// No progress lines.
         #[arg(long)]
         quiet: bool,
+        /// From this time on, another site file (a sensor's new calibration),
+        /// TIME=SITE.toml; repeatable. Its stages start fresh at that time.
+        #[arg(long = "site-from", value_parser = crate::commands::reprocess::parse_site_from)]
+        site_from: Vec<(f64, PathBuf)>,
     },
     /// Checks every file of an archive folder (results: schema and row group CRC-32s;
     /// raw: structure and record batch CRC-32s).
@@ -838,6 +842,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             to,
             rotate_mb,
             quiet,
+            site_from,
         } => crate::commands::reprocess::reprocess(&crate::commands::reprocess::ReprocessOptions {
             config,
             archive,
@@ -846,6 +851,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             to_s: to,
             rotate_mb,
             quiet,
+            site_from,
         }),
         Command::Import {
             input,

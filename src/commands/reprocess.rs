@@ -28,6 +28,46 @@ pub struct ReprocessOptions {
     pub to_s: Option<f64>,
     pub rotate_mb: f64,
     pub quiet: bool,
+    /// From each time on, another site file (a sensor's new calibration): (time, file).
+    pub site_from: Vec<(f64, PathBuf)>,
+}
+
+/// `T=SITE.toml` of `--site-from`.
+pub fn parse_site_from(text: &str) -> Result<(f64, PathBuf), String> {
+    let (t, path) = text
+        .split_once('=')
+        .ok_or_else(|| format!("--site-from `{text}`: give TIME=SITE.toml"))?;
+    Ok((parse_time(t)?, PathBuf::from(path)))
+}
+
+/// The pipeline of one site file, with its intake and channel slots.
+struct Stages {
+    pipeline: Pipeline,
+    intake: Intake,
+    slot_of: std::collections::HashMap<u32, u32>,
+}
+
+fn stages(site: &Site, registry: &Registry) -> Result<Stages, String> {
+    // As the live pipeline: any triad may come.
+    let inputs = InputColumns {
+        magnetometer: true,
+        gyro: true,
+        temperature: true,
+    };
+    let pipeline =
+        Pipeline::build_for_share(site, inputs, ChannelShare { index: 0, of: 1 }, registry)
+            .map_err(|e| format!("site file {}: {e}", site.path.display()))?;
+    Ok(Stages {
+        pipeline,
+        intake: Intake::new(&site.context, site.gap_factor, inputs),
+        slot_of: site
+            .context
+            .channels
+            .iter()
+            .enumerate()
+            .map(|(s, c)| (c.id, s as u32))
+            .collect(),
+    })
 }
 
 /// A time option: Unix seconds, or a UTC date `YYYY-MM-DD` with an optional
@@ -124,23 +164,17 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
         .iter()
         .map(|f| std::fs::metadata(f).map_or(0, |m| m.len()))
         .sum();
-    // As the live pipeline: any triad may come.
-    let inputs = InputColumns {
-        magnetometer: true,
-        gyro: true,
-        temperature: true,
-    };
     let registry = Registry::builtin();
-    let mut pipeline =
-        Pipeline::build_for_share(&site, inputs, ChannelShare { index: 0, of: 1 }, &registry)
-            .map_err(|e| format!("site file {}: {e}", site.path.display()))?;
-    let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
-    let slot_of: std::collections::HashMap<u32, u32> = ids
-        .iter()
-        .enumerate()
-        .map(|(s, id)| (*id, s as u32))
-        .collect();
-    let mut intake = Intake::new(&site.context, site.gap_factor, inputs);
+    let mut current = stages(&site, &registry)?;
+    // Later site files, loaded (and checked) before anything is read.
+    let mut switches: Vec<(f64, Site)> = Vec::new();
+    for (t, path) in &o.site_from {
+        let s = Site::load(path).map_err(|e| e.to_string())?;
+        stages(&s, &registry)?;
+        switches.push((*t, s));
+    }
+    // Latest first: the next one is popped off the end.
+    switches.sort_by(|a, b| b.0.total_cmp(&a.0));
     let mut archive =
         ResultsArchiveWriter::create(&o.output, rotation.max_bytes).map_err(|e| e.to_string())?;
     for said in archive.recovered() {
@@ -159,9 +193,10 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
         (0u64, 0u64, 0u64, 0u64, 0u64);
     let mut done_bytes = 0u64;
     let mut since_flush = 0usize;
-    let mut process = |batch: &mut Batch,
-                       archive: &mut ResultsArchiveWriter,
-                       since_flush: &mut usize|
+    let process = |pipeline: &mut Pipeline,
+                   batch: &mut Batch,
+                   archive: &mut ResultsArchiveWriter,
+                   since_flush: &mut usize|
      -> Result<(), String> {
         if batch.is_empty() {
             return Ok(());
@@ -209,12 +244,25 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
                 outside += 1;
                 continue;
             }
-            let Some(&slot) = slot_of.get(&s.channel) else {
+            if switches.last().is_some_and(|(t, _)| s.t_s >= *t) {
+                // From here on the next site file: what came before goes through the
+                // stages it was read for, then the new ones start fresh.
+                process(
+                    &mut current.pipeline,
+                    &mut batch,
+                    &mut archive,
+                    &mut since_flush,
+                )?;
+                if let Some((_, next)) = switches.pop() {
+                    current = stages(&next, &registry)?;
+                }
+            }
+            let Some(&slot) = current.slot_of.get(&s.channel) else {
                 unknown += 1;
                 continue;
             };
             let mut input = convert::raw_input(s, slot);
-            match intake.admit(&mut input, &mut batch) {
+            match current.intake.admit(&mut input, &mut batch) {
                 Admission::Duplicate => {
                     duplicates += 1;
                     continue;
@@ -224,11 +272,21 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
             batch.push(&input);
             taken += 1;
             if batch.len() >= BATCH_SAMPLES || batch.events_half_full() {
-                process(&mut batch, &mut archive, &mut since_flush)?;
+                process(
+                    &mut current.pipeline,
+                    &mut batch,
+                    &mut archive,
+                    &mut since_flush,
+                )?;
             }
         }
         // As the live pipeline at the end of what it has received.
-        process(&mut batch, &mut archive, &mut since_flush)?;
+        process(
+            &mut current.pipeline,
+            &mut batch,
+            &mut archive,
+            &mut since_flush,
+        )?;
         done_bytes += bytes;
         if !o.quiet && (last_progress.elapsed() >= progress_every || k + 1 == files.len()) {
             last_progress = Instant::now();

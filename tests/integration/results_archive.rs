@@ -536,3 +536,106 @@ fn a_full_disk_holds_the_results_up_to_the_backlog_and_writes_them_once_it_can()
     assert_eq!(seqs, want, "every row held, in order, once");
     assert!(rows.iter().all(|r| r.zenith_deg == r.seq as f64 * 1e-3));
 }
+
+/// A sensor's new calibration from a date: `--site-from T=SITE2.toml` gives, bit for bit,
+/// the results of the first site file before T and of the second from T on (each started
+/// fresh there), and differs from the first site file alone.
+#[test]
+fn a_new_calibration_from_a_date_applies_from_that_date_on() {
+    let dir = scratch();
+    let d = dir.path();
+    let raw = d.join("raw");
+    let r = inclino(
+        d,
+        &[
+            "import",
+            "--input",
+            repo().join("config/example/raw.csv").to_str().unwrap(),
+            "--output",
+            raw.to_str().unwrap(),
+        ],
+    );
+    assert!(r.ok(), "{}", r.stderr);
+    // The example site with sensor 1's accelerometer offset changed.
+    let site2_dir = d.join("site2");
+    let status = Command::new("cp")
+        .arg("-r")
+        .arg(repo().join("config/example"))
+        .arg(&site2_dir)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let sensor = site2_dir.join("sensors/INC-0001.toml");
+    let text = std::fs::read_to_string(&sensor).unwrap();
+    let old = "offset = [0.01473504271776025, 0.02285191170188633, -0.021513259374272432]";
+    assert!(text.contains(old));
+    std::fs::write(
+        &sensor,
+        text.replace(old, "offset = [0.0150, 0.0230, -0.0215]"),
+    )
+    .unwrap();
+    let site1 = repo().join("config/example/site.toml");
+    let site2 = site2_dir.join("site.toml");
+    let reprocess = |site: &Path, out: &str, extra: &[&str]| {
+        let mut args = vec![
+            "reprocess",
+            "--config",
+            site.to_str().unwrap(),
+            "--archive",
+            raw.to_str().unwrap(),
+            "--output",
+            out,
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        let r = inclino(d, &args);
+        assert!(r.ok(), "{}", r.stderr);
+        r.stdout
+    };
+    let switch = format!("300={}", site2.display());
+    reprocess(&site1, "switched", &["--site-from", &switch]);
+    // The same by hand: the first site file before 300, the second from 300 (into the
+    // same folder: indices go on).
+    reprocess(&site1, "by-hand", &["--to", "300"]);
+    reprocess(&site2, "by-hand", &["--from", "300"]);
+    reprocess(&site1, "unchanged", &[]);
+    let said = check(&[
+        "same".as_ref(),
+        d.join("switched").as_os_str(),
+        d.join("by-hand").as_os_str(),
+    ]);
+    assert!(said.contains("results 2400 equal"), "{said}");
+    let out = Command::new("python3")
+        .arg(repo().join("tests/integration/results_archive.py"))
+        .args([
+            "same".as_ref(),
+            d.join("switched").as_os_str(),
+            d.join("unchanged").as_os_str(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "the new calibration changed nothing");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("rows differ"));
+    let bad = inclino(
+        d,
+        &[
+            "reprocess",
+            "--config",
+            site1.to_str().unwrap(),
+            "--archive",
+            raw.to_str().unwrap(),
+            "--output",
+            "x",
+            "--site-from",
+            "300",
+        ],
+    );
+    // A malformed command line: exit status 2, the option named.
+    assert_eq!(bad.code, Some(2), "{}", bad.stderr);
+    assert!(
+        bad.stderr
+            .contains("--site-from `300`: give TIME=SITE.toml"),
+        "{}",
+        bad.stderr
+    );
+}
