@@ -7,7 +7,7 @@
 
 use std::time::{Duration, Instant};
 
-use crate::common::{assert_refused, inclino, repo, scratch};
+use crate::common::{assert_refused, inclino, read_results, repo, scratch};
 use crate::live::{serial, unique_site};
 use crate::modbus_rig::*;
 
@@ -101,6 +101,145 @@ fn modbus_tcp_results_equal_process_bit_for_bit_through_faults_and_every_poll_is
     assert!(has_event(&events, "channel_appeared", 3), "{events}");
     assert!(has_event(&events, "gap", 3), "{events}");
     check_bit_for_bit(d);
+}
+
+/// Each row's (tilt1, tilt2) of one tilt channel, degrees.
+type Tilts = Vec<(f64, f64)>;
+
+/// The example raw samples with tilt-only channels 5 and 6 beside them (columns
+/// `tilt1_deg, tilt2_deg`, one row each a time step, odd values over about +-30 deg and
+/// both signs); returns the file and each tilt channel's (tilt1, tilt2) rows in order.
+fn raw_with_tilts(d: &std::path::Path) -> (std::path::PathBuf, Tilts, Tilts) {
+    let raw = std::fs::read_to_string(example_raw()).unwrap();
+    let mut lines = raw.lines();
+    let header = lines.next().unwrap();
+    let mut out = format!("{header},tilt1_deg,tilt2_deg\n");
+    let (mut five, mut six) = (Vec::new(), Vec::new());
+    let mut last_t: Option<String> = None;
+    for line in lines {
+        out.push_str(&format!("{line},,\n"));
+        let t = line.split(',').nth(1).unwrap().to_string();
+        if last_t.as_ref() != Some(&t) {
+            let k = five.len() as f64;
+            let a = (
+                -29.5 + (k * 0.37) % 59.0,
+                24.0 - (k * 0.61) % 48.0 + 1e-7 * k,
+            );
+            let b = (
+                17.0 - (k * 0.53) % 34.0 + 3e-6 * k,
+                -31.0 + (k * 0.29) % 62.0,
+            );
+            out.push_str(&format!("5,{t},,,,,,,13.5,{:?},{:?}\n", a.0, a.1));
+            out.push_str(&format!(
+                "6,{t},,,,,,,{:?},{:?},{:?}\n",
+                11.0 + 0.01 * k,
+                b.0,
+                b.1
+            ));
+            five.push(a);
+            six.push(b);
+            last_t = Some(t);
+        }
+    }
+    let path = d.join("raw_tilts.csv");
+    std::fs::write(&path, out).unwrap();
+    (path, five, six)
+}
+
+#[test]
+fn modbus_tilt_only_devices_beside_triads_match_process_and_their_quantisation() {
+    // A mixed bus: two triad devices and two tilt-only ones (sensor files kind = "tilt"),
+    // one with float32/float64 angles, one with int16 angles of 0.001 deg.
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let mut units: Vec<Unit> = bus().into_iter().take(2).collect();
+    let f = |col, addr, table, ty, order| (col, addr, table, ty, order, 1.0, 0.0);
+    units.push(Unit {
+        unit: 5,
+        channel: 5,
+        registers: vec![
+            f("tilt1_deg", 0, "input", "float32", "big"),
+            f("tilt2_deg", 2, "input", "float64", "little"),
+            ("temp_c", 0, "holding", "int16", "big", 0.01, 0.0),
+        ],
+    });
+    units.push(Unit {
+        unit: 6,
+        channel: 6,
+        registers: vec![
+            ("tilt1_deg", 0, "holding", "int16", "big", 0.001, 0.0),
+            ("tilt2_deg", 1, "holding", "int16", "big", 0.001, 0.0),
+            f("temp_c", 2, "holding", "float32", "big"),
+        ],
+    });
+    let (raw, five, six) = raw_with_tilts(d);
+    let map = d.join("map.json");
+    std::fs::write(&map, map_json(&units)).unwrap();
+    let port = free_port();
+    let name = unique_site("modbus-tilt");
+    let site = site_with_tilts(d, &name, &source_toml(&units, port, 10.0), &[5, 6]);
+    expected_results_raw(d, &map, &site, &raw);
+
+    let mut server = Server::start_raw(&map, &raw, &["--port", &port.to_string()]);
+    let (sub, pipeline) = start_run(d, &name, &site);
+    server.wait_answered(&[1, 2, 5, 6], 40, Duration::from_secs(120));
+    server.kill();
+    let out = stop_run(sub, pipeline);
+    check_accounting(d, &units, &out);
+    check_bit_for_bit(d);
+
+    // Independently of process: each tilt channel's live tilts are the angles the
+    // registers were given, within what their type holds (float32: its rounding, half an
+    // ulp at 2^-24 relative; float64 and the float64 arithmetic: 1e-12 deg; int16 of
+    // 0.001 deg: half a step). Row k of a channel is the row its zenith says process got.
+    let (lh, live) = read_results(&d.join("live.csv"));
+    let (eh, expected) = read_results(&d.join("expected_results.csv"));
+    let col = |h: &[String], n: &str| h.iter().position(|c| c == n).unwrap();
+    let (ch, zen, t1, t2, fl) = (
+        col(&lh, "channel"),
+        col(&lh, "zenith_deg"),
+        col(&lh, "tilt1_deg"),
+        col(&lh, "tilt2_deg"),
+        col(&lh, "flags"),
+    );
+    let (ech, ezen) = (col(&eh, "channel"), col(&eh, "zenith_deg"));
+    let mut worst = [[0f64; 2]; 2];
+    let mut seen = [0usize; 2];
+    for (i, (channel, truth)) in [("5", &five), ("6", &six)].into_iter().enumerate() {
+        let rows: Vec<&Vec<String>> = expected.iter().filter(|r| r[ech] == channel).collect();
+        for r in live.iter().filter(|r| r[ch] == channel) {
+            let k = rows.iter().position(|e| e[ezen] == r[zen]).unwrap();
+            let (w1, w2) = truth[k % truth.len()];
+            let (o1, o2): (f64, f64) = (r[t1].parse().unwrap(), r[t2].parse().unwrap());
+            worst[i][0] = worst[i][0].max((o1 - w1).abs());
+            worst[i][1] = worst[i][1].max((o2 - w2).abs());
+            assert!(!r[fl].contains("invalid_input"), "{r:?}");
+            seen[i] += 1;
+        }
+    }
+    assert!(seen[0] >= 40 && seen[1] >= 40, "{seen:?}");
+    assert!(
+        worst[0][0] <= 30.0 * f64::powi(2.0, -24) + 1e-12,
+        "{worst:?}"
+    );
+    assert!(
+        worst[0][0] > 0.0,
+        "float32 rounds some of these angles: {worst:?}"
+    );
+    assert!(worst[0][1] <= 1e-12, "{worst:?}");
+    assert!(
+        worst[1][0] <= 0.0005 + 1e-12 && worst[1][1] <= 0.0005 + 1e-12,
+        "{worst:?}"
+    );
+    assert!(
+        worst[1][0] > 1e-4,
+        "int16 quantises these angles: {worst:?}"
+    );
+    eprintln!(
+        "modbus tilt channels: worst |tilt - given| (deg) float32/float64 {:e} {:e}, int16 {:e} {:e}",
+        worst[0][0], worst[0][1], worst[1][0], worst[1][1]
+    );
 }
 
 #[test]
@@ -421,4 +560,84 @@ fn bad_register_maps_are_one_clear_error_naming_file_line_and_key() {
         "{HEAD}[[source.devices]]\nunit = 1\nchannel = 1\npoll_hz = 10.0\nregisters.a1 = {{ address = 0, table = \"input\", type = \"float32\" }}\nregisters.a2 = {{ address = 2, table = \"input\", type = \"float32\" }}\nregisters.a3 = {{ address = 4, table = \"input\", type = \"float32\" }}\n"
     );
     refused_with(&src, &["devices[0].registers", "map all of m1, m2, m3"]);
+    // Tilt registers on a triad channel.
+    let src = format!(
+        "{HEAD}[[source.devices]]\nunit = 1\nchannel = 1\npoll_hz = 10.0\n{ACCEL}registers.m3 = {{ address = 10, table = \"input\", type = \"float32\" }}\nregisters.tilt1_deg = {{ address = 20, table = \"input\", type = \"float32\" }}\n"
+    );
+    let line = line_in_site(&src, "registers.a1");
+    refused_with(
+        &src,
+        &[
+            &line,
+            "devices[0].registers",
+            "tilt1_deg, tilt2_deg are for a tilt-only sensor",
+        ],
+    );
+}
+
+/// As `refused_with`, on the site with a tilt-only channel 5.
+fn refused_with_tilt(source: &str, needles: &[&str]) {
+    let dir = scratch();
+    let d = dir.path();
+    let site = site_with_tilts(d, &unique_site("modbus-bad-tilt"), source, &[5]);
+    let run = inclino(
+        d,
+        &[
+            "run",
+            "--quiet",
+            "--no-rerun",
+            "--duration",
+            "5",
+            "--config",
+            site.to_str().unwrap(),
+        ],
+    );
+    let mut all = vec![site.to_str().unwrap()];
+    all.extend_from_slice(needles);
+    assert_refused(&run, &all, None);
+}
+
+#[test]
+fn a_tilt_only_channel_needs_both_angles_and_no_triad_registers() {
+    let device = "[[source.devices]]\nunit = 5\nchannel = 5\npoll_hz = 10.0\n";
+    let t1 = "registers.tilt1_deg = { address = 0, table = \"input\", type = \"float32\" }\n";
+    let t2 = "registers.tilt2_deg = { address = 2, table = \"input\", type = \"float32\" }\n";
+    // One angle only.
+    let src = format!("{HEAD}{device}{t1}");
+    let dir = scratch();
+    let text = std::fs::read_to_string(site_with_tilts(dir.path(), "x", &src, &[5])).unwrap();
+    let line = format!(
+        "line {}",
+        text[..text.find("registers.tilt1_deg").unwrap()]
+            .matches('\n')
+            .count()
+            + 1
+    );
+    refused_with_tilt(
+        &src,
+        &[
+            &line,
+            "devices[0].registers",
+            "kind = \"tilt\": map tilt1_deg and tilt2_deg",
+        ],
+    );
+    // An accelerometer mapped beside the angles.
+    let src = format!(
+        "{HEAD}{device}{t1}{t2}registers.a1 = {{ address = 10, table = \"input\", type = \"float32\" }}\n"
+    );
+    refused_with_tilt(
+        &src,
+        &["devices[0].registers", "(no triads)", "not a1, a2, a3"],
+    );
+    // Overlapping angles: the second entry named.
+    let src = format!(
+        "{HEAD}{device}{t1}registers.tilt2_deg = {{ address = 1, table = \"input\", type = \"float32\" }}\n"
+    );
+    refused_with_tilt(
+        &src,
+        &[
+            "devices[0].registers.tilt2_deg",
+            "tilt2_deg registers 1..2 overlap tilt1_deg's 0..1",
+        ],
+    );
 }

@@ -153,6 +153,29 @@ pub(crate) fn site(dir: &Path, name: &str, source: &str) -> PathBuf {
     path
 }
 
+/// `site` with tilt-only channels `tilt_ids` besides the four triads (sensor file
+/// `kind = "tilt"`, written to `dir`).
+pub(crate) fn site_with_tilts(dir: &Path, name: &str, source: &str, tilt_ids: &[u32]) -> PathBuf {
+    let path = site(dir, name, source);
+    let mut channels = String::new();
+    for id in tilt_ids {
+        let sensor = dir.join(format!("TILT-{id:04}.toml"));
+        std::fs::write(
+            &sensor,
+            format!("kind = \"tilt\"\nserial = \"TILT-{id:04}\"\n"),
+        )
+        .unwrap();
+        channels.push_str(&format!(
+            "\n[[channels]]\nid = {id}\nsensor = \"{}\"\n",
+            sensor.display()
+        ));
+    }
+    let text = std::fs::read_to_string(&path).unwrap();
+    let text = text.replacen("\n[[stages]]", &format!("{channels}\n[[stages]]"), 1);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 /// The pymodbus server, driven through its standard input.
 pub(crate) struct Server {
     child: Child,
@@ -164,14 +187,24 @@ pub(crate) fn server_script() -> PathBuf {
     repo().join("tests/integration/modbus_server.py")
 }
 
+/// The example site's raw signals, which the test devices serve by default.
+pub(crate) fn example_raw() -> PathBuf {
+    repo().join("config/example/raw.csv")
+}
+
 impl Server {
     pub(crate) fn start(map: &Path, extra: &[&str]) -> Server {
+        Server::start_raw(map, &example_raw(), extra)
+    }
+
+    /// The server serving the rows of the raw samples CSV `raw`.
+    pub(crate) fn start_raw(map: &Path, raw: &Path, extra: &[&str]) -> Server {
         let mut child = Command::new("python3")
             .arg(server_script())
             .arg("--map")
             .arg(map)
             .arg("--raw")
-            .arg(repo().join("config/example/raw.csv"))
+            .arg(raw)
             .args(extra)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
@@ -314,12 +347,17 @@ pub(crate) fn count_in(line: &str, key: &str) -> u64 {
 /// What the registers encode (every float32 rounded, every integer quantised), through
 /// `inclino process`: `expected_results.csv` in `d`.
 pub(crate) fn expected_results(d: &Path, map: &Path, site: &Path) {
+    expected_results_raw(d, map, site, &example_raw());
+}
+
+/// `expected_results` of devices serving the rows of `raw`.
+pub(crate) fn expected_results_raw(d: &Path, map: &Path, site: &Path, raw: &Path) {
     let status = Command::new("python3")
         .arg(server_script())
         .arg("--map")
         .arg(map)
         .arg("--raw")
-        .arg(repo().join("config/example/raw.csv"))
+        .arg(raw)
         .arg("--expected")
         .arg(d.join("expected.csv"))
         .args(["--rows", "600"])

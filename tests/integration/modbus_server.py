@@ -30,7 +30,7 @@ import struct
 import sys
 import threading
 
-COLUMNS = ["a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c"]
+COLUMNS = ["a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c", "tilt1_deg", "tilt2_deg"]
 FORMATS = {
     "int16": (">h", 1),
     "uint16": (">H", 1),

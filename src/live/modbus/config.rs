@@ -106,10 +106,13 @@ struct Registers {
     w2: Option<Spanned<RegisterSpec>>,
     w3: Option<Spanned<RegisterSpec>>,
     temp_c: Option<Spanned<RegisterSpec>>,
+    /// A tilt-only sensor's angles, degrees (its sensor file is `kind = "tilt"`).
+    tilt1_deg: Option<Spanned<RegisterSpec>>,
+    tilt2_deg: Option<Spanned<RegisterSpec>>,
 }
 
 impl Registers {
-    fn by_column(&self) -> [(Column, &Option<Spanned<RegisterSpec>>); 10] {
+    fn by_column(&self) -> [(Column, &Option<Spanned<RegisterSpec>>); 12] {
         [
             (Column::A1, &self.a1),
             (Column::A2, &self.a2),
@@ -121,6 +124,8 @@ impl Registers {
             (Column::W2, &self.w2),
             (Column::W3, &self.w3),
             (Column::TempC, &self.temp_c),
+            (Column::Tilt1, &self.tilt1_deg),
+            (Column::Tilt2, &self.tilt2_deg),
         ]
     }
 }
@@ -187,13 +192,23 @@ struct Whole {
     source: ModbusSection,
 }
 
+/// A site channel as the register maps are checked against it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ChannelSpec {
+    pub id: u32,
+    /// Its sensor file is `kind = "tilt"`: it is fed `tilt1_deg, tilt2_deg`, no triad.
+    pub tilt: bool,
+    /// Its sensor file calibrates a magnetometer / a gyro (they must be mapped).
+    pub has_mag: bool,
+    pub has_gyro: bool,
+}
+
 /// Reads and checks the `[source]` table of `text` (the site file at `path`); `channels`
-/// are the site's channel ids in slot order, with whether each one's sensor file has a
-/// magnetometer and a gyro.
+/// are the site's channels in slot order.
 pub(crate) fn parse(
     path: &Path,
     text: &str,
-    channels: &[(u32, bool, bool)],
+    channels: &[ChannelSpec],
 ) -> Result<ModbusConfig, ModbusError> {
     let error = |offset: usize, key: &str, what: String| ModbusError::Config {
         path: path.to_owned(),
@@ -330,7 +345,7 @@ fn rtu_link(s: &ModbusSection, error: &ErrorAt<'_>) -> Result<Link, ModbusError>
 fn devices(
     text: &str,
     s: &ModbusSection,
-    channels: &[(u32, bool, bool)],
+    channels: &[ChannelSpec],
     error: &ErrorAt<'_>,
 ) -> Result<Vec<DevicePlan>, ModbusError> {
     if s.devices.is_empty() {
@@ -365,7 +380,7 @@ fn devices(
             ));
         }
         let channel = *d.channel.get_ref();
-        let Some(slot) = channels.iter().position(|c| c.0 == channel) else {
+        let Some(slot) = channels.iter().position(|c| c.id == channel) else {
             return Err(error(
                 d.channel.span().start,
                 &key("channel"),
@@ -418,31 +433,52 @@ fn devices(
             }
             fields.push((column, *r, spec.span().start));
         }
-        let (_, has_mag, has_gyro) = channels[slot];
+        let ChannelSpec {
+            tilt,
+            has_mag,
+            has_gyro,
+            ..
+        } = channels[slot];
         let mapped = |c: &[Column]| {
             c.iter()
                 .filter(|c| fields.iter().any(|f| f.0 == **c))
                 .count()
         };
+        let refuse = |what: String| Err(error(d.registers.span().start, &key("registers"), what));
         let triads = [
-            ("a1, a2, a3", [Column::A1, Column::A2, Column::A3], true),
+            ("a1, a2, a3", [Column::A1, Column::A2, Column::A3], !tilt),
             ("m1, m2, m3", [Column::M1, Column::M2, Column::M3], has_mag),
             ("w1, w2, w3", [Column::W1, Column::W2, Column::W3], has_gyro),
         ];
+        let tilts = mapped(&[Column::Tilt1, Column::Tilt2]);
+        if tilt {
+            // A tilt-only sensor (docs/math.md, "Tilt-only sensors"): its two angles
+            // become the gravity vector; it has no triads to map.
+            if tilts != 2 {
+                return refuse(format!(
+                    "channel {channel}'s sensor file is kind = \"tilt\": map tilt1_deg and tilt2_deg"
+                ));
+            }
+            if let Some((names, _, _)) = triads.iter().find(|(_, cols, _)| mapped(cols) != 0) {
+                return refuse(format!(
+                    "channel {channel}'s sensor file is kind = \"tilt\" (no triads): map tilt1_deg, tilt2_deg and temp_c only, not {names}"
+                ));
+            }
+        } else if tilts != 0 {
+            return refuse(format!(
+                "tilt1_deg, tilt2_deg are for a tilt-only sensor: channel {channel}'s sensor file is not kind = \"tilt\" (map a1, a2, a3)"
+            ));
+        }
         for (names, cols, needed) in triads {
             let n = mapped(&cols);
             if (n != 0 || needed) && n != 3 {
-                return Err(error(
-                    d.registers.span().start,
-                    &key("registers"),
-                    format!(
-                        "map all of {names} or none{}",
-                        if needed {
-                            format!(" (channel {channel}'s sensor file calibrates them: map them)")
-                        } else {
-                            String::new()
-                        }
-                    ),
+                return refuse(format!(
+                    "map all of {names} or none{}",
+                    if needed {
+                        format!(" (channel {channel}'s sensor file calibrates them: map them)")
+                    } else {
+                        String::new()
+                    }
                 ));
             }
         }
@@ -458,6 +494,7 @@ fn devices(
             channel,
             slot: slot as u32,
             poll_hz,
+            tilt,
             line: line_of(text, at),
             requests,
         });

@@ -44,16 +44,15 @@ pub struct ModbusSource {
 /// Opens the `[source] type = "modbus"` of a site (its text is in `site.source_text`).
 pub fn open(site: &Site) -> Result<ModbusSource, ModbusError> {
     let text = site.source_text.as_deref().unwrap_or("");
-    let channels: Vec<(u32, bool, bool)> = site
+    let channels: Vec<config::ChannelSpec> = site
         .context
         .channels
         .iter()
-        .map(|c| {
-            (
-                c.id,
-                c.sensor.magnetometer.is_some(),
-                c.sensor.gyro.is_some(),
-            )
+        .map(|c| config::ChannelSpec {
+            id: c.id,
+            tilt: c.sensor.kind == inclino_sdk::SensorKind::Tilt,
+            has_mag: c.sensor.magnetometer.is_some(),
+            has_gyro: c.sensor.gyro.is_some(),
         })
         .collect();
     let config = config::parse(&site.path, text, &channels)?;

@@ -24,6 +24,10 @@ pub(crate) enum Column {
     W2,
     W3,
     TempC,
+    /// A tilt-only sensor's angles, degrees: held in `accel[0]`, `accel[1]` until the poll
+    /// has all of them, then turned into the gravity vector (`DevicePlan::finish`).
+    Tilt1,
+    Tilt2,
 }
 
 impl Column {
@@ -39,6 +43,8 @@ impl Column {
             Column::W2 => "w2",
             Column::W3 => "w3",
             Column::TempC => "temp_c",
+            Column::Tilt1 => "tilt1_deg",
+            Column::Tilt2 => "tilt2_deg",
         }
     }
 
@@ -55,6 +61,8 @@ impl Column {
             Column::W2 => s.gyro[1] = v,
             Column::W3 => s.gyro[2] = v,
             Column::TempC => s.temp_c = v,
+            Column::Tilt1 => s.accel[0] = v,
+            Column::Tilt2 => s.accel[1] = v,
         }
     }
 }
@@ -95,9 +103,33 @@ pub(crate) struct DevicePlan {
     pub channel: u32,
     pub slot: u32,
     pub poll_hz: f64,
+    /// A tilt-only sensor: its answers are `tilt1_deg, tilt2_deg` (and `temp_c`).
+    pub tilt: bool,
     /// The line of its `[[source.devices]]` table.
     pub line: usize,
     pub requests: Vec<Request>,
+}
+
+impl DevicePlan {
+    /// Completes a sample every request of a poll answered: a tilt-only sensor's angles
+    /// (in `accel[0]`, `accel[1]`, degrees) become the gravity vector
+    /// `g = (sin t1, sin t2, sqrt(1 - sin^2 t1 - sin^2 t2))` as a raw CSV's tilt row does
+    /// (`inclino_sdk::model::gravity_of_tilts`); angles that are not finite or imply no
+    /// such vector (`sin^2 t1 + sin^2 t2 > 1`) are a failed reading, flagged
+    /// `invalid_input`, with no gravity vector.
+    pub(crate) fn finish(&self, s: &mut RawInput) {
+        if !self.tilt {
+            return;
+        }
+        let (t1, t2) = (s.accel[0], s.accel[1]);
+        match inclino_sdk::model::gravity_of_tilts(t1.to_radians(), t2.to_radians()) {
+            Some(g) => s.accel = g,
+            None => {
+                s.accel = [f64::NAN; 3];
+                s.flags |= inclino_sdk::Flag::INVALID_INPUT.0;
+            }
+        }
+    }
 }
 
 /// Why a register map cannot be read.
@@ -319,7 +351,7 @@ mod tests {
 
     #[test]
     fn holes_split_requests_and_overlaps_are_refused() {
-        // Ten columns of at most four registers never reach the limit; a hole splits.
+        // Twelve columns of at most four registers never reach the limit; a hole splits.
         let f = [
             (Column::A1, spec(120, Table::Holding, DataType::Float32), 0),
             (Column::A2, spec(0, Table::Holding, DataType::Uint16), 0),
@@ -355,6 +387,7 @@ mod tests {
             channel: u32::from(unit),
             slot: 0,
             poll_hz: 1.0,
+            tilt: false,
             line: 0,
             requests: vec![Request {
                 table: Table::Input,

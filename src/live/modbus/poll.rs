@@ -274,6 +274,7 @@ impl Poller {
         match failed {
             None => {
                 sample.t_s = now_s();
+                plan.finish(&mut sample);
                 Outcome::Answered(sample)
             }
             Some((Failure::Timeout, _))
