@@ -191,14 +191,11 @@ fn a_tilt_sensor_file_with_a_triad_section_is_refused() {
 }
 
 /// The mixed site with a movement stage and alarm levels on channel 5 (a tilt-only
-/// sensor): `inclino baseline` over the first 300 s, then `inclino process`: a 0.2 deg step
-/// of tilt1 at t = 400 s (3.49 mm/m, past the action level) raises the channel's alarm; the
-/// change before it is the noise it was given (health watches the channel too: a constant
-/// reading would be flagged `stuck`).
-#[test]
-fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
-    let dir = scratch();
-    let d = dir.path();
+/// sensor, written to `d`) as `site.toml`, and its raw samples as `raw.csv`: the example's
+/// triad rows and one tilt row a time step, a little noise (a constant reading would be,
+/// rightly, `stuck`) and a 0.2 deg step of tilt1 at t = 400 s (3.49 mm/m, past the action
+/// level). `extra` is appended to the site file.
+fn monitoring_site_and_raw(d: &std::path::Path, extra: &str) {
     let tilt_sensor = put(
         d,
         "TILT-0005.toml",
@@ -208,7 +205,8 @@ fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
         "date = \"2026-12-13\"",
         "date = \"2026-12-13\"\nbaseline = \"baseline.toml\"",
         1,
-    ) + "\n[[stages]]\ntype = \"movement\"\nsmoothing_samples = 1\n\n[[alarms]]\nchannels = [5]\nquantity = \"tilt\"\nunit = \"mm_per_m\"\nlevels = { alert = 0.5, alarm = 1.0, action = 2.0 }\npersistence_s = 5\nhysteresis = 0.1\n";
+    ) + "\n[[stages]]\ntype = \"movement\"\nsmoothing_samples = 1\n\n[[alarms]]\nchannels = [5]\nquantity = \"tilt\"\nunit = \"mm_per_m\"\nlevels = { alert = 0.5, alarm = 1.0, action = 2.0 }\npersistence_s = 5\nhysteresis = 0.1\n"
+        + extra;
     put(d, "site.toml", &site);
     let raw = std::fs::read_to_string(repo().join("config/example/raw.csv")).unwrap();
     let mut lines = raw.lines();
@@ -219,9 +217,13 @@ fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
         mixed.push_str(&format!("{line},,\n"));
         let t = line.split(',').nth(1).unwrap().to_string();
         if last_t.as_ref() != Some(&t) {
-            // A little noise (a constant reading would be, rightly, `stuck`).
             let k: u64 = t.parse::<f64>().unwrap() as u64;
-            let noise = |m: u64| ((k * m) % 17) as f64 * 5e-5 - 4e-4;
+            // Uniform in +-4e-4 deg, from a multiplicative hash of the step (a sawtooth
+            // would have identical differences, and any departure from them a spike).
+            let noise = |m: u64| {
+                let h = ((k + 1) * m).wrapping_mul(2_654_435_761) % (1 << 32);
+                h as f64 / 2f64.powi(32) * 8e-4 - 4e-4
+            };
             let step = if k >= 400 { 0.2 } else { 0.0 };
             let (t1, t2) = (1.25 + step + noise(37), -2.5 + noise(23));
             mixed.push_str(&format!("5,{t},,,,,,,13.5,{t1:?},{t2:?}\n"));
@@ -229,6 +231,10 @@ fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
         }
     }
     put(d, "raw.csv", &mixed);
+}
+
+/// `inclino baseline` of the monitoring site over its first 300 s.
+fn monitoring_baseline(d: &std::path::Path) {
     let run = inclino(
         d,
         &[
@@ -248,6 +254,16 @@ fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
     assert!(run.ok(), "{}", run.stderr);
     let baseline = std::fs::read_to_string(d.join("baseline.toml")).unwrap();
     assert!(baseline.contains("id = 5"), "{baseline}");
+}
+
+/// The monitoring site through `inclino process`: the change before the step is the noise
+/// it was given (health watches the channel too), the step raises the channel's alarm.
+#[test]
+fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
+    let dir = scratch();
+    let d = dir.path();
+    monitoring_site_and_raw(d, "");
+    monitoring_baseline(d);
     let run = inclino(
         d,
         &[
@@ -294,4 +310,188 @@ fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
         events.lines().any(|l| l.contains(",5,alarm_raised,")),
         "{events}"
     );
+}
+
+/// The colour of a state on the structure, as Rerun stores it (0xRRGGBBAA,
+/// docs/rerun-monitoring.md): action is [214, 32, 32].
+const ACTION_RGBA: u64 = (214 << 24) | (32 << 16) | (32 << 8) | 0xff;
+
+/// The monitoring site live: `inclino run` (csv source, 50 x real time, the Rerun sink
+/// writing a recording) with a subscriber. The tilt channel's results arrive, equal to
+/// `inclino process`'s on the same file (bit for bit, the movement columns and alarm level
+/// too); health leaves it unflagged; its alarm is raised (event, the run's alarm board);
+/// and the recording, accepted by `rerun rrd verify` and read back with rerun-sdk, holds
+/// the channel's tilts and change since baseline as the subscriber got them, its alarm
+/// log and its colour on the structure.
+#[test]
+fn a_live_run_with_a_tilt_only_channel_publishes_alarms_and_records_it_in_rerun() {
+    use crate::live::{Proc, SIGTERM, bin, serial, unique_site, wait_for};
+    use crate::rerun::{read_rrd, scalars, text_logs, verify};
+    use std::time::Duration;
+
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let name = unique_site("tilt-live");
+    monitoring_site_and_raw(
+        d,
+        "\n[source]\ntype = \"csv\"\npath = \"raw.csv\"\nspeed = 50\n\n[rerun]\ndisplay_rate_hz = 0.0\ndetail_channels = [5]\n",
+    );
+    let site = std::fs::read_to_string(d.join("site.toml"))
+        .unwrap()
+        .replace(
+            "name = \"example-foundation\"",
+            &format!("name = \"{name}\""),
+        );
+    put(d, "site.toml", &site);
+    monitoring_baseline(d);
+    let run = inclino(
+        d,
+        &[
+            "process",
+            "--config",
+            "site.toml",
+            "--input",
+            "raw.csv",
+            "--output",
+            "process.csv",
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+
+    let sub = Proc::spawn(
+        "subscriber",
+        bin()
+            .args([
+                "subscribe",
+                "--site",
+                &name,
+                "--duration",
+                "120",
+                "--output",
+            ])
+            .arg(d.join("sub.csv"))
+            .arg("--events")
+            .arg(d.join("events.csv"))
+            .arg("--ready-file")
+            .arg(d.join("sub.ready")),
+    );
+    wait_for(&d.join("sub.ready"), Duration::from_secs(30));
+    let run = Proc::spawn(
+        "run",
+        bin().current_dir(d).args([
+            "run",
+            "--quiet",
+            "--config",
+            "site.toml",
+            "--rrd",
+            "tilt.rrd",
+        ]),
+    );
+    let (code, out, err) = run.finish(Duration::from_secs(120));
+    assert_eq!(code, Some(0), "run: {err}");
+    std::thread::sleep(Duration::from_secs(1));
+    sub.signal(SIGTERM);
+    let (code, _, err) = sub.finish(Duration::from_secs(30));
+    assert_eq!(code, Some(0), "subscriber: {err}");
+
+    // Every result of channel 5 arrived, equal to process's.
+    let (h, live) = read_results(&d.join("sub.csv"));
+    let (ph, processed) = read_results(&d.join("process.csv"));
+    let ch = column(&h, "channel");
+    let live5: Vec<&Vec<String>> = live.iter().filter(|r| r[ch] == "5").collect();
+    let proc5: Vec<&Vec<String>> = processed
+        .iter()
+        .filter(|r| r[column(&ph, "channel")] == "5")
+        .collect();
+    assert_eq!(live5.len(), 600, "{out}");
+    assert_eq!(live5.len(), proc5.len());
+    let compared = [
+        "t_s",
+        "zenith_deg",
+        "tilt1_deg",
+        "tilt2_deg",
+        "gravity",
+        "flags",
+        "tilt1_change_deg",
+        "tilt2_change_deg",
+        "tilt_change_mm_per_m",
+        "alarm_level",
+    ];
+    for (a, b) in live5.iter().zip(&proc5) {
+        for c in compared {
+            assert_eq!(a[column(&h, c)], b[column(&ph, c)], "{c}: {a:?} vs {b:?}");
+        }
+        // Health: no fault on a noisy, healthy tilt reading (the step's first samples
+        // jump past the spike detector's median: a spike there is its rule).
+        let flags = &a[column(&h, "flags")];
+        let t: f64 = a[column(&h, "t_s")].parse().unwrap();
+        for f in ["stuck", "spike", "saturated", "invalid_input", "gravity"] {
+            if f == "spike" && (400.0..410.0).contains(&t) {
+                continue;
+            }
+            assert!(!flags.contains(f), "{flags}: {a:?}");
+        }
+    }
+    let level = column(&h, "alarm_level");
+    let t_col = column(&h, "t_s");
+    // As through process: normal before the step, action once it has lasted.
+    for r in &live5 {
+        let t: f64 = r[t_col].parse().unwrap();
+        if t < 400.0 {
+            assert_eq!(r[level], "normal", "t {t}");
+        } else if t >= 420.0 {
+            assert_eq!(r[level], "action", "t {t}");
+        }
+    }
+    assert_eq!(live5.last().unwrap()[level], "action");
+    let events = std::fs::read_to_string(d.join("events.csv")).unwrap();
+    assert!(
+        events.lines().any(|l| l.contains(",5,alarm_raised,")),
+        "{events}"
+    );
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("  raised or without data") && l.contains("5 action")),
+        "the run's alarm board: {out}"
+    );
+
+    // The recording.
+    verify(&d.join("tilt.rrd"));
+    let rows = read_rrd(&d.join("tilt.rrd"), &[]);
+    let slot = 4;
+    for (entity, csv) in [
+        ("tilt1_deg", "tilt1_deg"),
+        ("tilt2_deg", "tilt2_deg"),
+        ("tilt_change_mm_per_m", "tilt_change_mm_per_m"),
+    ] {
+        let series = scalars(&rows, &format!("/series/{entity}"));
+        let mut n = 0;
+        for r in &live5 {
+            let t: f64 = r[t_col].parse().unwrap();
+            let got = series
+                .get(&((1e9 * t).round() as i64))
+                .unwrap_or_else(|| panic!("{entity}: no row at t = {t}"))[slot];
+            let want: f64 = r[column(&h, csv)].parse().unwrap();
+            assert_eq!(
+                got.map(f64::to_bits),
+                Some(want.to_bits()),
+                "{entity} t {t}"
+            );
+            n += 1;
+        }
+        assert_eq!(n, 600, "{entity}");
+    }
+    let logs = text_logs(&rows, "/alarms/ch5");
+    assert!(
+        logs.iter()
+            .any(|(_, _, t, _)| t.contains("): action, tilt ")),
+        "{logs:?}"
+    );
+    let sensors = rows
+        .iter()
+        .rfind(|r| r.entity == "/structure/sensors" && r.time_ns.is_some())
+        .expect("structure updates");
+    let colors = sensors.components["Points3D:colors"].as_array().unwrap();
+    assert_eq!(colors[slot].as_u64(), Some(ACTION_RGBA), "{colors:?}");
 }
