@@ -167,3 +167,112 @@ fn process_runs_on_the_example_site() {
     assert_eq!(bad.len(), 1);
     assert_eq!(bad[0][col("flags")], "invalid_input");
 }
+
+/// The mixed example (config/example/tilt.toml: the live example site and the tilt-only
+/// channel 5, raw-tilt.csv) through `process`: channel 5's tilts are the file's angles
+/// (within 1e-12 deg), unflagged, |g| = 1; the triad channels' results are those of the
+/// site without it (live.toml on raw.csv), byte for byte. Its commented Modbus `[source]`,
+/// uncommented (the address made a local port nothing listens on), is accepted by
+/// `inclino run`.
+#[test]
+fn the_tilt_example_processes_and_its_modbus_source_is_accepted() {
+    let dir = scratch();
+    let d = dir.path();
+    let out = |name: &str| d.join(name).to_str().unwrap().to_string();
+    let process = |config: &str, input: &str, output: &str| {
+        let run = inclino(
+            &repo(),
+            &[
+                "process", "--config", config, "--input", input, "--output", output,
+            ],
+        );
+        assert!(run.ok(), "{}", run.stderr);
+    };
+    process(
+        "config/example/tilt.toml",
+        "config/example/raw-tilt.csv",
+        &out("tilt.csv"),
+    );
+    process(
+        "config/example/live.toml",
+        "config/example/raw.csv",
+        &out("triads.csv"),
+    );
+    let (h, rows) = read_results(&d.join("tilt.csv"));
+    let (h2, triads) = read_results(&d.join("triads.csv"));
+    assert_eq!(h, h2);
+    let col = |n: &str| h.iter().position(|c| c == n).unwrap();
+    let mixed: Vec<&Vec<String>> = rows.iter().filter(|r| r[0] != "5").collect();
+    assert_eq!(mixed.len(), triads.len());
+    for (a, b) in mixed.iter().zip(&triads) {
+        assert_eq!(*a, b);
+    }
+    let raw = std::fs::read_to_string(repo().join("config/example/raw-tilt.csv")).unwrap();
+    let given: Vec<(f64, f64)> = raw
+        .lines()
+        .filter(|l| l.starts_with("5,"))
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (c[9].parse().unwrap(), c[10].parse().unwrap())
+        })
+        .collect();
+    let five: Vec<&Vec<String>> = rows.iter().filter(|r| r[0] == "5").collect();
+    assert_eq!(five.len(), 600);
+    assert_eq!(five.len(), given.len());
+    for (r, (t1, t2)) in five.iter().zip(&given) {
+        let (o1, o2): (f64, f64) = (
+            r[col("tilt1_deg")].parse().unwrap(),
+            r[col("tilt2_deg")].parse().unwrap(),
+        );
+        assert!(
+            (o1 - t1).abs() <= 1e-12 && (o2 - t2).abs() <= 1e-12,
+            "{r:?}"
+        );
+        assert_eq!(r[col("flags")], "", "{r:?}");
+        let g: f64 = r[col("gravity")].parse().unwrap();
+        assert!((g - 1.0).abs() < 1e-15, "{g}");
+    }
+
+    // The Modbus alternative, uncommented in place of the csv source.
+    let text = std::fs::read_to_string(repo().join("config/example/tilt.toml")).unwrap();
+    let csv_at = text.find("\n[source]\n").unwrap();
+    let modbus_at = text.find("# [source]\n# type = \"modbus\"").unwrap();
+    let csv_end = text[csv_at + 1..].find("\n\n").unwrap() + csv_at + 1;
+    let block_end = text[modbus_at..].find("\n\n").unwrap() + modbus_at;
+    let block: String = text[modbus_at..block_end]
+        .lines()
+        .map(|l| l.strip_prefix("# ").unwrap_or(l.trim_start_matches('#')))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let block = block.replace("192.168.1.50:502", "127.0.0.1:1");
+    let sensors = repo().join("config/example/sensors");
+    let site = format!(
+        "{}\n{}\n{block}",
+        &text[..csv_at],
+        &text[csv_end..block_end.min(modbus_at)]
+    )
+    .replace(
+        "sensor = \"sensors/",
+        &format!("sensor = \"{}/", sensors.display()),
+    )
+    .replace(
+        "name = \"example-foundation-tilt\"",
+        &format!("name = \"test-tilt-example-{}\"", std::process::id()),
+    );
+    assert!(site.contains("registers.tilt1_deg"), "{site}");
+    std::fs::write(d.join("modbus.toml"), &site).unwrap();
+    let run = inclino(
+        d,
+        &[
+            "run",
+            "--quiet",
+            "--no-rerun",
+            "--duration",
+            "1",
+            "--config",
+            "modbus.toml",
+        ],
+    );
+    assert!(run.ok(), "{}\n{site}", run.stderr);
+    assert!(run.stdout.contains("modbus unit 5 "), "{}", run.stdout);
+}
