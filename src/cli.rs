@@ -689,14 +689,24 @@ pub fn run(cli: Cli) -> Result<String, String> {
             rerun,
             duration,
             ready_file,
-        } => crate::commands::view::view(&crate::commands::view::ViewOptions {
-            config,
-            site,
-            rerun,
-            duration_s: duration,
-            ready_file,
-        })
-        .map_err(|e| e.to_string()),
+        } => {
+            #[cfg(feature = "rerun")]
+            {
+                crate::commands::view::view(&crate::commands::view::ViewOptions {
+                    config,
+                    site,
+                    rerun,
+                    duration_s: duration,
+                    ready_file,
+                })
+                .map_err(|e| e.to_string())
+            }
+            #[cfg(not(feature = "rerun"))]
+            {
+                let _ = (config, site, rerun, duration, ready_file);
+                Err("inclino view: this inclino was built without rerun (cargo build --no-default-features); build it with the default features to record or show a site in Rerun".to_string())
+            }
+        }
         Command::Subscribe {
             site,
             output,

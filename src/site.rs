@@ -11,6 +11,14 @@ use serde::Deserialize;
 use crate::sensor_file::{self, SensorFileError};
 use crate::wmm::{self, FieldError};
 
+/// The site file's `[rerun]` table: the sink's options, checked against the channels.
+#[cfg(feature = "rerun")]
+pub type RerunTable = inclino_rerun::RerunConfig;
+/// Built without Rerun (`--no-default-features`): the `[rerun]` table is taken as written,
+/// unchecked and unused (`Site::warnings` says so).
+#[cfg(not(feature = "rerun"))]
+pub type RerunTable = toml::Table;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SiteFile {
@@ -22,7 +30,7 @@ struct SiteFile {
     /// Where `inclino run` takes raw samples from (its keys are checked by the live runtime).
     source: Option<toml::Table>,
     /// How the Rerun sink decimates and lays out a recording (plugins/rerun_sink).
-    rerun: Option<inclino_rerun::RerunConfig>,
+    rerun: Option<RerunTable>,
     /// Alarm levels on the change since baseline (the `movement` stage; docs/monitoring.md).
     #[serde(default)]
     alarms: Vec<toml::Spanned<crate::monitoring::alarms::AlarmSection>>,
@@ -105,7 +113,7 @@ pub struct Site {
     /// spans (a Modbus register map) name the line of a mistake.
     pub source_text: Option<String>,
     /// The `[rerun]` table, when given (checked against the channels).
-    pub rerun: Option<inclino_rerun::RerunConfig>,
+    pub rerun: Option<RerunTable>,
     /// `[site] baseline`, resolved against the site file's folder.
     pub baseline: Option<PathBuf>,
 }
@@ -384,6 +392,7 @@ impl Site {
         if channels.is_empty() {
             return Err(invalid("no [[channels]] are configured".into()));
         }
+        #[cfg(feature = "rerun")]
         if let Some(r) = &file.rerun {
             let ids: Vec<u32> = channels.iter().map(|c| c.id).collect();
             r.validate(&ids).map_err(|e| invalid(e.to_string()))?;
@@ -537,6 +546,13 @@ impl Site {
     /// said at the start of `run` and `process`, never refused.
     pub fn warnings(&self) -> Vec<String> {
         let mut out = Vec::new();
+        #[cfg(not(feature = "rerun"))]
+        if self.rerun.is_some() {
+            out.push(format!(
+                "{}: the [rerun] table is ignored: this inclino was built without rerun (cargo build --no-default-features)",
+                self.path.display()
+            ));
+        }
         let has = |t: &str| self.stages.iter().any(|s| s.type_name == t);
         if !has("misalignment") {
             let calibrated: Vec<String> = self

@@ -12,4 +12,5 @@ pub mod record;
 pub mod replay;
 pub mod run;
 pub mod subscribe;
+#[cfg(feature = "rerun")]
 pub mod view;

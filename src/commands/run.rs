@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+#[cfg(feature = "rerun")]
 use inclino_rerun::{Channels, SinkOptions, SinkThread, Target};
 
 use crate::live::{self, BeforeClose, LiveOptions, Role, RunError, RunSummary};
@@ -56,8 +57,13 @@ pub enum RunCommandError {
     Site(#[from] SiteError),
     #[error(transparent)]
     Run(#[from] RunError),
+    #[cfg(feature = "rerun")]
     #[error(transparent)]
     Rerun(#[from] inclino_rerun::SinkError),
+    #[error(
+        "{0}: this inclino was built without rerun (cargo build --no-default-features); build it with the default features for Rerun recordings, or leave {0} out"
+    )]
+    WithoutRerun(&'static str),
     #[error(transparent)]
     NotifyConfig(#[from] crate::notify::config::NotifyConfigError),
     #[error(transparent)]
@@ -152,7 +158,19 @@ pub struct RerunArgs {
 }
 
 impl RerunArgs {
+    /// The option given, if any (for the message of a build without Rerun).
+    pub fn given(&self) -> Option<&'static str> {
+        if self.rrd.is_some() {
+            Some("--rrd")
+        } else if self.viewer {
+            Some("--viewer")
+        } else {
+            self.connect.as_ref().map(|_| "--connect")
+        }
+    }
+
     /// The target asked for, if any.
+    #[cfg(feature = "rerun")]
     pub fn target(&self) -> Option<Target> {
         if let Some(p) = &self.rrd {
             Some(Target::Rrd(p.clone()))
@@ -164,13 +182,16 @@ impl RerunArgs {
     }
 }
 
+#[cfg(feature = "rerun")]
 /// How long the pipeline waits, before it closes its results service, for the sink to
 /// take what was published to it; and then for the sink to close its recording. A viewer
 /// that stopped reading holds the sink, and a stop must come anyway
 /// (docs/operating-mistakes.md).
 pub const SINK_DRAIN: std::time::Duration = std::time::Duration::from_secs(5);
+#[cfg(feature = "rerun")]
 pub const SINK_CLOSE: std::time::Duration = std::time::Duration::from_secs(5);
 
+#[cfg(feature = "rerun")]
 /// Stops the sink and waits for its recording to close: a file as long as it takes, a
 /// viewer at most `SINK_CLOSE`.
 pub fn close_sink(
@@ -183,6 +204,7 @@ pub fn close_sink(
     }
 }
 
+#[cfg(feature = "rerun")]
 /// `inclino-<site>-<UTC time>.rrd` in the current folder: a new name each run, so a
 /// recording is never overwritten.
 pub fn default_recording(site: &str) -> PathBuf {
@@ -206,6 +228,7 @@ pub fn default_recording(site: &str) -> PathBuf {
     PathBuf::from(format!("inclino-{site}-{stamp}.rrd"))
 }
 
+#[cfg(feature = "rerun")]
 /// The sink's options for a site.
 pub fn sink_options(site: &Site, target: Target) -> SinkOptions {
     let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
@@ -221,6 +244,7 @@ pub fn sink_options(site: &Site, target: Target) -> SinkOptions {
     }
 }
 
+#[cfg(feature = "rerun")]
 /// The site's `[rerun]` table; its smoothing, where it says none, the `movement` stage's
 /// (so the overview ranks on the median the alarms are decided on).
 fn rerun_config(site: &Site) -> inclino_rerun::RerunConfig {
@@ -236,6 +260,7 @@ fn rerun_config(site: &Site) -> inclino_rerun::RerunConfig {
     config
 }
 
+#[cfg(feature = "rerun")]
 /// What to tell the user about where the recording goes.
 pub fn announce(target: &Target) -> String {
     match target {
@@ -267,6 +292,7 @@ pub fn run(
         Some(p) => Some(crate::notify::config::load(p)?),
         None => None,
     };
+    #[cfg(feature = "rerun")]
     let target = match (rerun.target(), opts.role) {
         (Some(_), Role::Publisher) => return Err(RunCommandError::PublisherRecording),
         (Some(t), _) => Some(t),
@@ -277,6 +303,17 @@ pub fn run(
         }
         (None, _) => None,
     };
+    #[cfg(not(feature = "rerun"))]
+    {
+        if let Some(flag) = rerun.given() {
+            return Err(RunCommandError::WithoutRerun(flag));
+        }
+        if config.is_none() && !no_rerun && !opts.quiet && opts.role != Role::Publisher {
+            eprintln!(
+                "[inclino] rerun: not built in (cargo build --no-default-features): no recording"
+            );
+        }
+    }
     if config.is_some() {
         for w in site.warnings() {
             eprintln!("inclino: warning: {w}");
@@ -286,6 +323,7 @@ pub fn run(
     let _locks = live::lock_site(&site, opts.role)?;
     // The sink starts first, so a bad target is refused before anything runs, and so it
     // is subscribed before the first results.
+    #[cfg(feature = "rerun")]
     let sink = match &target {
         Some(t) => Some(SinkThread::start(sink_options(&site, t.clone()))?),
         None => None,
@@ -302,6 +340,7 @@ pub fn run(
                 .join(" -> "),
             site.context.name
         );
+        #[cfg(feature = "rerun")]
         if let Some(t) = &target {
             eprintln!("{}", announce(t));
         }
@@ -322,10 +361,14 @@ pub fn run(
         None => None,
     };
     let mut opts = opts.clone();
+    #[cfg(feature = "rerun")]
     let sink_control = sink.as_ref().map(|s| s.control());
+    #[cfg(not(feature = "rerun"))]
+    let sink_control: Option<std::convert::Infallible> = None;
     let notify_control = notifier.as_ref().map(|n| n.control());
     if sink_control.is_some() || notify_control.is_some() {
         opts.before_close = Some(BeforeClose(Arc::new(move || {
+            #[cfg(feature = "rerun")]
             if let Some(c) = &sink_control {
                 c.drain(SINK_DRAIN);
             }
@@ -338,6 +381,7 @@ pub fn run(
     let result = live::run(&site, &Registry::builtin(), &opts);
     // The sink closes its recording and the notifier delivers what it holds (for a
     // while; the rest stays in its spool) whatever happened to the pipeline.
+    #[cfg(feature = "rerun")]
     let sink_summary = match (sink, &target) {
         (Some(s), Some(t)) => Some(close_sink(s, t)).transpose(),
         _ => Ok(None),
@@ -346,7 +390,9 @@ pub fn run(
         .map(|n| n.finish(std::time::Duration::from_secs(10)))
         .transpose();
     let summary: RunSummary = result?;
+    #[cfg_attr(not(feature = "rerun"), allow(unused_mut))]
     let mut out = summary.to_string();
+    #[cfg(feature = "rerun")]
     match sink_summary {
         Ok(Some(s)) => out.push_str(&s.to_string()),
         Ok(None) => {}

@@ -24,10 +24,14 @@ mod monitoring_example;
 mod notify;
 mod plugins;
 mod record;
+#[cfg(feature = "rerun")]
 mod rerun;
+#[cfg(feature = "rerun")]
 mod rerun_monitoring;
 mod resume;
 mod round_trip;
 mod soft_iron;
 mod tilt;
 mod toa5_tail;
+#[cfg(not(feature = "rerun"))]
+mod without_rerun;

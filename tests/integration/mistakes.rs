@@ -1,11 +1,14 @@
 //! What operators do by mistake (docs/operating-mistakes.md): each test is one mistake,
 //! made through the real binary, and what inclino must do about it.
 
+#[cfg(feature = "rerun")]
 use std::net::TcpListener;
 use std::time::Duration;
 
 use crate::common::{inclino, put, read_results, repo, scratch};
-use crate::live::{Proc, SIGTERM, bin, serial, simulator_site, unique_site, wait_for};
+#[cfg(feature = "rerun")]
+use crate::live::SIGTERM;
+use crate::live::{Proc, bin, serial, simulator_site, unique_site, wait_for};
 
 /// A generous bound for "ends within a few seconds of its stop" on a loaded machine;
 /// before the fix these processes did not end at all.
@@ -14,6 +17,7 @@ pub(crate) const STOP_BOUND: Duration = Duration::from_secs(90);
 /// `run --connect` to an address nobody answers on (refused), and to a listener that
 /// accepts and never speaks: the run ends after its duration, says while it runs that the
 /// viewer does not answer, and says at the end what it could not deliver.
+#[cfg(feature = "rerun")] // a Rerun viewer's address
 #[test]
 fn run_with_connect_to_a_dead_viewer_stops_at_its_duration_and_says_what_it_did_not_deliver() {
     let _serial = serial();
@@ -65,6 +69,7 @@ fn run_with_connect_to_a_dead_viewer_stops_at_its_duration_and_says_what_it_did_
 }
 
 /// The same with SIGTERM instead of a duration (systemd's stop), for `run` and `view`.
+#[cfg(feature = "rerun")] // a Rerun viewer's address
 #[test]
 fn sigterm_stops_run_and_view_connected_to_a_dead_viewer() {
     let _serial = serial();

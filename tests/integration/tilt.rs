@@ -312,17 +312,19 @@ fn a_tilt_only_channel_gets_a_baseline_and_raises_its_alarm() {
     );
 }
 
+#[cfg(feature = "rerun")]
 /// The colour of a state on the structure, as Rerun stores it (0xRRGGBBAA,
 /// docs/rerun-monitoring.md): action is [214, 32, 32].
 const ACTION_RGBA: u64 = (214 << 24) | (32 << 16) | (32 << 8) | 0xff;
 
-/// The monitoring site live: `inclino run` (csv source, 50 x real time, the Rerun sink
+/// The monitoring site live: `inclino run` (csv source, 20 x real time, the Rerun sink
 /// writing a recording) with a subscriber. The tilt channel's results arrive, equal to
 /// `inclino process`'s on the same file (bit for bit, the movement columns and alarm level
 /// too); health leaves it unflagged; its alarm is raised (event, the run's alarm board);
 /// and the recording, accepted by `rerun rrd verify` and read back with rerun-sdk, holds
 /// the channel's tilts and change since baseline as the subscriber got them, its alarm
 /// log and its colour on the structure.
+#[cfg(feature = "rerun")] // the recording
 #[test]
 fn a_live_run_with_a_tilt_only_channel_publishes_alarms_and_records_it_in_rerun() {
     use crate::live::{Proc, SIGTERM, bin, serial, unique_site, wait_for};
@@ -335,7 +337,7 @@ fn a_live_run_with_a_tilt_only_channel_publishes_alarms_and_records_it_in_rerun(
     let name = unique_site("tilt-live");
     monitoring_site_and_raw(
         d,
-        "\n[source]\ntype = \"csv\"\npath = \"raw.csv\"\nspeed = 50\n\n[rerun]\ndisplay_rate_hz = 0.0\ndetail_channels = [5]\n",
+        "\n[source]\ntype = \"csv\"\npath = \"raw.csv\"\nspeed = 20\n\n[rerun]\ndisplay_rate_hz = 0.0\ndetail_channels = [5]\n",
     );
     let site = std::fs::read_to_string(d.join("site.toml"))
         .unwrap()
@@ -404,6 +406,13 @@ fn a_live_run_with_a_tilt_only_channel_publishes_alarms_and_records_it_in_rerun(
         .iter()
         .filter(|r| r[column(&ph, "channel")] == "5")
         .collect();
+    // Nothing lost on the way (a pipeline starved for over 64 ticks, 3.2 s at this speed,
+    // would miss raw batches, and count them).
+    assert_eq!(
+        crate::live::summary_number(&out, "raw batches missed"),
+        0,
+        "{out}"
+    );
     assert_eq!(live5.len(), 600, "{out}");
     assert_eq!(live5.len(), proc5.len());
     let compared = [
