@@ -372,6 +372,54 @@ mod tests {
     }
 
     #[test]
+    fn a_tilt_devices_angles_become_its_gravity_vector_or_a_flagged_failed_reading() {
+        let plan = |tilt: bool| DevicePlan {
+            unit: 5,
+            channel: 5,
+            slot: 0,
+            poll_hz: 1.0,
+            tilt,
+            line: 0,
+            requests: vec![],
+        };
+        let sample = |t1: f64, t2: f64| {
+            let mut s = RawInput {
+                slot: 0,
+                channel: 5,
+                seq: 0,
+                t_s: 0.0,
+                temp_c: f64::NAN,
+                accel: [f64::NAN; 3],
+                mag: [f64::NAN; 3],
+                gyro: [f64::NAN; 3],
+                flags: 0,
+            };
+            Column::Tilt1.set(&mut s, t1);
+            Column::Tilt2.set(&mut s, t2);
+            s
+        };
+        let mut s = sample(1.25, -3.5);
+        plan(true).finish(&mut s);
+        let g = inclino_sdk::model::gravity_of_tilts(1.25f64.to_radians(), (-3.5f64).to_radians())
+            .unwrap();
+        assert_eq!(s.accel.map(f64::to_bits), g.map(f64::to_bits));
+        assert_eq!(s.flags, 0);
+        let (t1, t2) = inclino_sdk::model::tilt_rad(&nalgebra::Vector3::from(s.accel));
+        assert!((t1.to_degrees() - 1.25).abs() < 1e-12 && (t2.to_degrees() + 3.5).abs() < 1e-12);
+        // Angles that imply no gravity vector, or a register decoding to NaN.
+        for (t1, t2) in [(60.0, 60.0), (f64::NAN, 1.0)] {
+            let mut s = sample(t1, t2);
+            plan(true).finish(&mut s);
+            assert!(s.accel.iter().all(|v| v.is_nan()), "{:?}", s.accel);
+            assert_eq!(s.flags, inclino_sdk::Flag::INVALID_INPUT.0);
+        }
+        // A triad device's sample is left as its registers gave it.
+        let mut s = sample(0.5, 0.25);
+        plan(false).finish(&mut s);
+        assert_eq!((s.accel[0], s.accel[1], s.flags), (0.5, 0.25, 0));
+    }
+
+    #[test]
     fn the_bus_budget_counts_every_byte_and_silence() {
         // 32 devices at 19 200 baud, 8E1 (11 bits a character), each one request of 13
         // registers: request 8 + response 31 bytes + 2 x 3.5 characters = 46 characters.
