@@ -15,4 +15,5 @@ pub mod reprocess;
 pub mod run;
 pub mod subscribe;
 pub mod verify;
+#[cfg(feature = "rerun")]
 pub mod view;

@@ -25,7 +25,9 @@ mod monitoring_example;
 mod notify;
 mod plugins;
 mod record;
+#[cfg(feature = "rerun")]
 mod rerun;
+#[cfg(feature = "rerun")]
 mod rerun_monitoring;
 mod results_archive;
 mod resume;
@@ -33,3 +35,5 @@ mod round_trip;
 mod soft_iron;
 mod tilt;
 mod toa5_tail;
+#[cfg(not(feature = "rerun"))]
+mod without_rerun;
