@@ -504,3 +504,85 @@ fn a_live_run_with_a_tilt_only_channel_publishes_alarms_and_records_it_in_rerun(
     let colors = sensors.components["Points3D:colors"].as_array().unwrap();
     assert_eq!(colors[slot].as_u64(), Some(ACTION_RGBA), "{colors:?}");
 }
+
+/// The raw archive keeps a tilt-only channel like any other: the mixed example site
+/// imported into an archive and reprocessed into a results archive gives the results of
+/// `inclino process` on the raw file, bit for bit, tilt channel included.
+#[test]
+fn a_tilt_site_through_the_archive_and_reprocess_equals_process() {
+    let dir = scratch();
+    let d = dir.path();
+    let site = repo().join("config/example/tilt.toml");
+    let raw = repo().join("config/example/raw-tilt.csv");
+    let (site, raw) = (site.to_str().unwrap(), raw.to_str().unwrap());
+    let run = inclino(d, &["import", "--input", raw, "--output", "archive"]);
+    assert!(run.ok(), "{}", run.stderr);
+    let run = inclino(
+        d,
+        &[
+            "reprocess",
+            "--config",
+            site,
+            "--archive",
+            "archive",
+            "--output",
+            "results",
+            "--quiet",
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let run = inclino(
+        d,
+        &[
+            "process",
+            "--config",
+            site,
+            "--input",
+            raw,
+            "--output",
+            "process.csv",
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let files = inclino::results_archive::list_files(&d.join("results"), None, None).unwrap();
+    let archived: Vec<_> = files
+        .results
+        .iter()
+        .flat_map(|f| inclino::results_archive::read_results(f).unwrap())
+        .collect();
+    let (header, rows) = read_results(&d.join("process.csv"));
+    assert_eq!(archived.len(), rows.len());
+    let (ch, t) = (column(&header, "channel"), column(&header, "t_s"));
+    let by_key: std::collections::HashMap<(u32, u64), &Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            let t_s: f64 = r[t].parse().unwrap();
+            ((r[ch].parse().unwrap(), t_s.to_bits()), r)
+        })
+        .collect();
+    let mut tilt_rows = 0;
+    for a in &archived {
+        let r = by_key[&(a.channel, a.t_s.to_bits())];
+        for (name, value) in [
+            ("tilt1_deg", a.tilt1_deg),
+            ("tilt2_deg", a.tilt2_deg),
+            ("zenith_deg", a.zenith_deg),
+            ("azimuth_deg", a.azimuth_deg),
+        ] {
+            let cell = &r[column(&header, name)];
+            let csv: f64 = if cell.is_empty() {
+                f64::NAN
+            } else {
+                cell.parse().unwrap()
+            };
+            assert!(
+                csv.to_bits() == value.to_bits() || csv.is_nan() && value.is_nan(),
+                "channel {} t {}: {name} {value} archived, {csv} processed",
+                a.channel,
+                a.t_s
+            );
+        }
+        tilt_rows += usize::from(a.channel == 5);
+    }
+    assert_eq!(tilt_rows, 600, "the tilt channel's rows");
+}
