@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use inclino::bench::end_to_end::cpu_seconds;
+use inclino::procfs::cpu_seconds;
 use inclino::sim::{self, ErrorRanges, Rng};
 use inclino_ipc::{Delivery, Limits, OrientationTopic, RawSample, RawTopic, SiteServices};
 use inclino_sdk::model::{self, Orientation};

@@ -10,7 +10,7 @@
 //! - `process/pipeline`: `Pipeline::process` over batches of 4096 samples, refilled from a
 //!   prepared raw copy each time without allocating (the stage math).
 //! - `process/refill_only`: the refill alone, to subtract from `pipeline` if wanted.
-//! - `process/process_file`: `commands::process::process_file` over a CSV of the same
+//! - `process/process_file`: `offline::process_file` over a CSV of the same
 //!   samples (parse + stages + write).
 //! - numpy: `scripts/bench_numpy.py` runs the same per-sample math vectorised, on the same
 //!   samples; its results must agree with the pipeline's (1e-9 deg) or the bench fails.
@@ -27,7 +27,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, SamplingMode, Throughput};
-use inclino::commands::process::{BATCH_SAMPLES, process_file};
+use inclino::offline::{BATCH_SAMPLES, process_file};
 use inclino::raw_csv::RawCsvReader;
 use inclino::results_csv::{ResultColumns, format_batch};
 use inclino::sdk::model::wrap_180;
@@ -51,7 +51,7 @@ const BENCH_SAMPLES: usize = 1_000_000;
 const TEST_SAMPLES: usize = 10_000;
 const BATCH: usize = BATCH_SAMPLES;
 
-use inclino::bench::workload::{
+use inclino::workload::{
     DIP_DEG, DIP_TOLERANCE_DEG, FIELD_NT, FIELD_TOLERANCE_NT, GRAVITY, GRAVITY_TOLERANCE,
     NEAR_VERTICAL_DEG, Raw, StageSet, Workload,
 };

@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use inclino::bench::end_to_end::cpu_seconds_at;
+use inclino::procfs::cpu_seconds_at;
 use inclino::sim::{self, ErrorRanges, Rng};
 use inclino_ipc::{Delivery, Limits, OrientationTopic, RawSample, RawTopic, SiteServices};
 use inclino_sdk::model::{self, Orientation};

@@ -2,15 +2,14 @@
 //! lab runs of one sensor (rotary, thermal), its on-site turn and swing, a site file with
 //! four channels, and a raw samples file for `inclino process`.
 //!
-//! `cargo run --example make_sample_data` regenerates them (deterministic). The sensor
+//! `cargo build && cargo run --example make_sample_data` regenerates them (deterministic;
+//! the calibration steps run the `inclino` binary built beside the example). The sensor
 //! files are NOT written here: they are what the calibration walk-through of
 //! docs/calibration.md makes from these runs (`tests/integration/examples.rs` checks it still does).
 
 use std::fmt::Write as _;
 use std::path::Path;
 
-use clap::Parser;
-use inclino::cli::Cli;
 use inclino::sim::{self, ErrorRanges, Rng, TablePosition};
 use inclino::site::Site;
 use inclino::{Pipeline, Registry};
@@ -95,9 +94,25 @@ fn calibrate_steps_1_to_4(root: &Path) -> SensorCalibration {
         format!("calibrate hard-iron --field {FIELD} --dip {DIP} --base {sc} --input {c}/turn.csv --output {sc}"),
     ]
     .map(|line| line.split_whitespace().map(String::from).collect());
+    // target/<profile>/examples/make_sample_data -> target/<profile>/inclino
+    let exe = std::env::current_exe().unwrap();
+    let binary = exe.parent().and_then(Path::parent).unwrap().join("inclino");
+    assert!(
+        binary.exists(),
+        "{} is missing: `cargo build` first",
+        binary.display()
+    );
     for args in steps {
-        let cli = Cli::try_parse_from(std::iter::once("inclino".to_string()).chain(args)).unwrap();
-        inclino::cli::run(cli).unwrap();
+        let out = std::process::Command::new(&binary)
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "inclino {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     let doc = inclino::sensor_file::load(&scratch).unwrap();
     let _ = std::fs::remove_file(&scratch);

@@ -1,24 +1,27 @@
 //! inclino: raw inclinometer signals to trustworthy orientation.
 //!
 //! The runtime around the stages of `plugins/`: configuration (`site`, `sensor_file`), file
-//! formats (`table`, `raw_csv`, `results_csv`, `events_csv`), the stage `registry` and the `pipeline`,
-//! the Earth field (`wmm`), and the commands (`commands`, `cli`).
+//! formats (`table`, `raw_csv`, `results_csv`, `events_csv`, `toa5`), the stage `registry`
+//! and the `pipeline`, the offline path (`offline`) and the live one (`live`), the archives
+//! (`archive`, `results_archive`), monitoring and notifications (`monitoring`, `notify`), and
+//! the Earth field (`wmm`). The command line is the binary's (src/bin/inclino), not this
+//! library's.
 
 #![forbid(unsafe_code)]
 
 pub mod archive;
 pub mod atomic;
-pub mod bench;
-pub mod cli;
-pub mod commands;
 pub mod events_csv;
 pub mod external;
 pub mod live;
 pub mod monitoring;
 pub mod notify;
+pub mod offline;
 pub mod pipeline;
+pub mod procfs;
 pub mod raw_csv;
 pub mod registry;
+pub mod repeats;
 pub mod results_archive;
 pub mod results_csv;
 pub mod schema;
@@ -28,6 +31,7 @@ pub mod site;
 pub mod table;
 pub mod toa5;
 pub mod wmm;
+pub mod workload;
 
 pub use inclino_ipc as ipc;
 pub use inclino_sdk as sdk;

@@ -98,7 +98,7 @@ pub fn schema() -> Value {
         "event_kinds": kinds,
         "event_number": "shortest round-trip form, unpadded; empty when not finite",
         "repeat_rule": "per channel keep (seq, newest t_s); a result is a repeat, dropped, when seq <= the kept seq and t_s is not greater than the kept t_s (a NaN t_s is not greater); otherwise it is kept and the position becomes (seq, max(kept t_s, t_s))",
-        "event_repeat_window": crate::commands::subscribe::EVENT_WINDOW,
+        "event_repeat_window": crate::repeats::EVENT_WINDOW,
     })
 }
 

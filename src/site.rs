@@ -582,3 +582,43 @@ impl Site {
         out
     }
 }
+
+/// The embedded default site and its sensor files (config/default*).
+pub const DEFAULT_SITE: &str = include_str!("../config/default.toml");
+pub const DEFAULT_SENSORS: &[(&str, &str)] = &[
+    (
+        "SIM-A.toml",
+        include_str!("../config/default/sensors/SIM-A.toml"),
+    ),
+    (
+        "SIM-B.toml",
+        include_str!("../config/default/sensors/SIM-B.toml"),
+    ),
+    (
+        "SIM-C.toml",
+        include_str!("../config/default/sensors/SIM-C.toml"),
+    ),
+    (
+        "SIM-D.toml",
+        include_str!("../config/default/sensors/SIM-D.toml"),
+    ),
+];
+
+/// The embedded default site, resolved.
+pub fn default_site() -> Result<Site, SiteError> {
+    let read = |p: &Path| -> Result<String, std::io::Error> {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        DEFAULT_SENSORS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, text)| text.to_string())
+            .ok_or_else(|| {
+                std::io::Error::new(std::io::ErrorKind::NotFound, "not an embedded sensor file")
+            })
+    };
+    Site::from_text_with(
+        Path::new("(embedded) config/default.toml"),
+        DEFAULT_SITE,
+        &read,
+    )
+}

@@ -31,6 +31,9 @@ pub use reader::{ArchiveReader, Damage, Ending, Recovered, read_all, read_recove
 pub use seal::{SealOutcome, seal};
 pub use writer::{ArchiveWriter, RESERVE_NAME, Rotation, WriteSummary};
 
+/// The archive's list of the files imported into it, one a line:
+/// `<fnv1a-64 of the content, hex>\t<bytes>\t<the path given>`.
+pub const IMPORTED_LIST: &str = "imported.tsv";
 /// The schema's metadata key and value.
 pub const ARCHIVE_KEY: &str = "inclino.archive";
 pub const ARCHIVE_VERSION: &str = "raw/1";

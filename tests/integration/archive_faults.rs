@@ -47,7 +47,7 @@ fn files_in(dir: &Path) -> Vec<PathBuf> {
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| name(p) != inclino::archive::RESERVE_NAME)
-        .filter(|p| name(p) != inclino::commands::import::IMPORTED_LIST)
+        .filter(|p| name(p) != inclino::archive::IMPORTED_LIST)
         .collect();
     files.sort();
     files

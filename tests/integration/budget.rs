@@ -15,8 +15,6 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
-use clap::Parser;
-use inclino::cli::{Cli, run};
 use inclino::sim::{self, ErrorRanges, Rng, TablePosition};
 use inclino_sdk::model::{self, wrap_180};
 use inclino_sdk::{TriadCalibration, Vec3};
@@ -34,16 +32,11 @@ const NOISE_M: f64 = 0.1;
 const SENSORS: usize = 200;
 const SAMPLES: usize = 50;
 
+/// Runs the binary in `dir`; panics with its message if it fails.
 fn cli(dir: &Path, line: &str) {
-    let args = std::iter::once("inclino".to_string()).chain(line.split_whitespace().map(|a| {
-        if a.ends_with(".csv") || a.ends_with(".toml") {
-            dir.join(a).display().to_string()
-        } else {
-            a.to_string()
-        }
-    }));
-    let parsed = Cli::try_parse_from(args).expect("the command parses");
-    run(parsed).unwrap_or_else(|e| panic!("`{line}`: {e}"));
+    let args: Vec<&str> = line.split_whitespace().collect();
+    let run = inclino(dir, &args);
+    assert!(run.ok(), "`{line}`: {}", run.stderr);
 }
 
 fn table_csv(
@@ -166,7 +159,7 @@ fn standardized_errors(seed: u64, average: usize) -> [Vec<f64>; 3] {
         }
     }
     std::fs::write(d.join("raw.csv"), raw).unwrap();
-    inclino::commands::process::process_file(
+    inclino::offline::process_file(
         &d.join("site.toml"),
         &d.join("raw.csv"),
         &d.join("results.csv"),

@@ -380,7 +380,7 @@ fn health_unknown_key_and_bad_value_are_refused() {
 
 /// The default site's simulator and stages, built in this process.
 fn default_site(dir: &Path, name: &str, speed: f64, faults: &str) -> (std::path::PathBuf, Site) {
-    let text = inclino::commands::run::DEFAULT_SITE
+    let text = inclino::site::DEFAULT_SITE
         .replace("name = \"default\"", &format!("name = \"{name}\""))
         .replace("speed = 1.0", &format!("speed = {speed}"))
         .replace(

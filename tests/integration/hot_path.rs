@@ -3,9 +3,9 @@
 //! libm (the forward model inverted, `sdk::model::angles`, the deviation curve with its
 //! own sin/cos of 2a), over the whole orientation space. Every angle within 1e-9 deg.
 
-use inclino::bench::workload::{self, StageSet, Workload};
 use inclino::sdk::model::{angles, wrap_360};
 use inclino::sdk::{Batch, Flag, InputColumns, TriadCalibration, Vec3};
+use inclino::workload::{self, StageSet, Workload};
 use inclino::{Pipeline, Registry};
 
 const TOL_DEG: f64 = 1e-9;

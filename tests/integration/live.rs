@@ -300,7 +300,7 @@ fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bi
 
 /// The simulator as the source, a fast, a slow and a dying subscriber.
 pub(crate) fn simulator_site(dir: &Path, name: &str, speed: f64) -> PathBuf {
-    let text = inclino::commands::run::DEFAULT_SITE
+    let text = inclino::site::DEFAULT_SITE
         .replace("name = \"default\"", &format!("name = \"{name}\""))
         .replace("speed = 1.0", &format!("speed = {speed}"))
         .replace(

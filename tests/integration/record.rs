@@ -19,7 +19,7 @@ fn archive_files(dir: &Path) -> Vec<PathBuf> {
         .unwrap()
         .map(|e| e.unwrap().path())
         // `import` notes what it imported beside the archive files.
-        .filter(|p| !p.ends_with(inclino::commands::import::IMPORTED_LIST))
+        .filter(|p| !p.ends_with(inclino::archive::IMPORTED_LIST))
         .collect();
     files.sort();
     for f in &files {

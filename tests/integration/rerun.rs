@@ -170,7 +170,7 @@ fn number(cell: &str) -> Option<f64> {
 /// 10 times real time (6400 samples/s: a loaded 2-core machine keeps up), a crane early enough (and a detector that learns quickly enough)
 /// for anomaly events within the run, and a `[rerun]` table.
 fn default_site(dir: &Path, file: &str, name: &str, rerun_table: &str) -> PathBuf {
-    let text = inclino::commands::run::DEFAULT_SITE
+    let text = inclino::site::DEFAULT_SITE
         .replace("name = \"default\"", &format!("name = \"{name}\""))
         .replace("speed = 1.0", "speed = 10.0")
         .replace("start_s = 30.0", "start_s = 15.0")

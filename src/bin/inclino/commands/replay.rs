@@ -24,8 +24,8 @@ use std::time::{Duration, Instant};
 
 use inclino_ipc::{Delivery, Limits, OpenError, PublishError, RawSample, RawTopic, SiteServices};
 
-use crate::archive::{ArchiveError, read_recover};
-use crate::live::{Pacer, RAW_GRACE, Speed};
+use inclino::archive::{ArchiveError, read_recover};
+use inclino::live::{Pacer, RAW_GRACE, Speed};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -56,7 +56,7 @@ pub struct ReplayOptions {
 /// `--speed`: a factor above 0, or `max`.
 pub fn parse_speed(text: &str) -> Result<Speed, String> {
     if text == "max" {
-        return Ok(Speed::Named(crate::live::source::SpeedName::Max));
+        return Ok(Speed::Named(inclino::live::source::SpeedName::Max));
     }
     match text.parse::<f64>() {
         Ok(f) if f.is_finite() && f > 0.0 => Ok(Speed::Factor(f)),

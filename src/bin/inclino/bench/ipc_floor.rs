@@ -16,8 +16,6 @@ pub struct IpcFloor {
     pub samples: u64,
     pub seconds: f64,
     pub samples_per_s: f64,
-    /// Batches the subscriber found missing (must be 0: the publisher waits for it).
-    pub batches_missed: u64,
 }
 
 /// Publishes `samples` in slices of `batch`, round after round, for about `seconds`.
@@ -64,7 +62,7 @@ pub fn run(samples: &[RawSample], batch: usize, seconds: f64) -> Result<IpcFloor
     let mut publisher = topic.publisher(
         1,
         batch,
-        Delivery::WaitForSlowSubscriber(crate::live::RAW_GRACE),
+        Delivery::WaitForSlowSubscriber(inclino::live::RAW_GRACE),
     )?;
     ready_rx
         .recv_timeout(Duration::from_secs(30))
@@ -99,7 +97,6 @@ pub fn run(samples: &[RawSample], batch: usize, seconds: f64) -> Result<IpcFloor
         } else {
             0.0
         },
-        batches_missed,
     })
 }
 
@@ -122,7 +119,6 @@ mod tests {
             })
             .collect();
         let floor = run(&samples, 4096, 0.2).unwrap();
-        assert_eq!(floor.batches_missed, 0);
         assert!(floor.samples >= 10_000, "{floor:?}");
         assert_eq!(floor.samples % 10_000, 0, "whole rounds: {floor:?}");
         assert!(

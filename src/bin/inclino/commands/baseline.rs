@@ -9,15 +9,15 @@ use std::path::{Path, PathBuf};
 
 use inclino_sdk::{Batch, StagePlugin};
 
-use crate::commands::process::{BATCH_SAMPLES, ProcessError, drive_csv};
-use crate::monitoring::baseline::{
+use inclino::monitoring::baseline::{
     self, BaselineChannel, BaselineError, BaselineFile, BaselineHeader, Rebase, Thermal,
 };
-use crate::monitoring::robust::{RobustMean, robust_mean};
-use crate::pipeline::{Intake, Pipeline};
-use crate::raw_csv::RawCsvReader;
-use crate::registry::Registry;
-use crate::site::Site;
+use inclino::monitoring::robust::{RobustMean, robust_mean};
+use inclino::offline::{BATCH_SAMPLES, ProcessError, drive_csv};
+use inclino::pipeline::{Intake, Pipeline};
+use inclino::raw_csv::RawCsvReader;
+use inclino::registry::Registry;
+use inclino::site::Site;
 
 /// What `inclino baseline` is asked.
 #[derive(Debug, Clone)]
@@ -177,15 +177,15 @@ fn collect(
                 .map(|(s, id)| (*id, s as u32))
                 .collect();
             let mut failed: Option<inclino_sdk::StageError> = None;
-            let mut cursor = crate::live::resume::ArchiveCursor::new(dir, window.0);
+            let mut cursor = inclino::live::resume::ArchiveCursor::new(dir, window.0);
             cursor
                 .read_new(|samples| {
                     for s in samples {
                         let Some(&slot) = slot_of.get(&s.channel) else {
                             continue;
                         };
-                        let mut input = crate::live::convert::raw_input(s, slot);
-                        if let crate::pipeline::Admission::Duplicate =
+                        let mut input = inclino::live::convert::raw_input(s, slot);
+                        if let inclino::pipeline::Admission::Duplicate =
                             intake.admit(&mut input, &mut batch)
                         {
                             continue;

@@ -7,7 +7,8 @@
 use std::path::Path;
 
 pub fn verify(dir: &Path) -> Result<String, String> {
-    let results = crate::results_archive::list_files(dir, None, None).map_err(|e| e.to_string())?;
+    let results =
+        inclino::results_archive::list_files(dir, None, None).map_err(|e| e.to_string())?;
     let raw = std::fs::read_dir(dir)
         .map_err(|e| format!("{}: cannot list: {e}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -20,7 +21,7 @@ pub fn verify(dir: &Path) -> Result<String, String> {
     let mut text = String::new();
     let (mut good, mut bad, mut rows) = (0usize, Vec::new(), 0u64);
     for f in results.results.iter().chain(&results.events) {
-        match crate::results_archive::verify_file(f) {
+        match inclino::results_archive::verify_file(f) {
             Ok(n) => {
                 good += 1;
                 rows += n;
@@ -54,8 +55,8 @@ pub fn verify(dir: &Path) -> Result<String, String> {
         if !name.ends_with(".arrow") {
             continue;
         }
-        let read = || -> Result<(u64, bool), crate::archive::ArchiveError> {
-            let mut r = crate::archive::ArchiveReader::open(f)?;
+        let read = || -> Result<(u64, bool), inclino::archive::ArchiveError> {
+            let mut r = inclino::archive::ArchiveReader::open(f)?;
             let mut samples = Vec::new();
             while r.next_batch(&mut samples)? {}
             Ok((samples.len() as u64, r.checked()))

@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use clap::ValueEnum;
 use inclino_budget::{Angle, Budget, DipTerm, Draw, Grade, WorkingRange};
 
-use crate::atomic::write_atomic;
-use crate::wmm::{self, FieldError};
+use inclino::atomic::write_atomic;
+use inclino::wmm::{self, FieldError};
 
 /// The largest Monte Carlo the command runs (the samples are kept for the percentiles).
 pub const MAX_SAMPLES: usize = 5_000_000;

@@ -1,6 +1,6 @@
 //! `inclino field`: the Earth field from WMM, one `name value` pair a line.
 
-use crate::wmm::{self, FieldError};
+use inclino::wmm::{self, FieldError};
 
 /// The printed lines for a position and date.
 pub fn field_report(

@@ -7,49 +7,9 @@ use std::sync::Arc;
 #[cfg(feature = "rerun")]
 use inclino_rerun::{Channels, SinkOptions, SinkThread, Target};
 
-use crate::live::{self, BeforeClose, LiveOptions, Role, RunError, RunSummary};
-use crate::registry::Registry;
-use crate::site::{Site, SiteError};
-
-/// The embedded default site and its sensor files (config/default*).
-pub const DEFAULT_SITE: &str = include_str!("../../config/default.toml");
-pub const DEFAULT_SENSORS: &[(&str, &str)] = &[
-    (
-        "SIM-A.toml",
-        include_str!("../../config/default/sensors/SIM-A.toml"),
-    ),
-    (
-        "SIM-B.toml",
-        include_str!("../../config/default/sensors/SIM-B.toml"),
-    ),
-    (
-        "SIM-C.toml",
-        include_str!("../../config/default/sensors/SIM-C.toml"),
-    ),
-    (
-        "SIM-D.toml",
-        include_str!("../../config/default/sensors/SIM-D.toml"),
-    ),
-];
-
-/// The embedded default site, resolved.
-pub fn default_site() -> Result<Site, SiteError> {
-    let read = |p: &Path| -> Result<String, std::io::Error> {
-        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        DEFAULT_SENSORS
-            .iter()
-            .find(|(n, _)| *n == name)
-            .map(|(_, text)| text.to_string())
-            .ok_or_else(|| {
-                std::io::Error::new(std::io::ErrorKind::NotFound, "not an embedded sensor file")
-            })
-    };
-    Site::from_text_with(
-        Path::new("(embedded) config/default.toml"),
-        DEFAULT_SITE,
-        &read,
-    )
-}
+use inclino::live::{self, BeforeClose, LiveOptions, Role, RunError, RunSummary};
+use inclino::registry::Registry;
+use inclino::site::{Site, SiteError, default_site};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunCommandError {
@@ -60,27 +20,29 @@ pub enum RunCommandError {
     #[cfg(feature = "rerun")]
     #[error(transparent)]
     Rerun(#[from] inclino_rerun::SinkError),
+    #[cfg(not(feature = "rerun"))]
     #[error(
         "{0}: this inclino was built without rerun (cargo build --no-default-features); build it with the default features for Rerun recordings, or leave {0} out"
     )]
     WithoutRerun(&'static str),
     #[error(transparent)]
-    NotifyConfig(#[from] crate::notify::config::NotifyConfigError),
+    NotifyConfig(#[from] inclino::notify::config::NotifyConfigError),
     #[error(transparent)]
-    Notify(#[from] crate::notify::NotifyError),
+    Notify(#[from] inclino::notify::NotifyError),
     #[error("--notify: cannot start the notifier thread: {0}")]
     NotifyThread(std::io::Error),
     #[error(
         "--notify: the publisher role raises no alarms; give it to the pipeline (--role pipeline or all), or run `inclino notify`"
     )]
     PublisherNotify,
+    #[cfg(feature = "rerun")]
     #[error(
         "--role publisher has no results to record; give --rrd, --viewer or --connect to the pipeline (--role pipeline or all), or run `inclino view`"
     )]
     PublisherRecording,
 }
 
-/// How a pipeline survives its own restart (`crate::live::resume`).
+/// How a pipeline survives its own restart (`inclino::live::resume`).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ResumeArgs {
     /// Keep this checkpoint (the newest published sample of each channel, written about
@@ -118,7 +80,7 @@ pub struct ResumeArgs {
 
 impl ResumeArgs {
     /// The options, checked for the role.
-    pub fn options(&self, role: Role) -> Result<Option<crate::live::ResumeOptions>, String> {
+    pub fn options(&self, role: Role) -> Result<Option<inclino::live::ResumeOptions>, String> {
         let Some(checkpoint) = &self.checkpoint else {
             return Ok(None);
         };
@@ -133,7 +95,7 @@ impl ResumeArgs {
                 return Err(format!("{key} {v}: give seconds, 0 or more"));
             }
         }
-        Ok(Some(crate::live::ResumeOptions {
+        Ok(Some(inclino::live::ResumeOptions {
             checkpoint: checkpoint.clone(),
             archive: self.resume_from.clone(),
             warmup_s: self.warmup_s,
@@ -159,6 +121,7 @@ pub struct RerunArgs {
 
 impl RerunArgs {
     /// The option given, if any (for the message of a build without Rerun).
+    #[cfg(not(feature = "rerun"))]
     pub fn given(&self) -> Option<&'static str> {
         if self.rrd.is_some() {
             Some("--rrd")
@@ -313,7 +276,7 @@ pub fn run(
     };
     let notify_config = match notify {
         Some(_) if opts.role == Role::Publisher => return Err(RunCommandError::PublisherNotify),
-        Some(p) => Some(crate::notify::config::load(p)?),
+        Some(p) => Some(inclino::notify::config::load(p)?),
         None => None,
     };
     #[cfg(feature = "rerun")]
@@ -372,7 +335,7 @@ pub fn run(
     // Like the sink, the notifier subscribes before the first events.
     let notifier = match notify_config {
         Some(config) => Some(
-            crate::notify::NotifierThread::start(crate::notify::NotifyOptions {
+            inclino::notify::NotifierThread::start(inclino::notify::NotifyOptions {
                 site: site.context.name.clone(),
                 config,
                 duration_s: None,

@@ -6,10 +6,8 @@ use std::time::{Duration, Instant};
 
 use inclino_rerun::{Channels, SinkOptions, SinkThread, Target};
 
-use crate::commands::run::{
-    RerunArgs, announce, close_sink, default_recording, default_site, sink_options,
-};
-use crate::site::{Site, SiteError};
+use crate::commands::run::{RerunArgs, announce, close_sink, default_recording, sink_options};
+use inclino::site::{Site, SiteError, default_site};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ViewError {

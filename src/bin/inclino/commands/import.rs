@@ -5,11 +5,11 @@ use std::path::PathBuf;
 
 use inclino_ipc::RawSample;
 
-use crate::archive::{ArchiveError, ArchiveWriter, Rotation};
-use crate::live::convert::raw_sample;
-use crate::raw_csv::RawCsvReader;
-use crate::table::TableError;
-use crate::toa5::{Toa5Reader, parse_mapping};
+use inclino::archive::{ArchiveError, ArchiveWriter, Rotation};
+use inclino::live::convert::raw_sample;
+use inclino::raw_csv::RawCsvReader;
+use inclino::table::TableError;
+use inclino::toa5::{Toa5Reader, parse_mapping};
 
 /// Which kind of file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -50,10 +50,6 @@ pub enum ImportError {
     Io { path: PathBuf, reason: String },
 }
 
-/// The archive's list of the files imported into it, one a line:
-/// `<fnv1a-64 of the content, hex>\t<bytes>\t<the path given>`.
-pub const IMPORTED_LIST: &str = "imported.tsv";
-
 /// FNV-1a, 64 bits, of a file's content: the same file under another name is the same.
 fn fingerprint(path: &std::path::Path) -> Result<(u64, u64), ImportError> {
     use std::io::Read;
@@ -91,7 +87,7 @@ pub struct ImportOptions {
 pub fn import(o: &ImportOptions) -> Result<String, ImportError> {
     let (hash, len) = fingerprint(&o.input)?;
     let key = format!("{hash:016x}\t{len}\t");
-    let list = o.output.join(IMPORTED_LIST);
+    let list = o.output.join(inclino::archive::IMPORTED_LIST);
     if let Ok(text) = std::fs::read_to_string(&list)
         && let Some(entry) = text.lines().find(|l| l.starts_with(&key))
     {

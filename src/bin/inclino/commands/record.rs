@@ -1,5 +1,5 @@
 //! `inclino record`: a lossless archive of a site's raw service, in rotating Arrow IPC
-//! files (`crate::archive`). It subscribes with the service's largest buffer; the raw
+//! files (`inclino::archive`). It subscribes with the service's largest buffer; the raw
 //! publishers wait for it before dropping, and any batch it still misses is counted from
 //! the batch sequence numbers and reported.
 //!
@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use inclino_ipc::{Limits, OpenError, RawTopic, ReceiveError, SiteServices};
 
-use crate::archive::{ArchiveError, ArchiveWriter, ROW_BYTES, Rotation, WriteSummary};
+use inclino::archive::{ArchiveError, ArchiveWriter, ROW_BYTES, Rotation, WriteSummary};
 
 /// How often a failed write is tried again.
 const RETRY_EVERY: Duration = Duration::from_secs(1);
@@ -229,11 +229,11 @@ fn report(o: &RecordOptions, summary: &WriteSummary, batches: u64, missed: u64) 
 }
 
 /// `inclino record --results`: a site's results and events into the results archive
-/// (`crate::results_archive`), each result once across pipeline restarts (the repeat rule
+/// (`inclino::results_archive`), each result once across pipeline restarts (the repeat rule
 /// of `inclino subscribe`), each event once (an event equal to one of the last 65 536).
 pub fn record_results(o: &RecordOptions) -> Result<String, RecordError> {
-    use crate::commands::subscribe::{EventRepeats, Repeats};
-    use crate::results_archive::ResultsArchiveWriter;
+    use inclino::repeats::{EventRepeats, Repeats};
+    use inclino::results_archive::ResultsArchiveWriter;
     use inclino_ipc::{EventTopic, OrientationTopic};
 
     if o.rotate_s.is_some() {
@@ -387,7 +387,7 @@ pub fn record_results(o: &RecordOptions) -> Result<String, RecordError> {
     Ok(text)
 }
 
-fn explain_results(e: &crate::results_archive::ResultsArchiveError) -> String {
+fn explain_results(e: &inclino::results_archive::ResultsArchiveError) -> String {
     let full = e.io_error().is_some_and(|io| {
         matches!(
             io.kind(),

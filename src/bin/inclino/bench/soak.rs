@@ -27,9 +27,10 @@ use inclino_sdk::EventKind;
 use inclino_sdk::rng::Rng;
 
 use super::coverage::{self, Coverage, Lack};
-use super::end_to_end::{Proc, cpu_seconds, rss_kib, wait_for_file};
+use super::end_to_end::{Proc, wait_for_file};
 use super::{BenchError, TempDir, say};
-use crate::archive::{ArchiveError, ArchiveReader};
+use inclino::archive::{ArchiveError, ArchiveReader};
+use inclino::procfs::{cpu_seconds, rss_kib};
 
 /// How `inclino bench --soak` runs.
 #[derive(Debug, Clone)]
@@ -394,7 +395,7 @@ impl Soak<'_> {
                     self.seed.wrapping_add(n as u64)
                 ),
             );
-            crate::atomic::write_atomic(&self.site_path, text.as_bytes())
+            inclino::atomic::write_atomic(&self.site_path, text.as_bytes())
                 .map_err(|e| io_error(&self.site_path, e))?;
         }
         let ready = self.dir.join(format!("{}-{n}.ready", role.name()));
@@ -684,7 +685,7 @@ struct ArchiveRead {
 }
 
 fn archive_files(dir: &Path) -> Result<Vec<PathBuf>, BenchError> {
-    let files = crate::archive::list_files(dir).map_err(|e| io_error(dir, e))?;
+    let files = inclino::archive::list_files(dir).map_err(|e| io_error(dir, e))?;
     Ok(files.into_iter().map(|(_, path)| path).collect())
 }
 
@@ -766,7 +767,7 @@ struct PipelineCounts {
 
 fn last_status(path: &Path) -> Option<PipelineCounts> {
     let text = std::fs::read(path).ok()?;
-    let s: crate::live::status::StatusSnapshot = serde_json::from_slice(&text).ok()?;
+    let s: inclino::live::status::StatusSnapshot = serde_json::from_slice(&text).ok()?;
     let c = &s.counters;
     Some(PipelineCounts {
         results: c.processed,
@@ -830,7 +831,7 @@ pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
         let p = dir.join(sub);
         std::fs::create_dir_all(&p).map_err(|e| io_error(&p, e))?;
     }
-    for (name, text) in crate::commands::run::DEFAULT_SENSORS {
+    for (name, text) in inclino::site::DEFAULT_SENSORS {
         let p = dir.join("sensors").join(name);
         std::fs::write(&p, text).map_err(|e| io_error(&p, e))?;
     }
@@ -842,7 +843,7 @@ pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
     let site_name = format!("inclino-soak-{}", std::process::id());
     let site_text = site_toml(&site_name, o.channels, o.rate_hz, o.minutes);
     let site_path = dir.join("site.toml");
-    crate::atomic::write_atomic(
+    inclino::atomic::write_atomic(
         &site_path,
         site_text
             .replace(
@@ -1453,7 +1454,7 @@ fn report(
             "usage": usage,
             "failures": failures,
         });
-        crate::atomic::write_atomic(path, format!("{doc:#}\n").as_bytes())
+        inclino::atomic::write_atomic(path, format!("{doc:#}\n").as_bytes())
             .map_err(|e| io_error(path, e))?;
     }
     Ok(SoakOutcome {
@@ -1469,7 +1470,7 @@ mod tests {
     #[test]
     fn the_status_file_is_read_by_name() {
         let dir = tempfile::tempdir().unwrap();
-        let counters = crate::live::Counters {
+        let counters = inclino::live::Counters {
             processed: 123,
             gaps: 6,
             missing: 78,
@@ -1480,9 +1481,9 @@ mod tests {
             vanished: 1,
             ..Default::default()
         };
-        let snapshot = crate::live::status::StatusSnapshot::new(
+        let snapshot = inclino::live::status::StatusSnapshot::new(
             &counters,
-            &crate::live::HealthBoard::default(),
+            &inclino::live::HealthBoard::default(),
             10.0,
             45.0,
         );
@@ -1510,14 +1511,14 @@ mod tests {
     fn the_site_loads() {
         let dir = std::env::temp_dir().join(format!("inclino-soak-site-{}", std::process::id()));
         std::fs::create_dir_all(dir.join("sensors")).unwrap();
-        for (name, text) in crate::commands::run::DEFAULT_SENSORS {
+        for (name, text) in inclino::site::DEFAULT_SENSORS {
             std::fs::write(dir.join("sensors").join(name), text).unwrap();
         }
         let path = dir.join("site.toml");
         std::fs::write(&path, site_toml("soak-test", 10, 100.0, 30.0)).unwrap();
-        let site = crate::site::Site::load(&path).unwrap();
+        let site = inclino::site::Site::load(&path).unwrap();
         assert_eq!(site.context.channels.len(), 10);
-        let source = crate::live::open_source(&site, 0.0).unwrap();
+        let source = inclino::live::open_source(&site, 0.0).unwrap();
         assert!(source.is_some());
         let _ = std::fs::remove_dir_all(&dir);
     }

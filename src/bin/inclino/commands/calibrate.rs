@@ -13,8 +13,8 @@ use inclino_temperature::{ThermalRow, fit_thermal};
 use serde::Serialize;
 
 use crate::cli::{CalibrateCommand, ReferenceArgs};
-use crate::sensor_file::{self, SensorDocument, SensorFileError};
-use crate::table::{TableError, TableReader};
+use inclino::sensor_file::{self, SensorDocument, SensorFileError};
+use inclino::table::{TableError, TableReader};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrateError {

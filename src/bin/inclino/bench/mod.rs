@@ -18,7 +18,6 @@ pub mod end_to_end;
 pub mod ipc_floor;
 pub mod json_socket;
 pub mod soak;
-pub mod workload;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -27,12 +26,12 @@ use std::time::{Duration, Instant};
 
 use inclino_ipc::RawSample;
 
-use crate::archive::{ArchiveError, ArchiveWriter, Rotation};
 use end_to_end::{EndToEnd, EndToEndSpec};
-use workload::{StageSet, Workload, WorkloadError};
+use inclino::archive::{ArchiveError, ArchiveWriter, Rotation};
+use inclino::workload::{self, StageSet, Workload, WorkloadError};
 
 /// The numpy twin, shipped inside the binary so that `inclino bench` runs anywhere.
-const NUMPY_SCRIPT: &str = include_str!("../../scripts/bench_numpy.py");
+const NUMPY_SCRIPT: &str = include_str!("../../../../scripts/bench_numpy.py");
 
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
@@ -487,7 +486,7 @@ pub fn run(o: &BenchOptions) -> Result<String, BenchError> {
                 NumpyResult::Skipped(why) => serde_json::json!({ "skipped": why }),
             },
         });
-        crate::atomic::write_atomic(path, format!("{doc:#}\n").as_bytes()).map_err(|e| {
+        inclino::atomic::write_atomic(path, format!("{doc:#}\n").as_bytes()).map_err(|e| {
             BenchError::Io {
                 path: path.clone(),
                 reason: e.to_string(),
@@ -625,7 +624,7 @@ fn year(o: &BenchOptions, minutes: f64) -> Result<String, BenchError> {
             "rss_growth_after_first_minute_kib": growth,
             "pipeline_cpu_s": e.pipeline_cpu_s,
         });
-        crate::atomic::write_atomic(path, format!("{doc:#}\n").as_bytes()).map_err(|e| {
+        inclino::atomic::write_atomic(path, format!("{doc:#}\n").as_bytes()).map_err(|e| {
             BenchError::Io {
                 path: path.clone(),
                 reason: e.to_string(),

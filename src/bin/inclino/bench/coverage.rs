@@ -128,10 +128,6 @@ impl Coverage {
         }
         (holes, samples)
     }
-
-    pub fn step_s(&self) -> f64 {
-        self.step_s
-    }
 }
 
 fn find_stream(streams: &[Stream], origin: f64, tolerance: f64) -> Option<usize> {
@@ -195,11 +191,6 @@ pub fn minus(a: &[(u64, u64)], b: &[(u64, u64)]) -> Runs {
         }
     }
     out
-}
-
-/// Samples in runs.
-pub fn count(runs: &[(u64, u64)]) -> u64 {
-    runs.iter().map(|r| r.1 - r.0 + 1).sum()
 }
 
 /// A run of samples one set holds and another lacks.

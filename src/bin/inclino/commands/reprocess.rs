@@ -10,12 +10,12 @@ use std::time::{Duration, Instant};
 
 use inclino_sdk::{Batch, ChannelShare, InputColumns};
 
-use crate::commands::process::BATCH_SAMPLES;
-use crate::live::convert;
-use crate::pipeline::{Admission, Intake, Pipeline};
-use crate::registry::Registry;
-use crate::results_archive::ResultsArchiveWriter;
-use crate::site::Site;
+use inclino::live::convert;
+use inclino::offline::BATCH_SAMPLES;
+use inclino::pipeline::{Admission, Intake, Pipeline};
+use inclino::registry::Registry;
+use inclino::results_archive::ResultsArchiveWriter;
+use inclino::site::Site;
 
 #[derive(Debug, Clone)]
 pub struct ReprocessOptions {
@@ -100,7 +100,7 @@ pub fn parse_time(text: &str) -> Result<f64, String> {
     {
         return Err(bad());
     }
-    let days = crate::results_archive::days_from_civil(y, m, day);
+    let days = inclino::results_archive::days_from_civil(y, m, day);
     Ok(days as f64 * 86_400.0 + f64::from(hh * 3600 + mm * 60) + ss)
 }
 
@@ -224,7 +224,7 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
             done_bytes += bytes;
             continue;
         }
-        let raw = crate::archive::read_all(f).map_err(|e| e.to_string())?;
+        let raw = inclino::archive::read_all(f).map_err(|e| e.to_string())?;
         for (i, s) in raw.iter().enumerate() {
             samples += 1;
             if !o.quiet && i % 65_536 == 0 && last_progress.elapsed() >= progress_every {

@@ -5,7 +5,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use crate::commands::{budget, calibrate, field, process};
+use crate::commands::{budget, calibrate, field};
+use inclino::offline as process;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -94,8 +95,8 @@ pub enum Command {
         #[arg(long)]
         duration: Option<f64>,
         /// Which part runs in this process.
-        #[arg(long, value_enum, default_value_t = crate::live::Role::All)]
-        role: crate::live::Role,
+        #[arg(long, value_enum, default_value_t = inclino::live::Role::All)]
+        role: inclino::live::Role,
         /// No status line.
         #[arg(long)]
         quiet: bool,
@@ -367,7 +368,7 @@ pub enum Command {
         site: String,
         /// A factor on the recording's own timing (1, 10, ...) or `max`.
         #[arg(long, default_value = "1", value_parser = crate::commands::replay::parse_speed)]
-        speed: crate::live::Speed,
+        speed: inclino::live::Speed,
         /// Fan the recording out to this many channels, ids 1..=N.
         #[arg(long)]
         channels: Option<u32>,
@@ -464,7 +465,7 @@ pub enum Command {
 pub enum ModbusCommand {
     /// Read registers from one unit and print them raw and decoded as every data type and
     /// word order (to find a sensor's register map on site).
-    Probe(crate::live::modbus::probe::ProbeArgs),
+    Probe(inclino::live::modbus::probe::ProbeArgs),
 }
 
 /// Which triad a rotary or thermal run calibrates.
@@ -692,7 +693,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             no_rerun,
             notify,
         } => {
-            let opts = crate::live::LiveOptions {
+            let opts = inclino::live::LiveOptions {
                 role,
                 duration_s: duration,
                 quiet,
@@ -714,9 +715,9 @@ pub fn run(cli: Cli) -> Result<String, String> {
             ready_file,
             quiet,
         } => {
-            let config = crate::notify::config::load(&config).map_err(|e| e.to_string())?;
-            crate::notify::notify(
-                &crate::notify::NotifyOptions {
+            let config = inclino::notify::config::load(&config).map_err(|e| e.to_string())?;
+            inclino::notify::notify(
+                &inclino::notify::NotifyOptions {
                     site,
                     config,
                     duration_s: duration,
@@ -737,8 +738,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             note,
             config,
             journal,
-        } => crate::notify::ack::ack(&crate::notify::ack::AckOptions {
-            request: crate::notify::ack::AckRequest {
+        } => inclino::notify::ack::ack(&inclino::notify::ack::AckOptions {
+            request: inclino::notify::ack::AckRequest {
                 site,
                 channel,
                 level,
@@ -944,10 +945,10 @@ pub fn run(cli: Cli) -> Result<String, String> {
         })
         .map_err(|e| e.to_string()),
         Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),
-        Command::Schema => Ok(crate::schema::schema_text()),
+        Command::Schema => Ok(inclino::schema::schema_text()),
         Command::Budget(args) => budget::run(&args).map_err(|e| e.to_string()),
         Command::Modbus(ModbusCommand::Probe(args)) => {
-            crate::live::modbus::probe::run(&args).map_err(|e| e.to_string())
+            inclino::live::modbus::probe::run(&args).map_err(|e| e.to_string())
         }
     }
 }
@@ -1014,7 +1015,7 @@ pub fn main() -> ExitCode {
 
 /// The outputs a command writes must not be its inputs nor each other.
 fn refuse_clobber(command: &Command) -> Result<(), String> {
-    use crate::atomic::refuse_clobber as refuse;
+    use inclino::atomic::refuse_clobber as refuse;
     match command {
         Command::Process {
             input,

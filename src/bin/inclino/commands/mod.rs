@@ -6,7 +6,6 @@ pub mod budget;
 pub mod calibrate;
 pub mod field;
 pub mod import;
-pub mod process;
 pub mod publish_events;
 pub mod query;
 pub mod record;

@@ -11,7 +11,7 @@ use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt32Array,
 use arrow_schema::{DataType, Field, Schema};
 
 use crate::commands::reprocess::inside;
-use crate::results_archive::{RESULT_F64, day_range, list_files, read_results};
+use inclino::results_archive::{RESULT_F64, day_range, list_files, read_results};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Stat {
@@ -186,7 +186,7 @@ pub fn query(o: &QueryOptions) -> Result<String, String> {
                 continue;
             }
             let k = (r.t_s / every).floor() as i64;
-            let values = crate::results_archive::result_values(r);
+            let values = inclino::results_archive::result_values(r);
             for (ci, (i, _)) in columns.iter().enumerate() {
                 let x = values[*i];
                 if !x.is_finite() {
@@ -249,7 +249,7 @@ pub fn query(o: &QueryOptions) -> Result<String, String> {
             }
             text.push('\n');
         }
-        crate::atomic::write_atomic(&o.output, text.as_bytes()).map_err(|e| out_error(&e))?;
+        inclino::atomic::write_atomic(&o.output, text.as_bytes()).map_err(|e| out_error(&e))?;
     } else {
         let mut fields = vec![
             Field::new("channel", DataType::UInt32, false),
@@ -273,7 +273,7 @@ pub fn query(o: &QueryOptions) -> Result<String, String> {
             arrays.push(Arc::new(Float64Array::from(col.clone())));
         }
         let batch = RecordBatch::try_new(schema.clone(), arrays).map_err(|e| out_error(&e))?;
-        let mut file = crate::atomic::AtomicFile::create(&o.output).map_err(|e| out_error(&e))?;
+        let mut file = inclino::atomic::AtomicFile::create(&o.output).map_err(|e| out_error(&e))?;
         let mut bytes = Vec::new();
         {
             let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, schema, None)
@@ -305,7 +305,7 @@ fn count_days(files: &[PathBuf]) -> usize {
 /// `YYYY-MM-DDTHH:MM:SSZ` of Unix seconds (whole seconds).
 fn utc(t_s: f64) -> String {
     let s = t_s.floor() as i64;
-    let (y, m, d) = crate::results_archive::civil_from_days(s.div_euclid(86_400));
+    let (y, m, d) = inclino::results_archive::civil_from_days(s.div_euclid(86_400));
     let r = s.rem_euclid(86_400);
     format!(
         "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",

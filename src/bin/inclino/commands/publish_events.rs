@@ -39,10 +39,10 @@ pub struct PublishEventsOptions {
     pub wait_for_subscribers: usize,
 }
 
-/// Reads an events CSV (`crate::events_csv`): `t_s,seq,channel,kind,level,v1..v6`.
+/// Reads an events CSV (`inclino::events_csv`): `t_s,seq,channel,kind,level,v1..v6`.
 pub fn read_events(path: &Path, text: &str) -> Result<Vec<EventSample>, PublishEventsError> {
     let mut lines = text.lines().enumerate();
-    let header = crate::events_csv::HEADER.trim_end();
+    let header = inclino::events_csv::HEADER.trim_end();
     match lines.next() {
         Some((_, h)) if h.trim() == header => {}
         _ => {

@@ -293,7 +293,7 @@ pub fn process_site(
 /// Takes every sample of a raw CSV through the intake checks into `batch` and hands each
 /// full batch (and the last) to `flush`, which processes and empties it. One loop for
 /// `process` and `baseline`.
-pub(crate) fn drive_csv(
+pub fn drive_csv(
     reader: &mut RawCsvReader,
     input: &Path,
     intake: &mut Intake,
