@@ -27,7 +27,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, SamplingMode, Throughput};
-use inclino::offline::{BATCH_SAMPLES, process_file};
+use inclino::offline::process_file;
+use inclino::pipeline::BATCH_SAMPLES;
 use inclino::raw_csv::RawCsvReader;
 use inclino::results_csv::{ResultColumns, format_batch};
 use inclino::sdk::model::wrap_180;

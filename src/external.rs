@@ -22,7 +22,7 @@ use inclino_sdk::{
 };
 use serde::Deserialize;
 
-use crate::live::convert::{orientation_sample, set_results};
+use crate::convert::{orientation_sample, set_results};
 
 /// `[[stages]] type = "external"`.
 #[derive(Debug, Clone, Deserialize)]

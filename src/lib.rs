@@ -11,6 +11,7 @@
 
 pub mod archive;
 pub mod atomic;
+pub mod convert;
 pub mod events_csv;
 pub mod external;
 pub mod live;
@@ -30,6 +31,7 @@ pub mod sim;
 pub mod site;
 pub mod table;
 pub mod toa5;
+pub mod toml_text;
 pub mod wmm;
 pub mod workload;
 

@@ -7,17 +7,12 @@ use std::path::{Path, PathBuf};
 use inclino_sdk::{Batch, EventKind, EventLevel, FLAG_WORDS};
 
 use crate::atomic::AtomicFile;
-use crate::live::status::HEALTH_FLAGS;
-use crate::pipeline::{Admission, Intake, Pipeline};
+use crate::pipeline::{Admission, BATCH_SAMPLES, HEALTH_FLAGS, Intake, Pipeline};
 use crate::raw_csv::RawCsvReader;
 use crate::registry::{Registry, StageBuildError};
 use crate::results_csv::{ResultColumns, ResultsWriter};
 use crate::site::{Site, SiteError};
 use crate::table::TableError;
-
-/// Samples per batch: large enough to amortise the per-batch work, small enough to stay in
-/// cache.
-pub const BATCH_SAMPLES: usize = 4096;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ProcessError {

@@ -150,6 +150,21 @@ fn sort_events_by_time(events: &mut [Event]) {
     }
 }
 
+/// Samples per batch: large enough to amortise the per-batch work, small enough to stay in
+/// cache.
+pub const BATCH_SAMPLES: usize = 4096;
+
+/// The sensor-health flags counted per sample, with the names the status output uses.
+pub const HEALTH_FLAGS: [(Flag, &str); 7] = [
+    (Flag::INVALID_INPUT, "invalid_input"),
+    (Flag::SATURATED, "saturated"),
+    (Flag::STUCK, "stuck"),
+    (Flag::SPIKE, "spike"),
+    (Flag::GAP, "gap"),
+    (Flag::TIME_BACKWARDS, "time_backwards"),
+    (Flag::CHANNEL_APPEARED, "channel_appeared"),
+];
+
 /// Steps the nominal step is taken from: the mean of those of the last `NOMINAL_STEPS`
 /// within half the median either side of it. Not the smallest step ever seen: a polled
 /// sensor's timestamps jitter, and the smallest of thousands of jittered steps is far

@@ -67,7 +67,7 @@ pub fn load(path: &Path) -> Result<SensorDocument, SensorFileError> {
 pub fn parse(path: &Path, text: &str) -> Result<SensorDocument, SensorFileError> {
     let repr: SensorFileRepr = toml::from_str(text).map_err(|e| SensorFileError::Parse {
         path: path.to_owned(),
-        message: crate::site::describe_toml_error(text, &e),
+        message: crate::toml_text::describe_toml_error(text, &e),
     })?;
     let doc = SensorDocument {
         calibration: SensorCalibration {

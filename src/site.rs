@@ -193,31 +193,6 @@ fn channel_line(text: &str, id: u32) -> usize {
     0
 }
 
-/// A TOML parse error as one message: `line L, column C: what`.
-pub fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
-    // One short line whatever the text holds (a key's name is quoted in the message).
-    let what = crate::table::clipped(e.message().trim(), 300);
-    match e.span() {
-        Some(span) => {
-            let (line, column) = line_column(text, span.start);
-            format!("line {line}, column {column}: {what}")
-        }
-        None => what,
-    }
-}
-
-/// The line (from 1) of byte `offset` of `text`.
-pub(crate) fn line_of(text: &str, offset: usize) -> usize {
-    line_column(text, offset).0
-}
-
-fn line_column(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-    (line, column)
-}
-
 impl Site {
     /// A site built in code rather than read from a file (simulations, tests, benchmarks):
     /// one channel per sensor, ids from 1, stages by type name with their default options.
@@ -315,8 +290,8 @@ impl Site {
             path: path.to_owned(),
             message,
         };
-        let file: SiteFile =
-            toml::from_str(text).map_err(|e| invalid(describe_toml_error(text, &e)))?;
+        let file: SiteFile = toml::from_str(text)
+            .map_err(|e| invalid(crate::toml_text::describe_toml_error(text, &e)))?;
         let base = path.parent().unwrap_or(Path::new("."));
 
         let s = &file.site;
@@ -400,7 +375,7 @@ impl Site {
 
         let mut stages = Vec::with_capacity(file.stages.len());
         for (i, spanned) in file.stages.into_iter().enumerate() {
-            let (line, _) = line_column(text, spanned.span().start);
+            let line = crate::toml_text::line_of(text, spanned.span().start);
             let mut options = spanned.into_inner();
             let type_name = match options.remove("type") {
                 Some(toml::Value::String(t)) => t,

@@ -304,8 +304,8 @@ impl TableReader {
     /// An error naming the current line, the column and the cell's text.
     pub fn cell_error(&self, col: usize, what: &str) -> TableError {
         let text = &self.fields[col];
-        let hint = if crate::toa5::parse_timestamp(text.trim_matches('"')).is_some()
-            || crate::toa5::parse_timestamp(text.replace('T', " ").trim_end_matches('Z')).is_some()
+        let hint = if parse_timestamp(text.trim_matches('"')).is_some()
+            || parse_timestamp(text.replace('T', " ").trim_end_matches('Z')).is_some()
         {
             "; a date and time: t_s is seconds (Unix time, or since any start), not a calendar time"
         } else {
@@ -317,6 +317,16 @@ impl TableReader {
             shown(text)
         ))
     }
+}
+
+/// `YYYY-MM-DD HH:MM:SS[.fff]` as Unix seconds, the clock taken as UTC.
+pub fn parse_timestamp(text: &str) -> Option<f64> {
+    let format = time::macros::format_description!(
+        "[year]-[month]-[day] [hour]:[minute]:[second][optional [.[subsecond]]]"
+    );
+    let t = time::PrimitiveDateTime::parse(text, format).ok()?;
+    let t = t.assume_utc();
+    Some(t.unix_timestamp() as f64 + f64::from(t.nanosecond()) * 1e-9)
 }
 
 #[cfg(test)]

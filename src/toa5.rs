@@ -33,6 +33,7 @@ use std::path::{Path, PathBuf};
 use inclino_ipc::RawSample;
 use inclino_sdk::Flag;
 
+pub use crate::table::parse_timestamp;
 use crate::table::{TableError, listed, shown, split_fields};
 
 /// Our column names a mapping may give.
@@ -429,16 +430,6 @@ impl Toa5Reader {
             temp_c,
         })
     }
-}
-
-/// `YYYY-MM-DD HH:MM:SS[.fff]` as Unix seconds, the clock taken as UTC.
-pub fn parse_timestamp(text: &str) -> Option<f64> {
-    let format = time::macros::format_description!(
-        "[year]-[month]-[day] [hour]:[minute]:[second][optional [.[subsecond]]]"
-    );
-    let t = time::PrimitiveDateTime::parse(text, format).ok()?;
-    let t = t.assume_utc();
-    Some(t.unix_timestamp() as f64 + f64::from(t.nanosecond()) * 1e-9)
 }
 
 #[cfg(test)]

@@ -17,6 +17,7 @@
 //! - `reader`: message by message, so that a damaged file yields what is before the damage;
 //! - `seal`: a `.partial` made complete.
 
+pub(crate) mod crc;
 mod names;
 mod reader;
 mod seal;

@@ -438,8 +438,7 @@ impl<R: Read> ArchiveReader<R> {
         let batch = decoded.map_err(|b| self.damaged(offset, b))?;
         self.blocks.push(block);
         self.rows += batch.num_rows() as u64;
-        self.crcs
-            .push(crate::results_archive::read::ColumnHashers::of(&batch));
+        self.crcs.push(super::crc::ColumnHashers::of(&batch));
         Ok(Some(batch))
     }
 

@@ -383,7 +383,7 @@ impl ArchiveWriter {
             return Ok(());
         };
         let arrow = |e| arrow_error(&open.partial, e);
-        let crc = crate::results_archive::read::ColumnHashers::of(batch);
+        let crc = super::crc::ColumnHashers::of(batch);
         open.writer.write(batch).map_err(arrow)?;
         open.writer.flush().map_err(arrow)?;
         open.crcs.push(crc);

@@ -7,7 +7,6 @@
 //! samples; the wall clock only paces sources, prints status and ends a `--duration`.
 
 pub mod alarm_board;
-pub mod convert;
 pub mod modbus;
 pub mod resume;
 pub mod source;
@@ -31,6 +30,7 @@ use inclino_sdk::{
     Batch, ChannelShare, Event, EventKind, EventLevel, InputColumns, RawInput, StageError,
 };
 
+use crate::convert;
 use crate::pipeline::{Admission, Intake, Pipeline, already_taken};
 use crate::registry::{Registry, StageBuildError};
 use crate::site::Site;
@@ -495,7 +495,7 @@ impl Worker {
 
     /// The batch should be processed now: full, or half its events' room taken.
     fn full(&self) -> bool {
-        self.batch.len() >= crate::offline::BATCH_SAMPLES || self.batch.events_half_full()
+        self.batch.len() >= crate::pipeline::BATCH_SAMPLES || self.batch.events_half_full()
     }
 
     /// A sample from the archive while resuming: those older than the warm-up before
@@ -827,16 +827,16 @@ fn worker_loop(
     let mut worker = Worker {
         partition,
         pipeline,
-        batch: Batch::with_capacity(crate::offline::BATCH_SAMPLES),
+        batch: Batch::with_capacity(crate::pipeline::BATCH_SAMPLES),
         slots: SlotTable::new(site.context.channels.iter().map(|c| c.id)),
         intake: Intake::new(&site.context, site.gap_factor, inputs),
         counters: Counters::default(),
         health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect())
             .with_alarms(!site.context.monitoring.alarms.is_empty()),
         marks: None,
-        publish_rows: Vec::with_capacity(crate::offline::BATCH_SAMPLES),
+        publish_rows: Vec::with_capacity(crate::pipeline::BATCH_SAMPLES),
         overflow_said_t_s: f64::NAN,
-        warm_rows: Vec::with_capacity(crate::offline::BATCH_SAMPLES),
+        warm_rows: Vec::with_capacity(crate::pipeline::BATCH_SAMPLES),
         past_mark: vec![false; site.context.channels.len()],
     };
     let resume_from = opts

@@ -6,17 +6,7 @@ use std::fmt;
 use inclino_sdk::{Event, EventKind, Flag};
 
 use crate::live::alarm_board::AlarmBoard;
-
-/// The sensor-health flags counted per sample, with the names the status output uses.
-pub const HEALTH_FLAGS: [(Flag, &str); 7] = [
-    (Flag::INVALID_INPUT, "invalid_input"),
-    (Flag::SATURATED, "saturated"),
-    (Flag::STUCK, "stuck"),
-    (Flag::SPIKE, "spike"),
-    (Flag::GAP, "gap"),
-    (Flag::TIME_BACKWARDS, "time_backwards"),
-    (Flag::CHANNEL_APPEARED, "channel_appeared"),
-];
+use crate::pipeline::HEALTH_FLAGS;
 
 /// The health stage's episode kinds (onset events), in the order of `FAULT_NAMES`.
 const EPISODES: [EventKind; 5] = [

@@ -24,11 +24,11 @@ use inclino_sdk::RawInput;
 use serde::{Deserialize, Serialize};
 use toml::Spanned;
 
-use super::modbus::config::{key_at, line_of};
 use super::source::Source;
 use crate::site::Site;
 use crate::table::{TableError, listed, shown, split_fields};
 use crate::toa5::{OURS, Toa5Reader};
+use crate::toml_text::{key_at, line_of};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TailError {

@@ -75,7 +75,7 @@ pub enum MonitoringError {
 }
 
 fn at(text: &str, offset: usize) -> usize {
-    crate::site::line_of(text, offset)
+    crate::toml_text::line_of(text, offset)
 }
 
 /// Checks the alarm tables and channel keys and reads the baseline file.

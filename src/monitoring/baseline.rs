@@ -169,8 +169,8 @@ pub fn parse(
         path: path.to_owned(),
         message,
     };
-    let file: Spanned =
-        toml::from_str(text).map_err(|e| invalid(crate::site::describe_toml_error(text, &e)))?;
+    let file: Spanned = toml::from_str(text)
+        .map_err(|e| invalid(crate::toml_text::describe_toml_error(text, &e)))?;
     if file.baseline.format != FORMAT {
         return Err(invalid(format!(
             "[baseline] format = {}: this inclino reads format {FORMAT}",
@@ -180,7 +180,7 @@ pub fn parse(
     let mut seen = std::collections::HashSet::new();
     let mut out = Vec::with_capacity(file.channels.len());
     for spanned in file.channels {
-        let line = crate::site::line_of(text, spanned.span().start);
+        let line = crate::toml_text::line_of(text, spanned.span().start);
         let c = spanned.into_inner();
         if !seen.insert(c.id) {
             return Err(invalid(format!(

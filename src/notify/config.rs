@@ -118,10 +118,6 @@ pub enum NotifyConfigError {
     Invalid { path: PathBuf, message: String },
 }
 
-fn line_of(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].matches('\n').count() + 1
-}
-
 /// Reads and checks the notifier's file.
 pub fn load(path: &Path) -> Result<NotifyConfig, NotifyConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| NotifyConfigError::Io {
@@ -137,13 +133,13 @@ pub fn parse(path: &Path, text: &str) -> Result<NotifyConfig, NotifyConfigError>
         path: path.to_owned(),
         message,
     };
-    let file: NotifyFile =
-        toml::from_str(text).map_err(|e| invalid(crate::site::describe_toml_error(text, &e)))?;
+    let file: NotifyFile = toml::from_str(text)
+        .map_err(|e| invalid(crate::toml_text::describe_toml_error(text, &e)))?;
     // "line L: `key` = value: what is wrong" for a value that parsed but is not allowed.
     let at = |span: std::ops::Range<usize>, key: &str, what: String| {
         invalid(format!(
             "line {}: `{key}` {what}",
-            line_of(text, span.start)
+            crate::toml_text::line_of(text, span.start)
         ))
     };
     let seconds = |v: &Option<Spanned<f64>>,

@@ -23,8 +23,8 @@ use parquet::basic::Compression;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
-use super::read::ColumnHashers;
 use super::{CRC_KEY, ROW_GROUP_ROWS, ResultsArchiveError, Row, day_of};
+use crate::archive::crc::ColumnHashers;
 
 const JOURNAL_SUFFIX: &str = ".arrows.partial";
 

@@ -9,8 +9,9 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::time::Duration;
 
+use inclino::live::Source;
 use inclino::live::source::{FaultKind, InjectedFault, Simulator, SourceConfig};
-use inclino::live::{Source, status::HEALTH_FLAGS};
+use inclino::pipeline::HEALTH_FLAGS;
 use inclino::{Pipeline, Registry, Site};
 use inclino_sdk::model::{self, Orientation};
 use inclino_sdk::{Batch, EventKind, Flag, InputColumns, RawInput};

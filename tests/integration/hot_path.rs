@@ -70,7 +70,7 @@ fn every_angle_of_the_fast_path_is_within_1e_9_deg_of_plain_libm() {
         k += 1;
         batch.clear();
         for (j, s) in samples[start..end].iter().enumerate() {
-            batch.push(&inclino::live::convert::raw_input(s, raw.slot[start + j]));
+            batch.push(&inclino::convert::raw_input(s, raw.slot[start + j]));
         }
         pipeline.process(&mut batch).unwrap();
         for j in 0..batch.len() {

@@ -15,6 +15,7 @@ mod fuzz;
 mod golden;
 mod health;
 mod hot_path;
+mod layering;
 mod live;
 mod mistakes;
 mod mistakes_settings;

@@ -212,13 +212,13 @@ pub(crate) fn parse(
 ) -> Result<ModbusConfig, ModbusError> {
     let error = |offset: usize, key: &str, what: String| ModbusError::Config {
         path: path.to_owned(),
-        line: line_of(text, offset),
+        line: crate::toml_text::line_of(text, offset),
         key: key.to_string(),
         what,
     };
     let whole: Whole = toml::from_str(text).map_err(|e| {
         let offset = e.span().map_or(0, |s| s.start);
-        let key = key_at(text, offset).unwrap_or_else(|| "[source]".into());
+        let key = crate::toml_text::key_at(text, offset).unwrap_or_else(|| "[source]".into());
         error(offset, &key, crate::table::clipped(e.message().trim(), 300))
     })?;
     let s = whole.source;
@@ -495,33 +495,9 @@ fn devices(
             slot: slot as u32,
             poll_hz,
             tilt,
-            line: line_of(text, at),
+            line: crate::toml_text::line_of(text, at),
             requests,
         });
     }
     Ok(plans)
-}
-
-/// The 1-based line of a byte offset.
-pub(crate) fn line_of(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].matches('\n').count() + 1
-}
-
-/// The key whose value starts at `offset` (`key = value`), or the key at `offset` itself.
-pub(crate) fn key_at(text: &str, offset: usize) -> Option<String> {
-    let offset = offset.min(text.len());
-    let is_key = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.';
-    let after: String = text[offset..].chars().take_while(|c| is_key(*c)).collect();
-    let before = text[..offset].trim_end();
-    if let Some(b) = before.strip_suffix('=') {
-        let b = b.trim_end();
-        let start = b
-            .char_indices()
-            .rev()
-            .take_while(|(_, c)| is_key(*c))
-            .last()
-            .map(|(i, _)| i)?;
-        return Some(b[start..].to_string());
-    }
-    (!after.is_empty()).then_some(after)
 }

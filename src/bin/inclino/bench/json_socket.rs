@@ -14,7 +14,7 @@ use inclino_sdk::{Batch, InputColumns};
 use serde::{Deserialize, Serialize};
 
 use super::BenchError;
-use inclino::offline::BATCH_SAMPLES;
+use inclino::pipeline::BATCH_SAMPLES;
 use inclino::{Pipeline, Registry, Site};
 
 #[derive(Serialize, Deserialize)]
@@ -207,7 +207,7 @@ pub fn run(
                     gyro_raw: [f64::NAN; 3],
                     temp_c: m.temp_c,
                 };
-                batch.push(&inclino::live::convert::raw_input(&s, m.channel - 1));
+                batch.push(&inclino::convert::raw_input(&s, m.channel - 1));
                 if batch.len() >= BATCH_SAMPLES {
                     flush(&mut batch, &mut w)?;
                 }

@@ -13,7 +13,8 @@ use inclino::monitoring::baseline::{
     self, BaselineChannel, BaselineError, BaselineFile, BaselineHeader, Rebase, Thermal,
 };
 use inclino::monitoring::robust::{RobustMean, robust_mean};
-use inclino::offline::{BATCH_SAMPLES, ProcessError, drive_csv};
+use inclino::offline::{ProcessError, drive_csv};
+use inclino::pipeline::BATCH_SAMPLES;
 use inclino::pipeline::{Intake, Pipeline};
 use inclino::raw_csv::RawCsvReader;
 use inclino::registry::Registry;
@@ -184,7 +185,7 @@ fn collect(
                         let Some(&slot) = slot_of.get(&s.channel) else {
                             continue;
                         };
-                        let mut input = inclino::live::convert::raw_input(s, slot);
+                        let mut input = inclino::convert::raw_input(s, slot);
                         if let inclino::pipeline::Admission::Duplicate =
                             intake.admit(&mut input, &mut batch)
                         {

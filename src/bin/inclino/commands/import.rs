@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use inclino_ipc::RawSample;
 
 use inclino::archive::{ArchiveError, ArchiveWriter, Rotation};
-use inclino::live::convert::raw_sample;
+use inclino::convert::raw_sample;
 use inclino::raw_csv::RawCsvReader;
 use inclino::table::TableError;
 use inclino::toa5::{Toa5Reader, parse_mapping};

@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use inclino_sdk::{Batch, ChannelShare, InputColumns};
 
-use inclino::live::convert;
-use inclino::offline::BATCH_SAMPLES;
+use inclino::convert;
+use inclino::pipeline::BATCH_SAMPLES;
 use inclino::pipeline::{Admission, Intake, Pipeline};
 use inclino::registry::Registry;
 use inclino::results_archive::ResultsArchiveWriter;

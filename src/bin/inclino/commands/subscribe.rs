@@ -9,7 +9,7 @@ use inclino_ipc::{EventTopic, Limits, OpenError, OrientationTopic, ReceiveError,
 use inclino_sdk::Batch;
 
 use inclino::atomic::AtomicFile;
-use inclino::live::convert::push_orientation;
+use inclino::convert::push_orientation;
 use inclino::repeats::{EventRepeats, Repeats};
 use inclino::results_csv::{ResultColumns, ResultsWriter};
 
