@@ -620,8 +620,62 @@ pub enum CalibrateCommand {
     },
 }
 
+/// Why a command failed: the command's own error, which names the file, line or key and
+/// what is wrong in one message (its causes inside it). Printed once, by `main`.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    #[error(transparent)]
+    Process(#[from] inclino::offline::ProcessError),
+    #[error(transparent)]
+    Baseline(#[from] crate::commands::baseline::BaselineCommandError),
+    #[error(transparent)]
+    Field(#[from] inclino::wmm::FieldError),
+    #[error(transparent)]
+    Run(#[from] crate::commands::run::RunCommandError),
+    #[error(transparent)]
+    NotifyConfig(#[from] inclino::notify::config::NotifyConfigError),
+    #[error(transparent)]
+    Notify(#[from] inclino::notify::NotifyError),
+    #[error(transparent)]
+    Ack(#[from] inclino::notify::ack::AckError),
+    #[error(transparent)]
+    PublishEvents(#[from] crate::commands::publish_events::PublishEventsError),
+    #[error(transparent)]
+    Subscribe(#[from] crate::commands::subscribe::SubscribeError),
+    #[error(transparent)]
+    Replay(#[from] crate::commands::replay::ReplayError),
+    #[error(transparent)]
+    Import(#[from] crate::commands::import::ImportError),
+    #[error(transparent)]
+    Record(#[from] crate::commands::record::RecordError),
+    #[error(transparent)]
+    Calibrate(#[from] crate::commands::calibrate::CalibrateError),
+    #[error(transparent)]
+    Budget(#[from] crate::commands::budget::BudgetError),
+    #[error(transparent)]
+    Probe(#[from] inclino::live::modbus::probe::ProbeError),
+    #[cfg(feature = "rerun")]
+    #[error(transparent)]
+    View(#[from] crate::commands::view::ViewError),
+    /// What the commands not yet typed say (reprocess, query, verify, option checks).
+    #[error("{0}")]
+    Message(String),
+}
+
+impl From<String> for CliError {
+    fn from(message: String) -> Self {
+        CliError::Message(message)
+    }
+}
+
+impl From<&str> for CliError {
+    fn from(message: &str) -> Self {
+        CliError::Message(message.to_string())
+    }
+}
+
 /// Runs a parsed command; the error is one message for stderr.
-pub fn run(cli: Cli) -> Result<String, String> {
+pub fn run(cli: Cli) -> Result<String, CliError> {
     refuse_clobber(&cli.command)?;
     match cli.command {
         Command::Process {
@@ -631,7 +685,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             events,
         } => process::process_file_with_events(&config, &input, &output, events.as_deref())
             .map(|s| s.to_string())
-            .map_err(|e| e.to_string()),
+            .map_err(CliError::from),
         Command::Baseline {
             config,
             input,
@@ -671,14 +725,14 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 thermal: thermal_start.zip(thermal_duration),
                 rebase,
             };
-            crate::commands::baseline::run(&o).map_err(|e| e.to_string())
+            crate::commands::baseline::run(&o).map_err(CliError::from)
         }
         Command::Field {
             lat,
             lon,
             height_m,
             date,
-        } => field::field_report(lat, lon, height_m, &date).map_err(|e| e.to_string()),
+        } => field::field_report(lat, lon, height_m, &date).map_err(CliError::from),
         Command::Run {
             config,
             duration,
@@ -702,10 +756,10 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 wait_for_subscribers,
                 workers: usize::from(workers),
                 before_close: None,
-                resume: resume.options(role).map_err(|e| e.to_string())?,
+                resume: resume.options(role).map_err(CliError::from)?,
             };
             crate::commands::run::run(config.as_ref(), &opts, &rerun, no_rerun, notify.as_deref())
-                .map_err(|e| e.to_string())
+                .map_err(CliError::from)
         }
         Command::Notify {
             site,
@@ -715,7 +769,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             ready_file,
             quiet,
         } => {
-            let config = inclino::notify::config::load(&config).map_err(|e| e.to_string())?;
+            let config = inclino::notify::config::load(&config).map_err(CliError::from)?;
             inclino::notify::notify(
                 &inclino::notify::NotifyOptions {
                     site,
@@ -728,7 +782,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 None,
             )
             .map(|s| format!("{s}\n"))
-            .map_err(|e| e.to_string())
+            .map_err(CliError::from)
         }
         Command::Ack {
             site,
@@ -749,7 +803,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             config,
             journal,
         })
-        .map_err(|e| e.to_string()),
+        .map_err(CliError::from),
         Command::PublishEvents {
             site,
             input,
@@ -763,7 +817,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 wait_for_subscribers,
             },
         )
-        .map_err(|e| e.to_string()),
+        .map_err(CliError::from),
         Command::Bench {
             quick,
             json,
@@ -790,7 +844,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 fault_every_s,
                 resume: !no_resume,
             }),
-        ),
+        )
+        .map_err(CliError::from),
         Command::View {
             config,
             site,
@@ -807,12 +862,12 @@ pub fn run(cli: Cli) -> Result<String, String> {
                     duration_s: duration,
                     ready_file,
                 })
-                .map_err(|e| e.to_string())
+                .map_err(CliError::from)
             }
             #[cfg(not(feature = "rerun"))]
             {
                 let _ = (config, site, rerun, duration, ready_file);
-                Err("inclino view: this inclino was built without rerun (cargo build --no-default-features); build it with the default features to record or show a site in Rerun".to_string())
+                Err("inclino view: this inclino was built without rerun (cargo build --no-default-features); build it with the default features to record or show a site in Rerun".into())
             }
         }
         Command::Subscribe {
@@ -834,7 +889,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
             slow_ms,
             buffer,
         })
-        .map_err(|e| e.to_string()),
+        .map_err(CliError::from),
         Command::Record {
             site,
             output,
@@ -863,9 +918,11 @@ pub fn run(cli: Cli) -> Result<String, String> {
             } else {
                 crate::commands::record::record(&o)
             }
-            .map_err(|e| e.to_string())
+            .map_err(CliError::from)
         }
-        Command::Verify { archive } => crate::commands::verify::verify(&archive),
+        Command::Verify { archive } => {
+            crate::commands::verify::verify(&archive).map_err(CliError::from)
+        }
         Command::Query {
             archive,
             channels,
@@ -884,7 +941,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             stats,
             columns,
             output,
-        }),
+        })
+        .map_err(CliError::from),
         Command::Reprocess {
             config,
             archive,
@@ -903,7 +961,8 @@ pub fn run(cli: Cli) -> Result<String, String> {
             rotate_mb,
             quiet,
             site_from,
-        }),
+        })
+        .map_err(CliError::from),
         Command::Import {
             input,
             output,
@@ -922,7 +981,7 @@ pub fn run(cli: Cli) -> Result<String, String> {
                 channel,
                 rotation,
             })
-            .map_err(|e| e.to_string())
+            .map_err(CliError::from)
         }
         Command::Replay {
             recording,
@@ -943,12 +1002,12 @@ pub fn run(cli: Cli) -> Result<String, String> {
             quiet,
             allow_damaged,
         })
-        .map_err(|e| e.to_string()),
-        Command::Calibrate(c) => calibrate::run(c).map_err(|e| e.to_string()),
+        .map_err(CliError::from),
+        Command::Calibrate(c) => calibrate::run(c).map_err(CliError::from),
         Command::Schema => Ok(inclino::schema::schema_text()),
-        Command::Budget(args) => budget::run(&args).map_err(|e| e.to_string()),
+        Command::Budget(args) => budget::run(&args).map_err(CliError::from),
         Command::Modbus(ModbusCommand::Probe(args)) => {
-            inclino::live::modbus::probe::run(&args).map_err(|e| e.to_string())
+            inclino::live::modbus::probe::run(&args).map_err(CliError::from)
         }
     }
 }
