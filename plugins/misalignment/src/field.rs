@@ -216,6 +216,10 @@ pub struct FieldFit {
     pub mag_floor: Option<[f64; 3]>,
     pub condition_number: f64,
     pub dof: usize,
+    /// The redundancy of each residual group (the poses' `|g|`, the tumble's `|t|`, the
+    /// poses' dip), the degrees of freedom its variance is estimated with; they sum to
+    /// `dof`. 0 for a group not in the fit.
+    pub redundancy: [f64; 3],
     /// Parameter names in the order of `params` and `covariance`.
     pub names: Vec<String>,
     pub params: Vec<f64>,
@@ -236,9 +240,10 @@ pub struct FieldFitSummary {
     /// The rule: window (samples) and threshold (x the noise floor).
     pub window: usize,
     pub threshold: f64,
-    /// Degrees of freedom that determine the triad's parameters: still poses minus the
-    /// accelerometer's unknowns, or minus the 4 of the magnetometer's alignment and dip
-    /// (the uncertainty stage's Student-t factor uses it).
+    /// Degrees of freedom of the variance that determines the triad's parameters: the
+    /// redundancy of the poses' `|g|` residuals (accelerometer) or of the poses' dip
+    /// residuals (magnetometer), rounded down (the uncertainty stage's Student-t factor
+    /// uses it; [`FieldFit::redundancy`]).
     pub dof: usize,
     pub reference_magnitude: f64,
     pub field_unit: String,
@@ -695,28 +700,85 @@ impl Problem<'_> {
         r.iter().all(|x| x.is_finite()).then_some((r, groups))
     }
 
-    /// Unknowns each group determines (for its variance estimate).
+    /// Unknowns each group determines on its own (the first guess of the redundancies).
     fn group_params(&self) -> [usize; 3] {
         [self.layout.n_accel(), 9, 4]
     }
 }
 
-/// Per-group residual standard deviations.
-fn group_sigma(lin: &Linearised, params: [usize; 3]) -> [f64; 3] {
+/// Per-group residual standard deviations and redundancies. A group's variance is its
+/// residual sum of squares over its redundancy `r_g = n_g - sum_{k in g} h_kk`, `h` the
+/// diagonal of the hat matrix of the weighted design (variance component estimation): in
+/// the joint fit the groups share the unknowns, so a group's residuals are not reduced by
+/// a fixed count of them (the dip residuals also fix the accelerometer's misalignments and
+/// the magnetometer's shape, the poses' `|g|` residuals less than all 9 accelerometer
+/// unknowns). The redundancies sum to rows minus unknowns. Counted redundancies
+/// (`n_g - params_g`) are the start; the weights and redundancies are iterated to a fixed
+/// point (the normal matrix of each group formed once), and the counted ones are kept when
+/// the normal matrix cannot be inverted.
+fn group_sigma(lin: &Linearised, params: [usize; 3]) -> ([f64; 3], [f64; 3]) {
     let mut rss = [0.0; 3];
     let mut n = [0usize; 3];
     for (r, g) in lin.r.iter().zip(&lin.groups) {
         rss[*g] += r * r;
         n[*g] += 1;
     }
-    let mut s = [1.0; 3];
-    for g in 0..3 {
-        if n[g] > 0 {
-            let dof = n[g].saturating_sub(params[g]).max(1);
-            s[g] = (rss[g] / dof as f64).sqrt().max(1e-300);
+    let sigma_of = |red: &[f64; 3]| {
+        let mut s = [1.0; 3];
+        for g in 0..3 {
+            if n[g] > 0 {
+                s[g] = (rss[g] / red[g]).sqrt().max(1e-300);
+            }
+        }
+        s
+    };
+    let mut red = [0, 1, 2].map(|g| n[g].saturating_sub(params[g]).max(1) as f64);
+    let mut s = sigma_of(&red);
+    // The unweighted normal matrices of the groups, J_g^T J_g, equilibrated by the column
+    // norms of J: weighting scales each by 1 / s_g^2, and tr(H_gg) = tr((sum_g N_g / s_g^2)^-1
+    // N_g / s_g^2).
+    let scale: Vec<f64> = lin
+        .j
+        .column_iter()
+        .map(|c| {
+            let n = c.norm();
+            if n > 0.0 && n.is_finite() { n } else { 1.0 }
+        })
+        .collect();
+    let normal: Vec<DMatrix<f64>> = (0..3)
+        .map(|g| {
+            let rows: Vec<usize> = (0..lin.groups.len())
+                .filter(|k| lin.groups[*k] == g)
+                .collect();
+            let mut jg = lin.j.select_rows(&rows);
+            for (mut col, sc) in jg.column_iter_mut().zip(&scale) {
+                col.unscale_mut(*sc);
+            }
+            jg.tr_mul(&jg)
+        })
+        .collect();
+    for _ in 0..20 {
+        let total = (0..3).fold(DMatrix::zeros(scale.len(), scale.len()), |acc, g| {
+            acc + &normal[g] / (s[g] * s[g])
+        });
+        let Some(c) = total.try_inverse() else {
+            break;
+        };
+        let next = [0, 1, 2].map(|g| {
+            let trace = (&c * &normal[g]).trace() / (s[g] * s[g]);
+            (n[g] as f64 - trace).max(1.0)
+        });
+        if !next.iter().all(|r| r.is_finite()) {
+            break;
+        }
+        let done = (0..3).all(|g| (next[g] - red[g]).abs() <= 1e-6 * red[g]);
+        red = next;
+        s = sigma_of(&red);
+        if done {
+            break;
         }
     }
-    s
+    (s, red)
 }
 
 fn weighted(lin: &Linearised, sigma: &[f64; 3]) -> (DMatrix<f64>, DVector<f64>, f64) {
@@ -966,7 +1028,7 @@ pub fn fit_field(
         let lin = accel_problem
             .linearise(&p)
             .ok_or(FieldError::NoConvergence)?;
-        sigma = group_sigma(&lin, accel_problem.group_params());
+        sigma = group_sigma(&lin, accel_problem.group_params()).0;
         p = gauss_newton(&accel_problem, p, &sigma, &names)?;
     }
     let problem = if has_mag {
@@ -1035,11 +1097,12 @@ pub fn fit_field(
     let names = problem.layout.names();
     for _ in 0..3 {
         let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
-        sigma = group_sigma(&lin, problem.group_params());
+        sigma = group_sigma(&lin, problem.group_params()).0;
         p = gauss_newton(&problem, p, &sigma, &names)?;
     }
     let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
-    sigma = group_sigma(&lin, problem.group_params());
+    let redundancy;
+    (sigma, redundancy) = group_sigma(&lin, problem.group_params());
     let (a, y, _) = weighted(&lin, &sigma);
     let sol = lsq::solve(&a, &y).map_err(|e| match e {
         LsqError::Degenerate {
@@ -1129,6 +1192,13 @@ pub fn fit_field(
         mag_floor: still.mag_floor,
         condition_number: sol.condition_number,
         dof: sol.dof,
+        redundancy: [0, 1, 2].map(|g| {
+            if lin.groups.contains(&g) {
+                redundancy[g]
+            } else {
+                0.0
+            }
+        }),
         names,
         params: p,
         covariance,
@@ -1242,13 +1312,11 @@ impl FieldFit {
             samples: self.samples,
             window: self.rule.window,
             threshold: self.rule.threshold,
-            // The smallest group that determines the triad: the poses (accelerometer) and
-            // the poses' dip residuals (the magnetometer's alignment).
-            dof: if magnetometer {
-                self.poses.len().saturating_sub(4)
-            } else {
-                self.poses.len().saturating_sub(self.layout().n_accel())
-            },
+            // The redundancy of the group that determines the triad's variances: the poses'
+            // `|g|` (accelerometer) and the poses' dip residuals (the magnetometer's
+            // alignment; the tumble's thousands of samples fix its shape), in whole degrees
+            // of freedom, rounded down.
+            dof: (self.redundancy[if magnetometer { 2 } else { 0 }] + 1e-6).floor() as usize,
             reference_magnitude: if magnetometer {
                 self.reference.field_nt.unwrap_or(f64::NAN)
             } else {
@@ -1512,6 +1580,204 @@ mod tests {
         assert!((0.7..1.2).contains(&angle_sq), "angles mean z^2 {angle_sq}");
         assert!(share(&zs, 3.0) > 0.99);
         assert!((0.6..0.78).contains(&share(&angle_z, 1.0)));
+    }
+
+    /// Errors and variances of one fit in the groups of [`GROUPS`]: the accelerometer's
+    /// 9, the magnetometer's centre (3), its shape (the symmetric part of
+    /// `E = M^-1 (M_fit - M)`, 6), its alignment (the antisymmetric part of `E`, 3) and the
+    /// dip. Per group: (sum of squared errors, sum of the fit's variances, sum of the
+    /// variances with the noise known instead of estimated).
+    fn group_errors(
+        sensor: &SimSensor,
+        c: &SimConfig,
+        log: &field_sim::SimLog,
+        f: &FieldFit,
+    ) -> ([[f64; 3]; 5], [[f64; 2]; 3]) {
+        let truth = field_sim::true_params(sensor, c);
+        let np = f.params.len();
+        let cov = f.covariance.as_ref().expect("redundancy");
+        // The covariance with the noise known: every row weighted by its own variance
+        // (the noise of a reading, over the samples the row averages).
+        let layout = f.layout();
+        let problem = Problem {
+            layout: f.layout(),
+            poses: &f.poses,
+            tumble: log
+                .samples
+                .iter()
+                .filter_map(|s| s.m.map(Vec3::from))
+                .collect(),
+            gravity: 1.0,
+            field: c.field_nt,
+        };
+        let lin = problem.linearise(&f.params).unwrap();
+        let va = c.accel_noise.powi(2) + c.accel_lsb.powi(2) / 12.0;
+        let vm = c.mag_noise.powi(2) + c.mag_lsb.powi(2) / 12.0;
+        let b = layout.n_accel();
+        let n_poses = f.poses.len();
+        let mut a = lin.j.clone();
+        let sigma = group_sigma(&lin, problem.group_params()).0;
+        let mut var_sum = [0.0; 3];
+        let mut var_n = [0.0; 3];
+        for k in 0..a.nrows() {
+            let (d_a, d_m) = (
+                a.row(k).columns(0, 3).norm_squared(),
+                a.row(k).columns(b, 3).norm_squared(),
+            );
+            let var = match lin.groups[k] {
+                0 => d_a * va / (f.poses[k].end - f.poses[k].start) as f64,
+                1 => d_m * vm,
+                _ => {
+                    let p = &f.poses[k - n_poses - problem.tumble.len()];
+                    (d_a * va + d_m * vm) / (p.end - p.start) as f64
+                }
+            };
+            a.row_mut(k).unscale_mut(var.sqrt());
+            var_sum[lin.groups[k]] += var;
+            var_n[lin.groups[k]] += 1.0;
+        }
+        let sig = [0, 1, 2].map(|g| [sigma[g].powi(2), var_sum[g] / var_n[g]]);
+        let known = (a.transpose() * &a).try_inverse().unwrap();
+        // The transform to the groups' coordinates.
+        let (_, m_true, _) = layout.mag(&truth);
+        let m_inv = m_true.try_inverse().unwrap();
+        let mut t = DMatrix::<f64>::zeros(np, np);
+        for k in 0..b + 3 {
+            t[(k, k)] = 1.0;
+        }
+        t[(np - 1, np - 1)] = 1.0;
+        // E_kj = sum_i Minv_ki dM_ij; dM_ij is parameter b + 3 + 3 i + j.
+        let e = |k: usize, j: usize| {
+            let mut row = vec![0.0; np];
+            for i in 0..3 {
+                row[b + 3 + 3 * i + j] = m_inv[(k, i)];
+            }
+            row
+        };
+        let mut out_row = b + 3;
+        for k in 0..3 {
+            for j in k..3 {
+                let (x, y) = (e(k, j), e(j, k));
+                for q in 0..np {
+                    t[(out_row, q)] = 0.5 * (x[q] + y[q]);
+                }
+                out_row += 1;
+            }
+        }
+        for k in 0..3 {
+            for j in k + 1..3 {
+                let (x, y) = (e(k, j), e(j, k));
+                for q in 0..np {
+                    t[(out_row, q)] = 0.5 * (x[q] - y[q]);
+                }
+                out_row += 1;
+            }
+        }
+        let err = &t * DVector::from_iterator(np, f.params.iter().zip(&truth).map(|(p, t)| p - t));
+        let cov_t = &t * cov * t.transpose();
+        let known_t = &t * known * t.transpose();
+        let bounds = [0, b, b + 3, b + 9, b + 12, np];
+        let mut out = [[0.0; 3]; 5];
+        for g in 0..5 {
+            for k in bounds[g]..bounds[g + 1] {
+                out[g][0] += err[k].powi(2);
+                out[g][1] += cov_t[(k, k)];
+                out[g][2] += known_t[(k, k)];
+            }
+        }
+        (out, sig)
+    }
+
+    const GROUPS: [&str; 5] = [
+        "accelerometer (9)",
+        "magnetometer centre (3)",
+        "magnetometer shape (6)",
+        "alignment (3)",
+        "dip (1)",
+    ];
+
+    /// The ratio sum a / sum b over seeds and its standard error (delta method).
+    fn ratio(a: &[f64], b: &[f64]) -> (f64, f64) {
+        let (sa, sb) = (a.iter().sum::<f64>(), b.iter().sum::<f64>());
+        let r = sa / sb;
+        let n = a.len() as f64;
+        let ss = a
+            .iter()
+            .zip(b)
+            .map(|(a, b)| (a - r * b).powi(2))
+            .sum::<f64>();
+        (r, (ss * n / (n - 1.0)).sqrt() / sb)
+    }
+
+    /// Prints, per group, the mean squared error over the mean variance (1 for a right
+    /// covariance, whatever the degrees of freedom) with the fit's covariance and with the
+    /// noise known. `INCLINO_SE_SEEDS` (default 64) and `INCLINO_SE_POSES` (24).
+    #[test]
+    #[ignore = "an exploration: run in release with -- --ignored --nocapture"]
+    fn standard_errors_by_group() {
+        let env = |k: &str, d: usize| {
+            std::env::var(k)
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(d)
+        };
+        let seeds = env("INCLINO_SE_SEEDS", 64) as u64;
+        let d = SimConfig::default();
+        let x = env("INCLINO_SE_NOISE_PERCENT", 100) as f64 / 100.0;
+        let c = SimConfig {
+            poses: env("INCLINO_SE_POSES", 24),
+            hold: env("INCLINO_SE_HOLD", d.hold),
+            accel_noise: d.accel_noise * x,
+            accel_lsb: d.accel_lsb * x,
+            mag_noise: d.mag_noise * x,
+            mag_lsb: d.mag_lsb * x,
+            ..d
+        };
+        let mut per = vec![Vec::new(); 5];
+        let mut sig = vec![Vec::new(); 3];
+        let mut red = [0.0; 3];
+        for seed in 0..seeds {
+            let mut rng = Rng::new(0x5eed_0000 + seed);
+            let sensor = field_sim::random_sensor(&mut rng);
+            let mut rng = Rng::new(1000 + seed);
+            let log = field_sim::simulate(&sensor, &c, &mut rng);
+            let f = fit_field(&log.samples, &StillRule::default(), reference(&c)).unwrap();
+            let (errs, sigs) = group_errors(&sensor, &c, &log, &f);
+            for (r, x) in red.iter_mut().zip(f.redundancy) {
+                *r += x / seeds as f64;
+            }
+            for (g, v) in errs.iter().enumerate() {
+                per[g].push(*v);
+            }
+            for (g, v) in sigs.iter().enumerate() {
+                sig[g].push(*v);
+            }
+        }
+        eprintln!(
+            "{} poses, {seeds} sensors: sum err^2 / sum var (1 +- se for a right covariance)",
+            c.poses
+        );
+        for (g, name) in GROUPS.iter().enumerate() {
+            let col = |i: usize| per[g].iter().map(|v| v[i]).collect::<Vec<_>>();
+            let (r, se) = ratio(&col(0), &col(1));
+            let (rk, sek) = ratio(&col(0), &col(2));
+            let (rv, sev) = ratio(&col(1), &col(2));
+            eprintln!(
+                "  {name:<26} fit's covariance {r:.3} +- {se:.3}; noise known {rk:.3} +- {sek:.3}; fit's var / known var {rv:.3} +- {sev:.3}"
+            );
+        }
+        eprintln!(
+            "  mean redundancy of the residual groups (poses' |g|, tumble |t|, poses' dip): {:.2}, {:.2}, {:.2}",
+            red[0], red[1], red[2]
+        );
+        for (g, name) in ["poses' |g|", "tumble |t|", "poses' dip"]
+            .iter()
+            .enumerate()
+        {
+            let col = |i: usize| sig[g].iter().map(|v| v[i]).collect::<Vec<_>>();
+            let (r, se) = ratio(&col(0), &col(1));
+            eprintln!("  residual group {name}: s^2 / mean row variance {r:.3} +- {se:.3}");
+        }
     }
 
     fn message(r: Result<FieldFit, FieldError>) -> String {
