@@ -1456,148 +1456,64 @@ mod tests {
         (x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
     }
 
-    /// The z-scores of the parameters and the angle errors over propagated sigma, over 16
-    /// simulated sensors with `poses` poses each.
-    fn z_scores(poses: usize) -> (Vec<f64>, Vec<f64>) {
-        let c = SimConfig {
-            poses,
-            ..Default::default()
-        };
-        let mut zs = Vec::new();
-        let mut angle_z = Vec::new();
-        let seeds = 16;
-        for seed in 0..seeds {
-            let mut rng = Rng::new(0x5eed_0000 + seed);
-            let sensor = field_sim::random_sensor(&mut rng);
-            let f = fit(&sensor, &c, 1000 + seed).expect("a good log fits");
-            assert!(f.misalignments_fitted);
-            assert_eq!(f.poses.len(), c.poses, "every hold is found as a pose");
-            let truth = field_sim::true_params(&sensor, &c);
-            let cov = f.covariance.as_ref().expect("redundancy");
-            for (k, (p, t)) in f.params.iter().zip(&truth).enumerate() {
-                let se = cov[(k, k)].sqrt();
-                let z = (p - t) / se;
-                assert!(z.abs() < 5.0, "seed {seed} {}: z = {z}", f.names[k]);
-                zs.push(z);
-            }
-            // Fresh orientations, noise-free readings: the error is the calibration's.
-            let (_, q) = field_sim::lq(&sensor.accel.sensitivity());
-            let g_fixed = model::gravity_fixed(1.0);
-            let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
-            for _ in 0..10 {
-                let r = field_sim::random_pose(&mut rng);
-                let (g_h, t_h) = (r * g_fixed, r * t_fixed);
-                // Keep away from the vertical, where the azimuth is not defined.
-                if model::zenith_rad(&g_h).to_degrees().abs() < 10.0
-                    || model::zenith_rad(&g_h).to_degrees() > 170.0
-                {
-                    continue;
-                }
-                let a = sensor.accel.forward(&g_h);
-                let m = sensor.mag.forward(&t_h);
-                let (a, m) = ([a[0], a[1], a[2]], [m[0], m[1], m[2]]);
-                let truth = angles_of(&(q * g_h), &(q * t_h));
-                let at = |p: &[f64]| {
-                    let (g, t) = f.correct_with(p, &a, Some(&m));
-                    angles_of(&g, &t.unwrap())
-                };
-                let est = at(&f.params);
-                // Central differences of the angles in the parameters, step 1e-3 sigma.
-                let np = f.params.len();
-                let mut jac = DMatrix::zeros(4, np);
-                for k in 0..np {
-                    let h = 1e-3 * cov[(k, k)].sqrt();
-                    let (mut up, mut dn) = (f.params.clone(), f.params.clone());
-                    up[k] += h;
-                    dn[k] -= h;
-                    let (u, d) = (at(&up), at(&dn));
-                    for i in 0..4 {
-                        jac[(i, k)] = wrap_pi(u[i] - d[i]) / (2.0 * h);
-                    }
-                }
-                let var = &jac * cov * jac.transpose();
-                for i in 0..4 {
-                    angle_z.push(wrap_pi(est[i] - truth[i]) / var[(i, i)].sqrt());
-                }
-            }
+    /// The parameter groups of [`Trial::groups`], in the coordinates the fit determines
+    /// separately: the accelerometer's 9 parameters; the magnetometer's centre; its shape,
+    /// the symmetric part of `E = M^-1 (M_fit - M)`; its alignment to the accelerometer
+    /// frame, the antisymmetric part of `E` (a small rotation); the dip.
+    const GROUPS: [&str; 5] = [
+        "accelerometer (9)",
+        "magnetometer centre (3)",
+        "magnetometer shape (6)",
+        "alignment (3)",
+        "dip (1)",
+    ];
+    const ANGLES: [&str; 4] = ["zenith", "azimuth", "tilt 1", "tilt 2"];
+
+    /// Sums of one quadratic statistic `e^T G e` of the errors `e` over seeds: the value,
+    /// its expectation `tr(C G)` under the fit's covariance `C`, `tr(C G C G)` (half its
+    /// variance for normal errors) and the expectation under the covariance with the noise
+    /// known (`C_known`: every row weighted by the variance the simulated noise gives it).
+    #[derive(Debug, Clone, Copy, Default)]
+    struct Quad {
+        value: f64,
+        expected: f64,
+        spread: f64,
+        known: f64,
+    }
+
+    impl Quad {
+        fn add(&mut self, o: &Quad) {
+            self.value += o.value;
+            self.expected += o.expected;
+            self.spread += o.spread;
+            self.known += o.known;
         }
-        (zs, angle_z)
     }
 
-    fn share(xs: &[f64], k: f64) -> f64 {
-        xs.iter().filter(|z| z.abs() < k).count() as f64 / xs.len() as f64
+    /// One simulated sensor's fit against the truth.
+    struct Trial {
+        groups: [Quad; 5],
+        angles: [Quad; 4],
+        /// Errors over the fit's standard errors in the groups' coordinates, with the
+        /// degrees of freedom their variance is estimated with (the redundancy of the
+        /// poses' `|g|` for the accelerometer, of the poses' dip for the alignment and the
+        /// dip; infinite for the magnetometer's centre and shape, which the tumble's
+        /// thousands of samples fix).
+        z: Vec<(f64, f64)>,
+        angle_z: Vec<f64>,
+        redundancy: [f64; 3],
+        /// Per residual group, the fit's variance of its rows and the mean variance the
+        /// simulated noise gives them.
+        row_variance: [[f64; 2]; 3],
     }
 
-    /// Prints the distributions; returns mean z^2 of the parameters and of the angles.
-    fn summarise(zs: &[f64], angle_z: &[f64]) -> (f64, f64) {
-        let mean_sq = zs.iter().map(|z| z * z).sum::<f64>() / zs.len() as f64;
-        eprintln!(
-            "parameter z over {} values: mean z^2 {mean_sq:.3}, |z|<1 {:.3}, <2 {:.3}, <3 {:.3}, max {:.2}",
-            zs.len(),
-            share(zs, 1.0),
-            share(zs, 2.0),
-            share(zs, 3.0),
-            zs.iter().fold(0.0f64, |m, z| m.max(z.abs()))
-        );
-        let angle_sq = angle_z.iter().map(|z| z * z).sum::<f64>() / angle_z.len() as f64;
-        eprintln!(
-            "angle error / propagated sigma over {} values: mean z^2 {angle_sq:.3}, within 1 sigma {:.3}, 2 sigma {:.3}, 3 sigma {:.3}",
-            angle_z.len(),
-            share(angle_z, 1.0),
-            share(angle_z, 2.0),
-            share(angle_z, 3.0)
-        );
-        (mean_sq, angle_sq)
-    }
-
-    /// The simulated sensor with every error of the forward model, noise and quantisation,
-    /// 24 poses: over 16 sensors the recovered parameters' errors divided by their standard
-    /// errors (z) and the angle errors of fresh orientations over their propagated sigma.
-    /// The pose-determined parameters' z follow Student's t with poses - 9 (accelerometer)
-    /// or poses - 4 (alignment) degrees of freedom, so the tails are a little heavier than
-    /// normal (E z^2 = dof / (dof - 2) = 1.15 and 1.11 for those).
-    #[test]
-    fn parameters_and_angles_within_their_standard_errors() {
-        let (zs, angle_z) = z_scores(24);
-        let (mean_sq, _) = summarise(&zs, &angle_z);
-        assert!((0.8..1.45).contains(&mean_sq), "mean z^2 {mean_sq}");
-        assert!(share(&zs, 3.0) > 0.985);
-        assert!(
-            (0.55..0.8).contains(&share(&angle_z, 1.0)),
-            "angles within 1 sigma"
-        );
-        assert!(share(&angle_z, 3.0) > 0.98);
-    }
-
-    /// The same with 48 poses (a longer check, run with `-- --ignored`): with more degrees
-    /// of freedom the z are normal, mean z^2 near 1 and 99 % within 3.
-    #[test]
-    #[ignore = "about 100 s in a debug build; the 24-pose test runs always"]
-    fn with_48_poses_the_standard_errors_are_normal() {
-        let (zs, angle_z) = z_scores(48);
-        let (mean_sq, angle_sq) = summarise(&zs, &angle_z);
-        assert!((0.8..1.2).contains(&mean_sq), "mean z^2 {mean_sq}");
-        assert!((0.7..1.2).contains(&angle_sq), "angles mean z^2 {angle_sq}");
-        assert!(share(&zs, 3.0) > 0.99);
-        assert!((0.6..0.78).contains(&share(&angle_z, 1.0)));
-    }
-
-    /// Errors and variances of one fit in the groups of [`GROUPS`]: the accelerometer's
-    /// 9, the magnetometer's centre (3), its shape (the symmetric part of
-    /// `E = M^-1 (M_fit - M)`, 6), its alignment (the antisymmetric part of `E`, 3) and the
-    /// dip. Per group: (sum of squared errors, sum of the fit's variances, sum of the
-    /// variances with the noise known instead of estimated).
-    fn group_errors(
-        sensor: &SimSensor,
+    /// The covariance with the noise known and the fit's group variances against the
+    /// simulated noise.
+    fn known_noise(
         c: &SimConfig,
         log: &field_sim::SimLog,
         f: &FieldFit,
-    ) -> ([[f64; 3]; 5], [[f64; 2]; 3]) {
-        let truth = field_sim::true_params(sensor, c);
-        let np = f.params.len();
-        let cov = f.covariance.as_ref().expect("redundancy");
-        // The covariance with the noise known: every row weighted by its own variance
-        // (the noise of a reading, over the samples the row averages).
+    ) -> (DMatrix<f64>, [[f64; 2]; 3]) {
         let layout = f.layout();
         let problem = Problem {
             layout: f.layout(),
@@ -1611,19 +1527,19 @@ mod tests {
             field: c.field_nt,
         };
         let lin = problem.linearise(&f.params).unwrap();
+        let sigma = group_sigma(&lin, problem.group_params()).0;
+        // A row's noise is the readings' (quantisation adds lsb^2 / 12), through its
+        // gradient in the raw reading (minus the offset columns of J), over the samples
+        // a pose averages.
         let va = c.accel_noise.powi(2) + c.accel_lsb.powi(2) / 12.0;
         let vm = c.mag_noise.powi(2) + c.mag_lsb.powi(2) / 12.0;
         let b = layout.n_accel();
         let n_poses = f.poses.len();
         let mut a = lin.j.clone();
-        let sigma = group_sigma(&lin, problem.group_params()).0;
-        let mut var_sum = [0.0; 3];
-        let mut var_n = [0.0; 3];
+        let (mut var_sum, mut var_n) = ([0.0; 3], [0.0; 3]);
         for k in 0..a.nrows() {
-            let (d_a, d_m) = (
-                a.row(k).columns(0, 3).norm_squared(),
-                a.row(k).columns(b, 3).norm_squared(),
-            );
+            let d_a = a.row(k).columns(0, 3).norm_squared();
+            let d_m = a.row(k).columns(b, 3).norm_squared();
             let var = match lin.groups[k] {
                 0 => d_a * va / (f.poses[k].end - f.poses[k].start) as f64,
                 1 => d_m * vm,
@@ -1636,148 +1552,385 @@ mod tests {
             var_sum[lin.groups[k]] += var;
             var_n[lin.groups[k]] += 1.0;
         }
-        let sig = [0, 1, 2].map(|g| [sigma[g].powi(2), var_sum[g] / var_n[g]]);
         let known = (a.transpose() * &a).try_inverse().unwrap();
-        // The transform to the groups' coordinates.
-        let (_, m_true, _) = layout.mag(&truth);
+        (
+            known,
+            [0, 1, 2].map(|g| [sigma[g].powi(2), var_sum[g] / var_n[g]]),
+        )
+    }
+
+    /// The linear map from the fit's parameters to the groups' coordinates ([`GROUPS`]),
+    /// at the true `M`, and the groups' bounds.
+    fn to_groups(f: &FieldFit, truth: &[f64]) -> (DMatrix<f64>, [usize; 6]) {
+        let np = f.params.len();
+        let b = f.layout().n_accel();
+        let (_, m_true, _) = f.layout().mag(truth);
         let m_inv = m_true.try_inverse().unwrap();
         let mut t = DMatrix::<f64>::zeros(np, np);
         for k in 0..b + 3 {
             t[(k, k)] = 1.0;
         }
         t[(np - 1, np - 1)] = 1.0;
-        // E_kj = sum_i Minv_ki dM_ij; dM_ij is parameter b + 3 + 3 i + j.
-        let e = |k: usize, j: usize| {
-            let mut row = vec![0.0; np];
-            for i in 0..3 {
-                row[b + 3 + 3 * i + j] = m_inv[(k, i)];
-            }
-            row
-        };
-        let mut out_row = b + 3;
-        for k in 0..3 {
-            for j in k..3 {
-                let (x, y) = (e(k, j), e(j, k));
-                for q in 0..np {
-                    t[(out_row, q)] = 0.5 * (x[q] + y[q]);
+        // E_kj = sum_i Minv_ki dM_ij, dM_ij being parameter b + 3 + 3 i + j.
+        let mut row = b + 3;
+        for (antisymmetric, first) in [(false, 0), (true, 1)] {
+            for k in 0..3 {
+                for j in k + first..3 {
+                    let sign = if antisymmetric { -1.0 } else { 1.0 };
+                    for i in 0..3 {
+                        t[(row, b + 3 + 3 * i + j)] += 0.5 * m_inv[(k, i)];
+                        t[(row, b + 3 + 3 * i + k)] += 0.5 * sign * m_inv[(j, i)];
+                    }
+                    row += 1;
                 }
-                out_row += 1;
             }
         }
-        for k in 0..3 {
-            for j in k + 1..3 {
-                let (x, y) = (e(k, j), e(j, k));
-                for q in 0..np {
-                    t[(out_row, q)] = 0.5 * (x[q] - y[q]);
-                }
-                out_row += 1;
-            }
-        }
+        (t, [0, b, b + 3, b + 9, b + 12, np])
+    }
+
+    fn trial(c: &SimConfig, seed: u64) -> Trial {
+        let mut rng = Rng::new(0x5eed_0000 + seed);
+        let sensor = field_sim::random_sensor(&mut rng);
+        let log = field_sim::simulate(&sensor, c, &mut Rng::new(1000 + seed));
+        let f =
+            fit_field(&log.samples, &StillRule::default(), reference(c)).expect("a good log fits");
+        assert!(f.misalignments_fitted);
+        assert_eq!(f.poses.len(), c.poses, "every hold is found as a pose");
+        let truth = field_sim::true_params(&sensor, c);
+        let cov = f.covariance.as_ref().expect("redundancy");
+        let (known, row_variance) = known_noise(c, &log, &f);
+        let (t, bounds) = to_groups(&f, &truth);
+        let np = f.params.len();
         let err = &t * DVector::from_iterator(np, f.params.iter().zip(&truth).map(|(p, t)| p - t));
-        let cov_t = &t * cov * t.transpose();
-        let known_t = &t * known * t.transpose();
-        let bounds = [0, b, b + 3, b + 9, b + 12, np];
-        let mut out = [[0.0; 3]; 5];
+        let (cov_t, known_t) = (&t * cov * t.transpose(), &t * &known * t.transpose());
+        let nu = [
+            f.redundancy[0],
+            f64::INFINITY,
+            f64::INFINITY,
+            f.redundancy[2],
+            f.redundancy[2],
+        ];
+        let mut groups = [Quad::default(); 5];
+        let mut z = Vec::new();
         for g in 0..5 {
-            for k in bounds[g]..bounds[g + 1] {
-                out[g][0] += err[k].powi(2);
-                out[g][1] += cov_t[(k, k)];
-                out[g][2] += known_t[(k, k)];
+            let (lo, n) = (bounds[g], bounds[g + 1] - bounds[g]);
+            let block = cov_t.view((lo, lo), (n, n));
+            groups[g] = Quad {
+                value: err.rows(lo, n).norm_squared(),
+                expected: block.trace(),
+                spread: block.norm_squared(),
+                known: known_t.view((lo, lo), (n, n)).trace(),
+            };
+            for k in lo..lo + n {
+                let zk = err[k] / cov_t[(k, k)].sqrt();
+                assert!(
+                    zk.abs() < 5.0,
+                    "seed {seed} {} coordinate {k}: z = {zk}",
+                    GROUPS[g]
+                );
+                z.push((zk, nu[g]));
             }
         }
-        (out, sig)
+        // Fresh orientations, noise-free readings: the error is the calibration's.
+        let (_, q) = field_sim::lq(&sensor.accel.sensitivity());
+        let g_fixed = model::gravity_fixed(1.0);
+        let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
+        let mut jac: Vec<Vec<Vec<f64>>> = vec![Vec::new(); 4];
+        let mut angle_err: Vec<Vec<f64>> = vec![Vec::new(); 4];
+        let mut angle_z = Vec::new();
+        for _ in 0..10 {
+            let r = field_sim::random_pose(&mut rng);
+            let (g_h, t_h) = (r * g_fixed, r * t_fixed);
+            // Keep away from the vertical, where the azimuth is not defined.
+            if model::zenith_rad(&g_h).to_degrees().abs() < 10.0
+                || model::zenith_rad(&g_h).to_degrees() > 170.0
+            {
+                continue;
+            }
+            let a = sensor.accel.forward(&g_h);
+            let m = sensor.mag.forward(&t_h);
+            let (a, m) = ([a[0], a[1], a[2]], [m[0], m[1], m[2]]);
+            let truth = angles_of(&(q * g_h), &(q * t_h));
+            let at = |p: &[f64]| {
+                let (g, t) = f.correct_with(p, &a, Some(&m));
+                angles_of(&g, &t.unwrap())
+            };
+            let est = at(&f.params);
+            // Central differences of the angles in the parameters, step 1e-3 sigma.
+            let mut j = DMatrix::zeros(4, np);
+            for k in 0..np {
+                let h = 1e-3 * cov[(k, k)].sqrt();
+                let (mut up, mut dn) = (f.params.clone(), f.params.clone());
+                up[k] += h;
+                dn[k] -= h;
+                let (u, d) = (at(&up), at(&dn));
+                for i in 0..4 {
+                    j[(i, k)] = wrap_pi(u[i] - d[i]) / (2.0 * h);
+                }
+            }
+            let var = &j * cov * j.transpose();
+            for i in 0..4 {
+                let e = wrap_pi(est[i] - truth[i]);
+                angle_z.push(e / var[(i, i)].sqrt());
+                angle_err[i].push(e);
+                jac[i].push(j.row(i).iter().copied().collect());
+            }
+        }
+        let angles = [0, 1, 2, 3].map(|i| {
+            let j = DMatrix::from_fn(jac[i].len(), np, |r, k| jac[i][r][k]);
+            let (jc, jk) = (&j * cov * j.transpose(), &j * &known * j.transpose());
+            Quad {
+                value: angle_err[i].iter().map(|e| e * e).sum(),
+                expected: jc.trace(),
+                spread: jc.norm_squared(),
+                known: jk.trace(),
+            }
+        });
+        Trial {
+            groups,
+            angles,
+            z,
+            angle_z,
+            redundancy: f.redundancy,
+            row_variance,
+        }
     }
 
-    const GROUPS: [&str; 5] = [
-        "accelerometer (9)",
-        "magnetometer centre (3)",
-        "magnetometer shape (6)",
-        "alignment (3)",
-        "dip (1)",
-    ];
+    /// `P(|t| < k)` for Student's t with `nu` degrees of freedom (the density integrated by
+    /// Simpson's rule; `nu` infinite: the normal).
+    fn t_within(k: f64, nu: f64) -> f64 {
+        let density = |x: f64| {
+            if nu.is_finite() {
+                (1.0 + x * x / nu).powf(-(nu + 1.0) / 2.0)
+            } else {
+                (-x * x / 2.0).exp()
+            }
+        };
+        let simpson = |lo: f64, hi: f64| {
+            let n = 4000;
+            let h = (hi - lo) / n as f64;
+            let s: f64 = (0..=n)
+                .map(|i| {
+                    let w = if i == 0 || i == n {
+                        1.0
+                    } else if i % 2 == 1 {
+                        4.0
+                    } else {
+                        2.0
+                    };
+                    w * density(lo + i as f64 * h)
+                })
+                .sum();
+            s * h / 3.0
+        };
+        simpson(0.0, k) / simpson(0.0, 80.0)
+    }
 
-    /// The ratio sum a / sum b over seeds and its standard error (delta method).
-    fn ratio(a: &[f64], b: &[f64]) -> (f64, f64) {
-        let (sa, sb) = (a.iter().sum::<f64>(), b.iter().sum::<f64>());
-        let r = sa / sb;
-        let n = a.len() as f64;
-        let ss = a
+    /// The trials of `seeds` sensors with `c`.
+    fn trials(c: &SimConfig, seeds: u64) -> Vec<Trial> {
+        (0..seeds).map(|seed| trial(c, seed)).collect()
+    }
+
+    /// Sum of a quadratic statistic over the trials: the ratio of the squared errors to
+    /// their expectation under the fit's covariance, and the ratio's standard deviation if
+    /// that covariance is right (normal errors, `2 tr(CGCG)`; the fit's variances
+    /// themselves scattering with the smaller pose-group redundancy).
+    fn ratio_of(trials: &[Trial], pick: impl Fn(&Trial) -> Quad) -> (f64, f64, Quad) {
+        let mut sum = Quad::default();
+        let mut scatter = 0.0;
+        for t in trials {
+            let q = pick(t);
+            sum.add(&q);
+            scatter += q.expected.powi(2) * 2.0 / t.redundancy[0].min(t.redundancy[2]);
+        }
+        let ratio = sum.value / sum.expected;
+        let sd = (2.0 * sum.spread + scatter).sqrt() / sum.expected;
+        (ratio, sd, sum)
+    }
+
+    fn share(xs: &[f64], k: f64) -> f64 {
+        xs.iter().filter(|z| z.abs() < k).count() as f64 / xs.len() as f64
+    }
+
+    /// Prints the figures of `trials` (the lines docs/calibration.md quotes) and checks
+    /// them when `assert`: every parameter group's and angle's sum of squared errors over its expectation
+    /// under the fit's covariance is 1 within 3 of its standard deviations, and the
+    /// errors over the standard errors are distributed as Student's t with the degrees of
+    /// freedom of their variance (the share within 1, 2, 3 of them as predicted, within 3
+    /// binomial standard deviations).
+    fn check(c: &SimConfig, trials: &[Trial], assert: bool) {
+        eprintln!(
+            "{} poses, {} sensors: sum of squared errors / its expectation (1 for a right covariance)",
+            c.poses,
+            trials.len()
+        );
+        for (g, name) in GROUPS.iter().enumerate() {
+            let (r, sd, sum) = ratio_of(trials, |t| t.groups[g]);
+            eprintln!(
+                "  {name:<24} fit's covariance {r:.3} +- {sd:.3}; noise known {:.3}; fit's / known variance {:.3}",
+                sum.value / sum.known,
+                sum.expected / sum.known
+            );
+            assert!(!assert || (r - 1.0).abs() < 3.0 * sd, "{name}: {r} +- {sd}");
+        }
+        for (i, name) in ANGLES.iter().enumerate() {
+            let (r, sd, sum) = ratio_of(trials, |t| t.angles[i]);
+            eprintln!(
+                "  {name:<24} fit's covariance {r:.3} +- {sd:.3}; noise known {:.3}",
+                sum.value / sum.known
+            );
+            assert!(!assert || (r - 1.0).abs() < 3.0 * sd, "{name}: {r} +- {sd}");
+        }
+        let n = trials.len() as f64;
+        let mean = |f: &dyn Fn(&Trial) -> f64| trials.iter().map(f).sum::<f64>() / n;
+        eprintln!(
+            "  redundancy of the poses' |g|, the tumble's |t|, the poses' dip: {:.2}, {:.1}, {:.2} \
+             (a fixed count of unknowns gives {}, samples - 9, {})",
+            mean(&|t| t.redundancy[0]),
+            mean(&|t| t.redundancy[1]),
+            mean(&|t| t.redundancy[2]),
+            c.poses - 9,
+            c.poses - 4,
+        );
+        for (g, name) in ["poses' |g|", "tumble's |t|", "poses' dip"]
             .iter()
-            .zip(b)
-            .map(|(a, b)| (a - r * b).powi(2))
-            .sum::<f64>();
-        (r, (ss * n / (n - 1.0)).sqrt() / sb)
+            .enumerate()
+        {
+            eprintln!(
+                "  {name:<13} variance / the simulated noise's {:.3}",
+                mean(&|t| t.row_variance[g][0]) / mean(&|t| t.row_variance[g][1])
+            );
+        }
+        let zs: Vec<(f64, f64)> = trials.iter().flat_map(|t| t.z.iter().copied()).collect();
+        let values: Vec<f64> = zs.iter().map(|z| z.0).collect();
+        let mut line = format!(
+            "  z over {} values: mean z^2 {:.3}, max |z| {:.2};",
+            zs.len(),
+            values.iter().map(|z| z * z).sum::<f64>() / zs.len() as f64,
+            values.iter().fold(0.0f64, |m, z| m.max(z.abs()))
+        );
+        for k in [1.0, 2.0, 3.0] {
+            let predicted =
+                zs.iter().map(|z| t_within(k, z.1.round())).sum::<f64>() / zs.len() as f64;
+            let seen = share(&values, k);
+            let _ = write!(
+                line,
+                " |z| < {k}: {seen:.3} (t {predicted:.3}, normal {:.3})",
+                t_within(k, f64::INFINITY)
+            );
+            let sd = (predicted * (1.0 - predicted) / zs.len() as f64).sqrt();
+            assert!(
+                !assert || (seen - predicted).abs() < 3.0 * sd,
+                "|z| < {k}: {seen} against {predicted}"
+            );
+        }
+        eprintln!("{line}");
+        let az: Vec<f64> = trials
+            .iter()
+            .flat_map(|t| t.angle_z.iter().copied())
+            .collect();
+        eprintln!(
+            "  angle errors / propagated sigma over {} values: mean z^2 {:.3}, within 1, 2, 3 sigma {:.3}, {:.3}, {:.3}",
+            az.len(),
+            az.iter().map(|z| z * z).sum::<f64>() / az.len() as f64,
+            share(&az, 1.0),
+            share(&az, 2.0),
+            share(&az, 3.0)
+        );
     }
 
-    /// Prints, per group, the mean squared error over the mean variance (1 for a right
-    /// covariance, whatever the degrees of freedom) with the fit's covariance and with the
-    /// noise known. `INCLINO_SE_SEEDS` (default 64) and `INCLINO_SE_POSES` (24).
+    /// The simulated sensor with every error of the forward model, noise and quantisation,
+    /// 24 poses, over 16 sensors: the recovered parameters' and the angles' errors against
+    /// the fit's covariance (the statistic that is 1 for a right covariance whatever the
+    /// degrees of freedom, and the z's Student-t shape; [`check`]).
     #[test]
-    #[ignore = "an exploration: run in release with -- --ignored --nocapture"]
-    fn standard_errors_by_group() {
-        let env = |k: &str, d: usize| {
+    fn parameters_and_angles_within_their_standard_errors() {
+        let c = SimConfig::default();
+        check(&c, &trials(&c, 16), true);
+    }
+
+    /// The same with 48 poses (a longer check, run with `-- --ignored`).
+    #[test]
+    #[ignore = "about 100 s in a debug build; the 24-pose test runs always"]
+    fn with_48_poses_the_standard_errors_are_right() {
+        let c = SimConfig {
+            poses: 48,
+            ..Default::default()
+        };
+        check(&c, &trials(&c, 16), true);
+    }
+
+    /// The figures of docs/calibration.md over many sensors: `INCLINO_SE_SEEDS` (default
+    /// 1024) and `INCLINO_SE_POSES` (24). About a minute in a release build.
+    #[test]
+    #[ignore = "the documented figures: cargo test --release -p inclino-misalignment standard_errors_over_many_sensors -- --ignored --nocapture"]
+    fn standard_errors_over_many_sensors() {
+        let env = |k: &str, d: u64| {
             std::env::var(k)
                 .ok()
                 .and_then(|v| v.parse().ok())
                 .unwrap_or(d)
         };
-        let seeds = env("INCLINO_SE_SEEDS", 64) as u64;
-        let d = SimConfig::default();
-        let x = env("INCLINO_SE_NOISE_PERCENT", 100) as f64 / 100.0;
         let c = SimConfig {
-            poses: env("INCLINO_SE_POSES", 24),
-            hold: env("INCLINO_SE_HOLD", d.hold),
-            accel_noise: d.accel_noise * x,
-            accel_lsb: d.accel_lsb * x,
-            mag_noise: d.mag_noise * x,
-            mag_lsb: d.mag_lsb * x,
-            ..d
+            poses: env("INCLINO_SE_POSES", 24) as usize,
+            ..Default::default()
         };
-        let mut per = vec![Vec::new(); 5];
-        let mut sig = vec![Vec::new(); 3];
-        let mut red = [0.0; 3];
-        for seed in 0..seeds {
-            let mut rng = Rng::new(0x5eed_0000 + seed);
-            let sensor = field_sim::random_sensor(&mut rng);
-            let mut rng = Rng::new(1000 + seed);
-            let log = field_sim::simulate(&sensor, &c, &mut rng);
-            let f = fit_field(&log.samples, &StillRule::default(), reference(&c)).unwrap();
-            let (errs, sigs) = group_errors(&sensor, &c, &log, &f);
-            for (r, x) in red.iter_mut().zip(f.redundancy) {
-                *r += x / seeds as f64;
-            }
-            for (g, v) in errs.iter().enumerate() {
-                per[g].push(*v);
-            }
-            for (g, v) in sigs.iter().enumerate() {
-                sig[g].push(*v);
+        // A measurement: over a thousand sensors the ratios' standard deviations are small
+        // enough to show the few per cent the estimated group weights add (the text).
+        check(&c, &trials(&c, env("INCLINO_SE_SEEDS", 1024)), false);
+    }
+
+    /// Each group's variance is over its redundancy, the trace of its block of `I - H`
+    /// (here against the dense hat matrix of the weighted design, built independently):
+    /// groups sharing unknowns do not each lose a fixed count of degrees of freedom.
+    #[test]
+    fn group_variances_are_over_their_redundancies() {
+        let mut rng = Rng::new(21);
+        let (sizes, scales) = ([12, 200, 10], [0.1, 1.0, 0.01]);
+        let n: usize = sizes.iter().sum();
+        let p = 5;
+        let mut groups = Vec::new();
+        let mut r = Vec::new();
+        let mut j = DMatrix::zeros(n, p);
+        let mut row = 0;
+        for g in 0..3 {
+            for _ in 0..sizes[g] {
+                // Group 0 sees unknowns 0..3, group 1 unknowns 2..5, group 2 all of them.
+                let cols = [0..3, 2..5, 0..5][g].clone();
+                for k in cols {
+                    j[(row, k)] = rng.normal() * (1.0 + k as f64);
+                }
+                r.push(scales[g] * rng.normal());
+                groups.push(g);
+                row += 1;
             }
         }
-        eprintln!(
-            "{} poses, {seeds} sensors: sum err^2 / sum var (1 +- se for a right covariance)",
-            c.poses
-        );
-        for (g, name) in GROUPS.iter().enumerate() {
-            let col = |i: usize| per[g].iter().map(|v| v[i]).collect::<Vec<_>>();
-            let (r, se) = ratio(&col(0), &col(1));
-            let (rk, sek) = ratio(&col(0), &col(2));
-            let (rv, sev) = ratio(&col(1), &col(2));
-            eprintln!(
-                "  {name:<26} fit's covariance {r:.3} +- {se:.3}; noise known {rk:.3} +- {sek:.3}; fit's var / known var {rv:.3} +- {sev:.3}"
+        let lin = Linearised { r, j, groups };
+        let (sigma, red) = group_sigma(&lin, [3, 2, 0]);
+        let mut a = lin.j.clone();
+        for k in 0..n {
+            a.row_mut(k).unscale_mut(sigma[lin.groups[k]]);
+        }
+        let h = &a * (a.transpose() * &a).try_inverse().unwrap() * a.transpose();
+        let mut trace = [0.0; 3];
+        let mut rss = [0.0; 3];
+        for k in 0..n {
+            trace[lin.groups[k]] += 1.0 - h[(k, k)];
+            rss[lin.groups[k]] += lin.r[k].powi(2);
+        }
+        for g in 0..3 {
+            assert!(
+                (red[g] - trace[g]).abs() < 1e-6,
+                "group {g}: {} vs {}",
+                red[g],
+                trace[g]
             );
+            assert!((sigma[g].powi(2) * red[g] / rss[g] - 1.0).abs() < 1e-12);
         }
-        eprintln!(
-            "  mean redundancy of the residual groups (poses' |g|, tumble |t|, poses' dip): {:.2}, {:.2}, {:.2}",
-            red[0], red[1], red[2]
-        );
-        for (g, name) in ["poses' |g|", "tumble |t|", "poses' dip"]
-            .iter()
-            .enumerate()
-        {
-            let col = |i: usize| sig[g].iter().map(|v| v[i]).collect::<Vec<_>>();
-            let (r, se) = ratio(&col(0), &col(1));
-            eprintln!("  residual group {name}: s^2 / mean row variance {r:.3} +- {se:.3}");
-        }
+        assert!((red.iter().sum::<f64>() - (n - p) as f64).abs() < 1e-6);
+        // Not the counted 9, 198, 10: the precise group 2 takes most of the five unknowns
+        // (11.87, 199.98, 5.15 here).
+        assert!(red[0] > 11.0 && red[1] > 199.0 && red[2] < 6.0, "{red:?}");
     }
 
     fn message(r: Result<FieldFit, FieldError>) -> String {
