@@ -277,3 +277,48 @@ fn bad_logs_are_refused_naming_file_and_line() {
         log_csv(&log.samples)
     );
 }
+
+/// A magnetometer whose tumble is not an ellipsoid (here on the hyperboloid
+/// `x^2 + y^2 - z^2 = F^2`, every direction the coverage rule asks for reached): refused
+/// naming the file, the triad and what it means, nothing written.
+#[test]
+fn a_tumble_not_on_an_ellipsoid_is_refused() {
+    let dir = scratch();
+    let d = dir.path();
+    let mut rng = Rng::new(33);
+    let sensor = field_sim::random_sensor(&mut rng);
+    let c = SimConfig::default();
+    let mut log = field_sim::simulate(&sensor, &c, &mut rng);
+    let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
+    let period = c.hold + c.moves;
+    for (i, s) in log.samples.iter_mut().enumerate() {
+        let t = (log.poses[(i / period).min(log.poses.len() - 1)] * t_fixed).normalize();
+        let (u, v) = (t[1].atan2(t[0]), 1.5 * t[2]);
+        let m = [v.cosh() * u.cos(), v.cosh() * u.sin(), v.sinh()];
+        s.m = Some(m.map(|x| c.field_nt * x + c.mag_noise * rng.normal()));
+    }
+    put(d, "hyper.csv", &log_csv(&log.samples));
+    let out = d.join("S.toml");
+    let run = inclino(
+        d,
+        &[
+            "calibrate",
+            "field",
+            "--input",
+            "hyper.csv",
+            "--output",
+            "S.toml",
+            "--field",
+            "50000",
+        ],
+    );
+    assert_refused(
+        &run,
+        &[
+            "hyper.csv",
+            "the magnetometer readings do not lie on an ellipsoid",
+            "constant field",
+        ],
+        Some(&out),
+    );
+}

@@ -176,6 +176,12 @@ pub enum FieldError {
     NoConvergence,
 }
 
+const MAG_NOT_AN_ELLIPSOID: FieldError = FieldError::NotAnEllipsoid {
+    what: "magnetometer",
+    hint: "the tumble is not of one magnetometer in a constant field (a magnetic object \
+           moved near it, or columns that are not its three axes)",
+};
+
 /// The fit of one triad.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FieldTriad {
@@ -983,11 +989,7 @@ pub fn fit_field(
             )
         });
         match dirs.as_deref().map(missing_directions) {
-            None => {
-                return Err(FieldError::TumbleNotCovering {
-                    missing: "the readings do not lie on an ellipsoid".into(),
-                });
-            }
+            None => return Err(MAG_NOT_AN_ELLIPSOID),
             Some(m) if !m.is_empty() => {
                 let words: Vec<String> = m
                     .iter()
@@ -1040,10 +1042,7 @@ pub fn fit_field(
             field,
             false,
         )
-        .ok_or(FieldError::NotAnEllipsoid {
-            what: "magnetometer",
-            hint: "the tumble is not of one magnetometer in a constant field",
-        })?;
+        .ok_or(MAG_NOT_AN_ELLIPSOID)?;
         // The alignment: g . R w = sin(dip), w = Lm^-1 (m - c) normalised.
         let (o, l) = accel_problem.layout.accel(&p);
         let l_inv = l.try_inverse().ok_or(FieldError::NoConvergence)?;
@@ -2041,6 +2040,114 @@ mod tests {
         ));
         assert!(m.contains("the tumble does not cover the sphere"), "{m}");
         assert!(m.contains("-axis 3"), "{m}");
+    }
+
+    /// A log with too few magnetometer samples for the ellipsoid (six short holds, window 3):
+    /// refused naming the count and what is needed.
+    #[test]
+    fn too_few_tumble_samples_are_refused() {
+        let mut rng = Rng::new(13);
+        let poses: Vec<Mat3> = (0..6)
+            .map(|k| {
+                let mut down = Vec3::zeros();
+                down[k / 2] = if k % 2 == 0 { 1.0 } else { -1.0 };
+                field_sim::pose_with_gravity(&mut rng, &down)
+            })
+            .collect();
+        let c = SimConfig {
+            hold: 7,
+            moves: 1,
+            ..Default::default()
+        };
+        let log = field_sim::simulate_at(&sensor(), &c, &poses, &mut rng);
+        assert_eq!(log.samples.len(), 47);
+        let rule = StillRule {
+            window: 3,
+            threshold: 10.0,
+        };
+        assert_eq!(
+            find_still_poses(&log.samples, &rule).unwrap().poses.len(),
+            6
+        );
+        let r = fit_field(&log.samples, &rule, reference(&c));
+        assert_eq!(r, Err(FieldError::TooFewTumbleSamples { given: 47 }));
+        let m = message(r);
+        assert!(m.contains("only 47 magnetometer samples"), "{m}");
+        assert!(m.contains("at least 50 from a tumble"), "{m}");
+    }
+
+    /// A point of the hyperboloid `x^2 + y^2 - z^2 = radius^2` for the direction `d`
+    /// (its azimuth kept, its elevation stretched).
+    fn on_a_hyperboloid(d: &Vec3, radius: f64) -> [f64; 3] {
+        let d = d.normalize();
+        let (u, v) = (d[1].atan2(d[0]), 1.5 * d[2]);
+        [
+            radius * v.cosh() * u.cos(),
+            radius * v.cosh() * u.sin(),
+            radius * v.sinh(),
+        ]
+    }
+
+    /// Readings on a hyperboloid (spread over every direction the rules ask for) are not
+    /// of one sensor in a constant field: refused naming the triad and what it means.
+    #[test]
+    fn readings_not_on_an_ellipsoid_are_refused() {
+        let c = SimConfig::default();
+        let s = sensor();
+        let mut rng = Rng::new(14);
+        let clean = field_sim::simulate(&s, &c, &mut rng);
+        let period = c.hold + c.moves;
+        let pose_of = |i: usize| clean.poses[(i / period).min(clean.poses.len() - 1)];
+        let g_fixed = model::gravity_fixed(1.0);
+        let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
+        // The accelerometer's still poses on a hyperboloid (the moves as simulated), no
+        // magnetometer.
+        let mut log = clean.clone();
+        for (i, sample) in log.samples.iter_mut().enumerate() {
+            if i % period < c.hold {
+                let a = on_a_hyperboloid(&(pose_of(i) * g_fixed), 1.0);
+                sample.a = a.map(|x| x + c.accel_noise * rng.normal());
+            }
+            sample.m = None;
+        }
+        let r = fit_field(
+            &log.samples,
+            &StillRule::default(),
+            FieldReference {
+                gravity: 1.0,
+                field_nt: None,
+            },
+        );
+        assert!(
+            matches!(
+                r,
+                Err(FieldError::NotAnEllipsoid {
+                    what: "accelerometer",
+                    ..
+                })
+            ),
+            "{r:?}"
+        );
+        let m = message(r);
+        assert!(
+            m.contains("the accelerometer readings do not lie on an ellipsoid"),
+            "{m}"
+        );
+        assert!(m.contains("constant gravity"), "{m}");
+        // The magnetometer's tumble on a hyperboloid, the accelerometer as simulated.
+        let mut log = clean.clone();
+        for (i, sample) in log.samples.iter_mut().enumerate() {
+            let m = on_a_hyperboloid(&(pose_of(i) * t_fixed), c.field_nt);
+            sample.m = Some(m.map(|x| x + c.mag_noise * rng.normal()));
+        }
+        let r = fit_field(&log.samples, &StillRule::default(), reference(&c));
+        assert_eq!(r, Err(MAG_NOT_AN_ELLIPSOID));
+        let m = message(r);
+        assert!(
+            m.contains("the magnetometer readings do not lie on an ellipsoid"),
+            "{m}"
+        );
+        assert!(m.contains("constant field"), "{m}");
     }
 
     #[test]
