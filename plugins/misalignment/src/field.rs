@@ -14,15 +14,16 @@
 //!   mounting rotation of the triad in its housing is not observable (a table is needed for
 //!   it). 9 unknowns: offsets, gains, the three non-orthogonalities; with fewer than
 //!   [`MIN_POSES_FULL`] distinct poses only offsets and gains (6).
-//! - Magnetometer: `u = c + M t` with `|t| = F` at every sample of the log (the ellipsoid;
+//! - Magnetometer: `u = c + M t` with `|t| = F` at every sample of the log (a sample equal
+//!   to the one before on all three axes, a held output, counted once) (the ellipsoid;
 //!   `c` holds zero signal and hard iron, `M` gains, soft iron and misalignment) and the
 //!   angle between `g` and `t` equal to the dip at every still pose, which fixes the rotation
 //!   of `M` left free by the ellipsoid: the magnetometer's alignment to the accelerometer
 //!   frame. 13 unknowns (`c`, `M`, dip).
 //! - One joint Gauss-Newton fit of all the unknowns, weighted per residual group (the still
 //!   poses' `|v| - G`, the samples' `|t| - F`, the poses' `sin(dip)` residual) by each
-//!   group's own residual variance; the covariance is `s^2 (J^T W J)^-1` from
-//!   `lsq::solve`.
+//!   group's own residual variance, over the group's redundancy ([`FieldFit::redundancy`]);
+//!   the covariance is `s^2 (J^T W J)^-1` from `lsq::solve`.
 
 use std::fmt::Write as _;
 
@@ -902,6 +903,22 @@ fn gauss_newton(
     Ok(p)
 }
 
+/// The magnetometer readings of the tumble: every sample's, less those equal on all three
+/// axes to the sample before (a held output, a sensor updating more slowly than it is
+/// logged, repeats one reading: counted as many, it would make the ellipsoid look that
+/// many times better determined than it is).
+fn tumble_of(samples: &[LogSample]) -> Vec<Vec3> {
+    let mut last = None;
+    let mut tumble = Vec::new();
+    for m in samples.iter().filter_map(|s| s.m) {
+        if last != Some(m) {
+            tumble.push(Vec3::from(m));
+        }
+        last = Some(m);
+    }
+    tumble
+}
+
 /// Fits the triads from a log (module documentation).
 pub fn fit_field(
     samples: &[LogSample],
@@ -965,8 +982,8 @@ pub fn fit_field(
         }
         Some(_) => {}
     }
-    let tumble: Vec<Vec3> = if has_mag {
-        samples.iter().filter_map(|s| s.m.map(Vec3::from)).collect()
+    let tumble = if has_mag {
+        tumble_of(samples)
     } else {
         Vec::new()
     };
@@ -1517,11 +1534,7 @@ mod tests {
         let problem = Problem {
             layout: f.layout(),
             poses: &f.poses,
-            tumble: log
-                .samples
-                .iter()
-                .filter_map(|s| s.m.map(Vec3::from))
-                .collect(),
+            tumble: tumble_of(&log.samples),
             gravity: 1.0,
             field: c.field_nt,
         };
@@ -1587,10 +1600,15 @@ mod tests {
         (t, [0, b, b + 3, b + 9, b + 12, np])
     }
 
-    fn trial(c: &SimConfig, seed: u64) -> Trial {
+    /// `held`: every reading repeated for that many samples (a sensor updating more slowly
+    /// than it is logged; 1 for none).
+    fn trial(c: &SimConfig, seed: u64, held: usize) -> Trial {
         let mut rng = Rng::new(0x5eed_0000 + seed);
         let sensor = field_sim::random_sensor(&mut rng);
-        let log = field_sim::simulate(&sensor, c, &mut Rng::new(1000 + seed));
+        let mut log = field_sim::simulate(&sensor, c, &mut Rng::new(1000 + seed));
+        for i in 0..log.samples.len() {
+            log.samples[i] = log.samples[i - i % held.max(1)];
+        }
         let f =
             fit_field(&log.samples, &StillRule::default(), reference(c)).expect("a good log fits");
         assert!(f.misalignments_fitted);
@@ -1622,8 +1640,9 @@ mod tests {
             };
             for k in lo..lo + n {
                 let zk = err[k] / cov_t[(k, k)].sqrt();
+                // (Held readings are a measurement of what the fit does not model.)
                 assert!(
-                    zk.abs() < 5.0,
+                    held > 1 || zk.abs() < 5.0,
                     "seed {seed} {} coordinate {k}: z = {zk}",
                     GROUPS[g]
                 );
@@ -1726,8 +1745,8 @@ mod tests {
     }
 
     /// The trials of `seeds` sensors with `c`.
-    fn trials(c: &SimConfig, seeds: u64) -> Vec<Trial> {
-        (0..seeds).map(|seed| trial(c, seed)).collect()
+    fn trials(c: &SimConfig, seeds: u64, held: usize) -> Vec<Trial> {
+        (0..seeds).map(|seed| trial(c, seed, held)).collect()
     }
 
     /// Sum of a quadratic statistic over the trials: the ratio of the squared errors to
@@ -1845,7 +1864,7 @@ mod tests {
     #[test]
     fn parameters_and_angles_within_their_standard_errors() {
         let c = SimConfig::default();
-        check(&c, &trials(&c, 16), true);
+        check(&c, &trials(&c, 16, 1), true);
     }
 
     /// The same with 48 poses (a longer check, run with `-- --ignored`).
@@ -1856,11 +1875,12 @@ mod tests {
             poses: 48,
             ..Default::default()
         };
-        check(&c, &trials(&c, 16), true);
+        check(&c, &trials(&c, 16, 1), true);
     }
 
     /// The figures of docs/calibration.md over many sensors: `INCLINO_SE_SEEDS` (default
-    /// 1024) and `INCLINO_SE_POSES` (24). About a minute in a release build.
+    /// 1024), `INCLINO_SE_POSES` (24) and `INCLINO_SE_HELD` (each reading held for that
+    /// many samples; 1). About a minute in a release build.
     #[test]
     #[ignore = "the documented figures: cargo test --release -p inclino-misalignment standard_errors_over_many_sensors -- --ignored --nocapture"]
     fn standard_errors_over_many_sensors() {
@@ -1876,7 +1896,15 @@ mod tests {
         };
         // A measurement: over a thousand sensors the ratios' standard deviations are small
         // enough to show the few per cent the estimated group weights add (the text).
-        check(&c, &trials(&c, env("INCLINO_SE_SEEDS", 1024)), false);
+        check(
+            &c,
+            &trials(
+                &c,
+                env("INCLINO_SE_SEEDS", 1024),
+                env("INCLINO_SE_HELD", 1) as usize,
+            ),
+            false,
+        );
     }
 
     /// Each group's variance is over its redundancy, the trace of its block of `I - H`
