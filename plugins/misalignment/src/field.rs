@@ -1960,6 +1960,33 @@ mod tests {
         assert!(red[0] > 11.0 && red[1] > 199.0 && red[2] < 6.0, "{red:?}");
     }
 
+    /// A held magnetometer output (the same reading on all three axes as the sample before)
+    /// is one reading of the tumble; a reading that returns after another is a new one.
+    #[test]
+    fn held_magnetometer_readings_count_once_in_the_tumble() {
+        let m = |x: f64, y: f64| LogSample {
+            a: [0.0, 0.0, 1.0],
+            m: Some([x, y, 300.0]),
+        };
+        let samples = [
+            m(1.0, 2.0),
+            m(1.0, 2.0),
+            m(1.0, 2.0),
+            m(1.0, 3.0),
+            m(1.0, 2.0),
+            m(1.0, 2.0),
+        ];
+        let t = tumble_of(&samples);
+        assert_eq!(
+            t,
+            vec![
+                Vec3::new(1.0, 2.0, 300.0),
+                Vec3::new(1.0, 3.0, 300.0),
+                Vec3::new(1.0, 2.0, 300.0)
+            ]
+        );
+    }
+
     fn message(r: Result<FieldFit, FieldError>) -> String {
         match r {
             Ok(_) => panic!("the log should have been refused"),
