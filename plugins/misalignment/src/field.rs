@@ -14,15 +14,16 @@
 //!   mounting rotation of the triad in its housing is not observable (a table is needed for
 //!   it). 9 unknowns: offsets, gains, the three non-orthogonalities; with fewer than
 //!   [`MIN_POSES_FULL`] distinct poses only offsets and gains (6).
-//! - Magnetometer: `u = c + M t` with `|t| = F` at every sample of the log (the ellipsoid;
+//! - Magnetometer: `u = c + M t` with `|t| = F` at every sample of the log (a sample equal
+//!   to the one before on all three axes, a held output, counted once) (the ellipsoid;
 //!   `c` holds zero signal and hard iron, `M` gains, soft iron and misalignment) and the
 //!   angle between `g` and `t` equal to the dip at every still pose, which fixes the rotation
 //!   of `M` left free by the ellipsoid: the magnetometer's alignment to the accelerometer
 //!   frame. 13 unknowns (`c`, `M`, dip).
 //! - One joint Gauss-Newton fit of all the unknowns, weighted per residual group (the still
 //!   poses' `|v| - G`, the samples' `|t| - F`, the poses' `sin(dip)` residual) by each
-//!   group's own residual variance; the covariance is `s^2 (J^T W J)^-1` from
-//!   `lsq::solve`.
+//!   group's own residual variance, over the group's redundancy ([`FieldFit::redundancy`]);
+//!   the covariance is `s^2 (J^T W J)^-1` from `lsq::solve`.
 
 use std::fmt::Write as _;
 
@@ -176,6 +177,12 @@ pub enum FieldError {
     NoConvergence,
 }
 
+const MAG_NOT_AN_ELLIPSOID: FieldError = FieldError::NotAnEllipsoid {
+    what: "magnetometer",
+    hint: "the tumble is not of one magnetometer in a constant field (a magnetic object \
+           moved near it, or columns that are not its three axes)",
+};
+
 /// The fit of one triad.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FieldTriad {
@@ -216,6 +223,10 @@ pub struct FieldFit {
     pub mag_floor: Option<[f64; 3]>,
     pub condition_number: f64,
     pub dof: usize,
+    /// The redundancy of each residual group (the poses' `|g|`, the tumble's `|t|`, the
+    /// poses' dip), the degrees of freedom its variance is estimated with; they sum to
+    /// `dof`. 0 for a group not in the fit.
+    pub redundancy: [f64; 3],
     /// Parameter names in the order of `params` and `covariance`.
     pub names: Vec<String>,
     pub params: Vec<f64>,
@@ -236,9 +247,10 @@ pub struct FieldFitSummary {
     /// The rule: window (samples) and threshold (x the noise floor).
     pub window: usize,
     pub threshold: f64,
-    /// Degrees of freedom that determine the triad's parameters: still poses minus the
-    /// accelerometer's unknowns, or minus the 4 of the magnetometer's alignment and dip
-    /// (the uncertainty stage's Student-t factor uses it).
+    /// Degrees of freedom of the variance that determines the triad's parameters: the
+    /// redundancy of the poses' `|g|` residuals (accelerometer) or of the poses' dip
+    /// residuals (magnetometer), rounded down (the uncertainty stage's Student-t factor
+    /// uses it; [`FieldFit::redundancy`]).
     pub dof: usize,
     pub reference_magnitude: f64,
     pub field_unit: String,
@@ -695,28 +707,85 @@ impl Problem<'_> {
         r.iter().all(|x| x.is_finite()).then_some((r, groups))
     }
 
-    /// Unknowns each group determines (for its variance estimate).
+    /// Unknowns each group determines on its own (the first guess of the redundancies).
     fn group_params(&self) -> [usize; 3] {
         [self.layout.n_accel(), 9, 4]
     }
 }
 
-/// Per-group residual standard deviations.
-fn group_sigma(lin: &Linearised, params: [usize; 3]) -> [f64; 3] {
+/// Per-group residual standard deviations and redundancies. A group's variance is its
+/// residual sum of squares over its redundancy `r_g = n_g - sum_{k in g} h_kk`, `h` the
+/// diagonal of the hat matrix of the weighted design (variance component estimation): in
+/// the joint fit the groups share the unknowns, so a group's residuals are not reduced by
+/// a fixed count of them (the dip residuals also fix the accelerometer's misalignments and
+/// the magnetometer's shape, the poses' `|g|` residuals less than all 9 accelerometer
+/// unknowns). The redundancies sum to rows minus unknowns. Counted redundancies
+/// (`n_g - params_g`) are the start; the weights and redundancies are iterated to a fixed
+/// point (the normal matrix of each group formed once), and the counted ones are kept when
+/// the normal matrix cannot be inverted.
+fn group_sigma(lin: &Linearised, params: [usize; 3]) -> ([f64; 3], [f64; 3]) {
     let mut rss = [0.0; 3];
     let mut n = [0usize; 3];
     for (r, g) in lin.r.iter().zip(&lin.groups) {
         rss[*g] += r * r;
         n[*g] += 1;
     }
-    let mut s = [1.0; 3];
-    for g in 0..3 {
-        if n[g] > 0 {
-            let dof = n[g].saturating_sub(params[g]).max(1);
-            s[g] = (rss[g] / dof as f64).sqrt().max(1e-300);
+    let sigma_of = |red: &[f64; 3]| {
+        let mut s = [1.0; 3];
+        for g in 0..3 {
+            if n[g] > 0 {
+                s[g] = (rss[g] / red[g]).sqrt().max(1e-300);
+            }
+        }
+        s
+    };
+    let mut red = [0, 1, 2].map(|g| n[g].saturating_sub(params[g]).max(1) as f64);
+    let mut s = sigma_of(&red);
+    // The unweighted normal matrices of the groups, J_g^T J_g, equilibrated by the column
+    // norms of J: weighting scales each by 1 / s_g^2, and tr(H_gg) = tr((sum_g N_g / s_g^2)^-1
+    // N_g / s_g^2).
+    let scale: Vec<f64> = lin
+        .j
+        .column_iter()
+        .map(|c| {
+            let n = c.norm();
+            if n > 0.0 && n.is_finite() { n } else { 1.0 }
+        })
+        .collect();
+    let normal: Vec<DMatrix<f64>> = (0..3)
+        .map(|g| {
+            let rows: Vec<usize> = (0..lin.groups.len())
+                .filter(|k| lin.groups[*k] == g)
+                .collect();
+            let mut jg = lin.j.select_rows(&rows);
+            for (mut col, sc) in jg.column_iter_mut().zip(&scale) {
+                col.unscale_mut(*sc);
+            }
+            jg.tr_mul(&jg)
+        })
+        .collect();
+    for _ in 0..20 {
+        let total = (0..3).fold(DMatrix::zeros(scale.len(), scale.len()), |acc, g| {
+            acc + &normal[g] / (s[g] * s[g])
+        });
+        let Some(c) = total.try_inverse() else {
+            break;
+        };
+        let next = [0, 1, 2].map(|g| {
+            let trace = (&c * &normal[g]).trace() / (s[g] * s[g]);
+            (n[g] as f64 - trace).max(1.0)
+        });
+        if !next.iter().all(|r| r.is_finite()) {
+            break;
+        }
+        let done = (0..3).all(|g| (next[g] - red[g]).abs() <= 1e-6 * red[g]);
+        red = next;
+        s = sigma_of(&red);
+        if done {
+            break;
         }
     }
-    s
+    (s, red)
 }
 
 fn weighted(lin: &Linearised, sigma: &[f64; 3]) -> (DMatrix<f64>, DVector<f64>, f64) {
@@ -834,6 +903,22 @@ fn gauss_newton(
     Ok(p)
 }
 
+/// The magnetometer readings of the tumble: every sample's, less those equal on all three
+/// axes to the sample before (a held output, a sensor updating more slowly than it is
+/// logged, repeats one reading: counted as many, it would make the ellipsoid look that
+/// many times better determined than it is).
+fn tumble_of(samples: &[LogSample]) -> Vec<Vec3> {
+    let mut last = None;
+    let mut tumble = Vec::new();
+    for m in samples.iter().filter_map(|s| s.m) {
+        if last != Some(m) {
+            tumble.push(Vec3::from(m));
+        }
+        last = Some(m);
+    }
+    tumble
+}
+
 /// Fits the triads from a log (module documentation).
 pub fn fit_field(
     samples: &[LogSample],
@@ -897,8 +982,8 @@ pub fn fit_field(
         }
         Some(_) => {}
     }
-    let tumble: Vec<Vec3> = if has_mag {
-        samples.iter().filter_map(|s| s.m.map(Vec3::from)).collect()
+    let tumble = if has_mag {
+        tumble_of(samples)
     } else {
         Vec::new()
     };
@@ -921,11 +1006,7 @@ pub fn fit_field(
             )
         });
         match dirs.as_deref().map(missing_directions) {
-            None => {
-                return Err(FieldError::TumbleNotCovering {
-                    missing: "the readings do not lie on an ellipsoid".into(),
-                });
-            }
+            None => return Err(MAG_NOT_AN_ELLIPSOID),
             Some(m) if !m.is_empty() => {
                 let words: Vec<String> = m
                     .iter()
@@ -966,7 +1047,7 @@ pub fn fit_field(
         let lin = accel_problem
             .linearise(&p)
             .ok_or(FieldError::NoConvergence)?;
-        sigma = group_sigma(&lin, accel_problem.group_params());
+        sigma = group_sigma(&lin, accel_problem.group_params()).0;
         p = gauss_newton(&accel_problem, p, &sigma, &names)?;
     }
     let problem = if has_mag {
@@ -978,10 +1059,7 @@ pub fn fit_field(
             field,
             false,
         )
-        .ok_or(FieldError::NotAnEllipsoid {
-            what: "magnetometer",
-            hint: "the tumble is not of one magnetometer in a constant field",
-        })?;
+        .ok_or(MAG_NOT_AN_ELLIPSOID)?;
         // The alignment: g . R w = sin(dip), w = Lm^-1 (m - c) normalised.
         let (o, l) = accel_problem.layout.accel(&p);
         let l_inv = l.try_inverse().ok_or(FieldError::NoConvergence)?;
@@ -1035,11 +1113,12 @@ pub fn fit_field(
     let names = problem.layout.names();
     for _ in 0..3 {
         let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
-        sigma = group_sigma(&lin, problem.group_params());
+        sigma = group_sigma(&lin, problem.group_params()).0;
         p = gauss_newton(&problem, p, &sigma, &names)?;
     }
     let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
-    sigma = group_sigma(&lin, problem.group_params());
+    let redundancy;
+    (sigma, redundancy) = group_sigma(&lin, problem.group_params());
     let (a, y, _) = weighted(&lin, &sigma);
     let sol = lsq::solve(&a, &y).map_err(|e| match e {
         LsqError::Degenerate {
@@ -1129,6 +1208,13 @@ pub fn fit_field(
         mag_floor: still.mag_floor,
         condition_number: sol.condition_number,
         dof: sol.dof,
+        redundancy: [0, 1, 2].map(|g| {
+            if lin.groups.contains(&g) {
+                redundancy[g]
+            } else {
+                0.0
+            }
+        }),
         names,
         params: p,
         covariance,
@@ -1242,13 +1328,11 @@ impl FieldFit {
             samples: self.samples,
             window: self.rule.window,
             threshold: self.rule.threshold,
-            // The smallest group that determines the triad: the poses (accelerometer) and
-            // the poses' dip residuals (the magnetometer's alignment).
-            dof: if magnetometer {
-                self.poses.len().saturating_sub(4)
-            } else {
-                self.poses.len().saturating_sub(self.layout().n_accel())
-            },
+            // The redundancy of the group that determines the triad's variances: the poses'
+            // `|g|` (accelerometer) and the poses' dip residuals (the magnetometer's
+            // alignment; the tumble's thousands of samples fix its shape), in whole degrees
+            // of freedom, rounded down.
+            dof: (self.redundancy[if magnetometer { 2 } else { 0 }] + 1e-6).floor() as usize,
             reference_magnitude: if magnetometer {
                 self.reference.field_nt.unwrap_or(f64::NAN)
             } else {
@@ -1388,130 +1472,519 @@ mod tests {
         (x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
     }
 
-    /// The z-scores of the parameters and the angle errors over propagated sigma, over 16
-    /// simulated sensors with `poses` poses each.
-    fn z_scores(poses: usize) -> (Vec<f64>, Vec<f64>) {
-        let c = SimConfig {
-            poses,
-            ..Default::default()
+    /// The parameter groups of [`Trial::groups`], in the coordinates the fit determines
+    /// separately: the accelerometer's 9 parameters; the magnetometer's centre; its shape,
+    /// the symmetric part of `E = M^-1 (M_fit - M)`; its alignment to the accelerometer
+    /// frame, the antisymmetric part of `E` (a small rotation); the dip.
+    const GROUPS: [&str; 5] = [
+        "accelerometer (9)",
+        "magnetometer centre (3)",
+        "magnetometer shape (6)",
+        "alignment (3)",
+        "dip (1)",
+    ];
+    const ANGLES: [&str; 4] = ["zenith", "azimuth", "tilt 1", "tilt 2"];
+
+    /// Sums of one quadratic statistic `e^T G e` of the errors `e` over seeds: the value,
+    /// its expectation `tr(C G)` under the fit's covariance `C`, `tr(C G C G)` (half its
+    /// variance for normal errors) and the expectation under the covariance with the noise
+    /// known (`C_known`: every row weighted by the variance the simulated noise gives it).
+    #[derive(Debug, Clone, Copy, Default)]
+    struct Quad {
+        value: f64,
+        expected: f64,
+        spread: f64,
+        known: f64,
+    }
+
+    impl Quad {
+        fn add(&mut self, o: &Quad) {
+            self.value += o.value;
+            self.expected += o.expected;
+            self.spread += o.spread;
+            self.known += o.known;
+        }
+    }
+
+    /// One simulated sensor's fit against the truth.
+    struct Trial {
+        groups: [Quad; 5],
+        angles: [Quad; 4],
+        /// Errors over the fit's standard errors in the groups' coordinates, with the
+        /// degrees of freedom their variance is estimated with (the redundancy of the
+        /// poses' `|g|` for the accelerometer, of the poses' dip for the alignment and the
+        /// dip; infinite for the magnetometer's centre and shape, which the tumble's
+        /// thousands of samples fix).
+        z: Vec<(f64, f64)>,
+        angle_z: Vec<f64>,
+        redundancy: [f64; 3],
+        /// Per residual group, the fit's variance of its rows and the mean variance the
+        /// simulated noise gives them.
+        row_variance: [[f64; 2]; 3],
+    }
+
+    /// The covariance with the noise known and the fit's group variances against the
+    /// simulated noise.
+    fn known_noise(
+        c: &SimConfig,
+        log: &field_sim::SimLog,
+        f: &FieldFit,
+    ) -> (DMatrix<f64>, [[f64; 2]; 3]) {
+        let layout = f.layout();
+        let problem = Problem {
+            layout: f.layout(),
+            poses: &f.poses,
+            tumble: tumble_of(&log.samples),
+            gravity: 1.0,
+            field: c.field_nt,
         };
-        let mut zs = Vec::new();
-        let mut angle_z = Vec::new();
-        let seeds = 16;
-        for seed in 0..seeds {
-            let mut rng = Rng::new(0x5eed_0000 + seed);
-            let sensor = field_sim::random_sensor(&mut rng);
-            let f = fit(&sensor, &c, 1000 + seed).expect("a good log fits");
-            assert!(f.misalignments_fitted);
-            assert_eq!(f.poses.len(), c.poses, "every hold is found as a pose");
-            let truth = field_sim::true_params(&sensor, &c);
-            let cov = f.covariance.as_ref().expect("redundancy");
-            for (k, (p, t)) in f.params.iter().zip(&truth).enumerate() {
-                let se = cov[(k, k)].sqrt();
-                let z = (p - t) / se;
-                assert!(z.abs() < 5.0, "seed {seed} {}: z = {z}", f.names[k]);
-                zs.push(z);
-            }
-            // Fresh orientations, noise-free readings: the error is the calibration's.
-            let (_, q) = field_sim::lq(&sensor.accel.sensitivity());
-            let g_fixed = model::gravity_fixed(1.0);
-            let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
-            for _ in 0..10 {
-                let r = field_sim::random_pose(&mut rng);
-                let (g_h, t_h) = (r * g_fixed, r * t_fixed);
-                // Keep away from the vertical, where the azimuth is not defined.
-                if model::zenith_rad(&g_h).to_degrees().abs() < 10.0
-                    || model::zenith_rad(&g_h).to_degrees() > 170.0
-                {
-                    continue;
+        let lin = problem.linearise(&f.params).unwrap();
+        let sigma = group_sigma(&lin, problem.group_params()).0;
+        // A row's noise is the readings' (quantisation adds lsb^2 / 12), through its
+        // gradient in the raw reading (minus the offset columns of J), over the samples
+        // a pose averages.
+        let va = c.accel_noise.powi(2) + c.accel_lsb.powi(2) / 12.0;
+        let vm = c.mag_noise.powi(2) + c.mag_lsb.powi(2) / 12.0;
+        let b = layout.n_accel();
+        let n_poses = f.poses.len();
+        let mut a = lin.j.clone();
+        let (mut var_sum, mut var_n) = ([0.0; 3], [0.0; 3]);
+        for k in 0..a.nrows() {
+            let d_a = a.row(k).columns(0, 3).norm_squared();
+            let d_m = a.row(k).columns(b, 3).norm_squared();
+            let var = match lin.groups[k] {
+                0 => d_a * va / (f.poses[k].end - f.poses[k].start) as f64,
+                1 => d_m * vm,
+                _ => {
+                    let p = &f.poses[k - n_poses - problem.tumble.len()];
+                    (d_a * va + d_m * vm) / (p.end - p.start) as f64
                 }
-                let a = sensor.accel.forward(&g_h);
-                let m = sensor.mag.forward(&t_h);
-                let (a, m) = ([a[0], a[1], a[2]], [m[0], m[1], m[2]]);
-                let truth = angles_of(&(q * g_h), &(q * t_h));
-                let at = |p: &[f64]| {
-                    let (g, t) = f.correct_with(p, &a, Some(&m));
-                    angles_of(&g, &t.unwrap())
-                };
-                let est = at(&f.params);
-                // Central differences of the angles in the parameters, step 1e-3 sigma.
-                let np = f.params.len();
-                let mut jac = DMatrix::zeros(4, np);
-                for k in 0..np {
-                    let h = 1e-3 * cov[(k, k)].sqrt();
-                    let (mut up, mut dn) = (f.params.clone(), f.params.clone());
-                    up[k] += h;
-                    dn[k] -= h;
-                    let (u, d) = (at(&up), at(&dn));
-                    for i in 0..4 {
-                        jac[(i, k)] = wrap_pi(u[i] - d[i]) / (2.0 * h);
+            };
+            a.row_mut(k).unscale_mut(var.sqrt());
+            var_sum[lin.groups[k]] += var;
+            var_n[lin.groups[k]] += 1.0;
+        }
+        let known = (a.transpose() * &a).try_inverse().unwrap();
+        (
+            known,
+            [0, 1, 2].map(|g| [sigma[g].powi(2), var_sum[g] / var_n[g]]),
+        )
+    }
+
+    /// The linear map from the fit's parameters to the groups' coordinates ([`GROUPS`]),
+    /// at the true `M`, and the groups' bounds.
+    fn to_groups(f: &FieldFit, truth: &[f64]) -> (DMatrix<f64>, [usize; 6]) {
+        let np = f.params.len();
+        let b = f.layout().n_accel();
+        let (_, m_true, _) = f.layout().mag(truth);
+        let m_inv = m_true.try_inverse().unwrap();
+        let mut t = DMatrix::<f64>::zeros(np, np);
+        for k in 0..b + 3 {
+            t[(k, k)] = 1.0;
+        }
+        t[(np - 1, np - 1)] = 1.0;
+        // E_kj = sum_i Minv_ki dM_ij, dM_ij being parameter b + 3 + 3 i + j.
+        let mut row = b + 3;
+        for (antisymmetric, first) in [(false, 0), (true, 1)] {
+            for k in 0..3 {
+                for j in k + first..3 {
+                    let sign = if antisymmetric { -1.0 } else { 1.0 };
+                    for i in 0..3 {
+                        t[(row, b + 3 + 3 * i + j)] += 0.5 * m_inv[(k, i)];
+                        t[(row, b + 3 + 3 * i + k)] += 0.5 * sign * m_inv[(j, i)];
                     }
-                }
-                let var = &jac * cov * jac.transpose();
-                for i in 0..4 {
-                    angle_z.push(wrap_pi(est[i] - truth[i]) / var[(i, i)].sqrt());
+                    row += 1;
                 }
             }
         }
-        (zs, angle_z)
+        (t, [0, b, b + 3, b + 9, b + 12, np])
+    }
+
+    /// `held`: every reading repeated for that many samples (a sensor updating more slowly
+    /// than it is logged; 1 for none).
+    fn trial(c: &SimConfig, seed: u64, held: usize) -> Trial {
+        let mut rng = Rng::new(0x5eed_0000 + seed);
+        let sensor = field_sim::random_sensor(&mut rng);
+        let mut log = field_sim::simulate(&sensor, c, &mut Rng::new(1000 + seed));
+        for i in 0..log.samples.len() {
+            log.samples[i] = log.samples[i - i % held.max(1)];
+        }
+        let f =
+            fit_field(&log.samples, &StillRule::default(), reference(c)).expect("a good log fits");
+        assert!(f.misalignments_fitted);
+        assert_eq!(f.poses.len(), c.poses, "every hold is found as a pose");
+        let truth = field_sim::true_params(&sensor, c);
+        let cov = f.covariance.as_ref().expect("redundancy");
+        let (known, row_variance) = known_noise(c, &log, &f);
+        let (t, bounds) = to_groups(&f, &truth);
+        let np = f.params.len();
+        let err = &t * DVector::from_iterator(np, f.params.iter().zip(&truth).map(|(p, t)| p - t));
+        let (cov_t, known_t) = (&t * cov * t.transpose(), &t * &known * t.transpose());
+        let nu = [
+            f.redundancy[0],
+            f64::INFINITY,
+            f64::INFINITY,
+            f.redundancy[2],
+            f.redundancy[2],
+        ];
+        let mut groups = [Quad::default(); 5];
+        let mut z = Vec::new();
+        for g in 0..5 {
+            let (lo, n) = (bounds[g], bounds[g + 1] - bounds[g]);
+            let block = cov_t.view((lo, lo), (n, n));
+            groups[g] = Quad {
+                value: err.rows(lo, n).norm_squared(),
+                expected: block.trace(),
+                spread: block.norm_squared(),
+                known: known_t.view((lo, lo), (n, n)).trace(),
+            };
+            for k in lo..lo + n {
+                let zk = err[k] / cov_t[(k, k)].sqrt();
+                // (Held readings are a measurement of what the fit does not model.)
+                assert!(
+                    held > 1 || zk.abs() < 5.0,
+                    "seed {seed} {} coordinate {k}: z = {zk}",
+                    GROUPS[g]
+                );
+                z.push((zk, nu[g]));
+            }
+        }
+        // Fresh orientations, noise-free readings: the error is the calibration's.
+        let (_, q) = field_sim::lq(&sensor.accel.sensitivity());
+        let g_fixed = model::gravity_fixed(1.0);
+        let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
+        let mut jac: Vec<Vec<Vec<f64>>> = vec![Vec::new(); 4];
+        let mut angle_err: Vec<Vec<f64>> = vec![Vec::new(); 4];
+        let mut angle_z = Vec::new();
+        for _ in 0..10 {
+            let r = field_sim::random_pose(&mut rng);
+            let (g_h, t_h) = (r * g_fixed, r * t_fixed);
+            // Keep away from the vertical, where the azimuth is not defined.
+            if model::zenith_rad(&g_h).to_degrees().abs() < 10.0
+                || model::zenith_rad(&g_h).to_degrees() > 170.0
+            {
+                continue;
+            }
+            let a = sensor.accel.forward(&g_h);
+            let m = sensor.mag.forward(&t_h);
+            let (a, m) = ([a[0], a[1], a[2]], [m[0], m[1], m[2]]);
+            let truth = angles_of(&(q * g_h), &(q * t_h));
+            let at = |p: &[f64]| {
+                let (g, t) = f.correct_with(p, &a, Some(&m));
+                angles_of(&g, &t.unwrap())
+            };
+            let est = at(&f.params);
+            // Central differences of the angles in the parameters, step 1e-3 sigma.
+            let mut j = DMatrix::zeros(4, np);
+            for k in 0..np {
+                let h = 1e-3 * cov[(k, k)].sqrt();
+                let (mut up, mut dn) = (f.params.clone(), f.params.clone());
+                up[k] += h;
+                dn[k] -= h;
+                let (u, d) = (at(&up), at(&dn));
+                for i in 0..4 {
+                    j[(i, k)] = wrap_pi(u[i] - d[i]) / (2.0 * h);
+                }
+            }
+            let var = &j * cov * j.transpose();
+            for i in 0..4 {
+                let e = wrap_pi(est[i] - truth[i]);
+                angle_z.push(e / var[(i, i)].sqrt());
+                angle_err[i].push(e);
+                jac[i].push(j.row(i).iter().copied().collect());
+            }
+        }
+        let angles = [0, 1, 2, 3].map(|i| {
+            let j = DMatrix::from_fn(jac[i].len(), np, |r, k| jac[i][r][k]);
+            let (jc, jk) = (&j * cov * j.transpose(), &j * &known * j.transpose());
+            Quad {
+                value: angle_err[i].iter().map(|e| e * e).sum(),
+                expected: jc.trace(),
+                spread: jc.norm_squared(),
+                known: jk.trace(),
+            }
+        });
+        Trial {
+            groups,
+            angles,
+            z,
+            angle_z,
+            redundancy: f.redundancy,
+            row_variance,
+        }
+    }
+
+    /// `P(|t| < k)` for Student's t with `nu` degrees of freedom (the density integrated by
+    /// Simpson's rule; `nu` infinite: the normal).
+    fn t_within(k: f64, nu: f64) -> f64 {
+        let density = |x: f64| {
+            if nu.is_finite() {
+                (1.0 + x * x / nu).powf(-(nu + 1.0) / 2.0)
+            } else {
+                (-x * x / 2.0).exp()
+            }
+        };
+        let simpson = |lo: f64, hi: f64| {
+            let n = 4000;
+            let h = (hi - lo) / n as f64;
+            let s: f64 = (0..=n)
+                .map(|i| {
+                    let w = if i == 0 || i == n {
+                        1.0
+                    } else if i % 2 == 1 {
+                        4.0
+                    } else {
+                        2.0
+                    };
+                    w * density(lo + i as f64 * h)
+                })
+                .sum();
+            s * h / 3.0
+        };
+        simpson(0.0, k) / simpson(0.0, 80.0)
+    }
+
+    /// The trials of `seeds` sensors with `c`.
+    fn trials(c: &SimConfig, seeds: u64, held: usize) -> Vec<Trial> {
+        (0..seeds).map(|seed| trial(c, seed, held)).collect()
+    }
+
+    /// Sum of a quadratic statistic over the trials: the ratio of the squared errors to
+    /// their expectation under the fit's covariance, and the ratio's standard deviation if
+    /// that covariance is right (normal errors, `2 tr(CGCG)`; the fit's variances
+    /// themselves scattering with the smaller pose-group redundancy).
+    fn ratio_of(trials: &[Trial], pick: impl Fn(&Trial) -> Quad) -> (f64, f64, Quad) {
+        let mut sum = Quad::default();
+        let mut scatter = 0.0;
+        for t in trials {
+            let q = pick(t);
+            sum.add(&q);
+            scatter += q.expected.powi(2) * 2.0 / t.redundancy[0].min(t.redundancy[2]);
+        }
+        let ratio = sum.value / sum.expected;
+        let sd = (2.0 * sum.spread + scatter).sqrt() / sum.expected;
+        (ratio, sd, sum)
     }
 
     fn share(xs: &[f64], k: f64) -> f64 {
         xs.iter().filter(|z| z.abs() < k).count() as f64 / xs.len() as f64
     }
 
-    /// Prints the distributions; returns mean z^2 of the parameters and of the angles.
-    fn summarise(zs: &[f64], angle_z: &[f64]) -> (f64, f64) {
-        let mean_sq = zs.iter().map(|z| z * z).sum::<f64>() / zs.len() as f64;
+    /// Prints the figures of `trials` (the lines docs/calibration.md quotes) and checks
+    /// them when `assert`: every parameter group's and angle's sum of squared errors over its expectation
+    /// under the fit's covariance is 1 within 3 of its standard deviations, and the
+    /// errors over the standard errors are distributed as Student's t with the degrees of
+    /// freedom of their variance (the share within 1, 2, 3 of them as predicted, within 3
+    /// binomial standard deviations).
+    fn check(c: &SimConfig, trials: &[Trial], assert: bool) {
         eprintln!(
-            "parameter z over {} values: mean z^2 {mean_sq:.3}, |z|<1 {:.3}, <2 {:.3}, <3 {:.3}, max {:.2}",
+            "{} poses, {} sensors: sum of squared errors / its expectation (1 for a right covariance)",
+            c.poses,
+            trials.len()
+        );
+        for (g, name) in GROUPS.iter().enumerate() {
+            let (r, sd, sum) = ratio_of(trials, |t| t.groups[g]);
+            eprintln!(
+                "  {name:<24} fit's covariance {r:.3} +- {sd:.3}; noise known {:.3}; fit's / known variance {:.3}",
+                sum.value / sum.known,
+                sum.expected / sum.known
+            );
+            assert!(!assert || (r - 1.0).abs() < 3.0 * sd, "{name}: {r} +- {sd}");
+        }
+        for (i, name) in ANGLES.iter().enumerate() {
+            let (r, sd, sum) = ratio_of(trials, |t| t.angles[i]);
+            eprintln!(
+                "  {name:<24} fit's covariance {r:.3} +- {sd:.3}; noise known {:.3}",
+                sum.value / sum.known
+            );
+            assert!(!assert || (r - 1.0).abs() < 3.0 * sd, "{name}: {r} +- {sd}");
+        }
+        let n = trials.len() as f64;
+        let mean = |f: &dyn Fn(&Trial) -> f64| trials.iter().map(f).sum::<f64>() / n;
+        eprintln!(
+            "  redundancy of the poses' |g|, the tumble's |t|, the poses' dip: {:.2}, {:.1}, {:.2} \
+             (a fixed count of unknowns gives {}, samples - 9, {})",
+            mean(&|t| t.redundancy[0]),
+            mean(&|t| t.redundancy[1]),
+            mean(&|t| t.redundancy[2]),
+            c.poses - 9,
+            c.poses - 4,
+        );
+        for (g, name) in ["poses' |g|", "tumble's |t|", "poses' dip"]
+            .iter()
+            .enumerate()
+        {
+            eprintln!(
+                "  {name:<13} variance / the simulated noise's {:.3}",
+                mean(&|t| t.row_variance[g][0]) / mean(&|t| t.row_variance[g][1])
+            );
+        }
+        let zs: Vec<(f64, f64)> = trials.iter().flat_map(|t| t.z.iter().copied()).collect();
+        let values: Vec<f64> = zs.iter().map(|z| z.0).collect();
+        let mut line = format!(
+            "  z over {} values: mean z^2 {:.3}, max |z| {:.2};",
             zs.len(),
-            share(zs, 1.0),
-            share(zs, 2.0),
-            share(zs, 3.0),
-            zs.iter().fold(0.0f64, |m, z| m.max(z.abs()))
+            values.iter().map(|z| z * z).sum::<f64>() / zs.len() as f64,
+            values.iter().fold(0.0f64, |m, z| m.max(z.abs()))
         );
-        let angle_sq = angle_z.iter().map(|z| z * z).sum::<f64>() / angle_z.len() as f64;
+        for k in [1.0, 2.0, 3.0] {
+            let predicted =
+                zs.iter().map(|z| t_within(k, z.1.round())).sum::<f64>() / zs.len() as f64;
+            let seen = share(&values, k);
+            let _ = write!(
+                line,
+                " |z| < {k}: {seen:.3} (t {predicted:.3}, normal {:.3})",
+                t_within(k, f64::INFINITY)
+            );
+            let sd = (predicted * (1.0 - predicted) / zs.len() as f64).sqrt();
+            assert!(
+                !assert || (seen - predicted).abs() < 3.0 * sd,
+                "|z| < {k}: {seen} against {predicted}"
+            );
+        }
+        eprintln!("{line}");
+        let az: Vec<f64> = trials
+            .iter()
+            .flat_map(|t| t.angle_z.iter().copied())
+            .collect();
         eprintln!(
-            "angle error / propagated sigma over {} values: mean z^2 {angle_sq:.3}, within 1 sigma {:.3}, 2 sigma {:.3}, 3 sigma {:.3}",
-            angle_z.len(),
-            share(angle_z, 1.0),
-            share(angle_z, 2.0),
-            share(angle_z, 3.0)
+            "  angle errors / propagated sigma over {} values: mean z^2 {:.3}, within 1, 2, 3 sigma {:.3}, {:.3}, {:.3}",
+            az.len(),
+            az.iter().map(|z| z * z).sum::<f64>() / az.len() as f64,
+            share(&az, 1.0),
+            share(&az, 2.0),
+            share(&az, 3.0)
         );
-        (mean_sq, angle_sq)
     }
 
     /// The simulated sensor with every error of the forward model, noise and quantisation,
-    /// 24 poses: over 16 sensors the recovered parameters' errors divided by their standard
-    /// errors (z) and the angle errors of fresh orientations over their propagated sigma.
-    /// The pose-determined parameters' z follow Student's t with poses - 9 (accelerometer)
-    /// or poses - 4 (alignment) degrees of freedom, so the tails are a little heavier than
-    /// normal (E z^2 = dof / (dof - 2) = 1.15 and 1.11 for those).
+    /// 24 poses, over 16 sensors: the recovered parameters' and the angles' errors against
+    /// the fit's covariance (the statistic that is 1 for a right covariance whatever the
+    /// degrees of freedom, and the z's Student-t shape; [`check`]).
     #[test]
     fn parameters_and_angles_within_their_standard_errors() {
-        let (zs, angle_z) = z_scores(24);
-        let (mean_sq, _) = summarise(&zs, &angle_z);
-        assert!((0.8..1.45).contains(&mean_sq), "mean z^2 {mean_sq}");
-        assert!(share(&zs, 3.0) > 0.985);
-        assert!(
-            (0.55..0.8).contains(&share(&angle_z, 1.0)),
-            "angles within 1 sigma"
-        );
-        assert!(share(&angle_z, 3.0) > 0.98);
+        let c = SimConfig::default();
+        check(&c, &trials(&c, 16, 1), true);
     }
 
-    /// The same with 48 poses (a longer check, run with `-- --ignored`): with more degrees
-    /// of freedom the z are normal, mean z^2 near 1 and 99 % within 3.
+    /// The same with 48 poses (a longer check, run with `-- --ignored`).
     #[test]
     #[ignore = "about 100 s in a debug build; the 24-pose test runs always"]
-    fn with_48_poses_the_standard_errors_are_normal() {
-        let (zs, angle_z) = z_scores(48);
-        let (mean_sq, angle_sq) = summarise(&zs, &angle_z);
-        assert!((0.8..1.2).contains(&mean_sq), "mean z^2 {mean_sq}");
-        assert!((0.7..1.2).contains(&angle_sq), "angles mean z^2 {angle_sq}");
-        assert!(share(&zs, 3.0) > 0.99);
-        assert!((0.6..0.78).contains(&share(&angle_z, 1.0)));
+    fn with_48_poses_the_standard_errors_are_right() {
+        let c = SimConfig {
+            poses: 48,
+            ..Default::default()
+        };
+        check(&c, &trials(&c, 16, 1), true);
+    }
+
+    /// The figures of docs/calibration.md over many sensors: `INCLINO_SE_SEEDS` (default
+    /// 1024), `INCLINO_SE_POSES` (24) and `INCLINO_SE_HELD` (each reading held for that
+    /// many samples; 1). About a minute in a release build.
+    #[test]
+    #[ignore = "the documented figures: cargo test --release -p inclino-misalignment standard_errors_over_many_sensors -- --ignored --nocapture"]
+    fn standard_errors_over_many_sensors() {
+        let env = |k: &str, d: u64| {
+            std::env::var(k)
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(d)
+        };
+        let c = SimConfig {
+            poses: env("INCLINO_SE_POSES", 24) as usize,
+            ..Default::default()
+        };
+        // A measurement: over a thousand sensors the ratios' standard deviations are small
+        // enough to show the few per cent the estimated group weights add (the text).
+        check(
+            &c,
+            &trials(
+                &c,
+                env("INCLINO_SE_SEEDS", 1024),
+                env("INCLINO_SE_HELD", 1) as usize,
+            ),
+            false,
+        );
+    }
+
+    /// Each group's variance is over its redundancy, the trace of its block of `I - H`
+    /// (here against the dense hat matrix of the weighted design, built independently):
+    /// groups sharing unknowns do not each lose a fixed count of degrees of freedom.
+    #[test]
+    fn group_variances_are_over_their_redundancies() {
+        let mut rng = Rng::new(21);
+        let (sizes, scales) = ([12, 200, 10], [0.1, 1.0, 0.01]);
+        let n: usize = sizes.iter().sum();
+        let p = 5;
+        let mut groups = Vec::new();
+        let mut r = Vec::new();
+        let mut j = DMatrix::zeros(n, p);
+        let mut row = 0;
+        for g in 0..3 {
+            for _ in 0..sizes[g] {
+                // Group 0 sees unknowns 0..3, group 1 unknowns 2..5, group 2 all of them.
+                let cols = [0..3, 2..5, 0..5][g].clone();
+                for k in cols {
+                    j[(row, k)] = rng.normal() * (1.0 + k as f64);
+                }
+                r.push(scales[g] * rng.normal());
+                groups.push(g);
+                row += 1;
+            }
+        }
+        let lin = Linearised { r, j, groups };
+        let (sigma, red) = group_sigma(&lin, [3, 2, 0]);
+        let mut a = lin.j.clone();
+        for k in 0..n {
+            a.row_mut(k).unscale_mut(sigma[lin.groups[k]]);
+        }
+        let h = &a * (a.transpose() * &a).try_inverse().unwrap() * a.transpose();
+        let mut trace = [0.0; 3];
+        let mut rss = [0.0; 3];
+        for k in 0..n {
+            trace[lin.groups[k]] += 1.0 - h[(k, k)];
+            rss[lin.groups[k]] += lin.r[k].powi(2);
+        }
+        for g in 0..3 {
+            assert!(
+                (red[g] - trace[g]).abs() < 1e-6,
+                "group {g}: {} vs {}",
+                red[g],
+                trace[g]
+            );
+            assert!((sigma[g].powi(2) * red[g] / rss[g] - 1.0).abs() < 1e-12);
+        }
+        assert!((red.iter().sum::<f64>() - (n - p) as f64).abs() < 1e-6);
+        // Not the counted 9, 198, 10: the precise group 2 takes most of the five unknowns
+        // (11.87, 199.98, 5.15 here).
+        assert!(red[0] > 11.0 && red[1] > 199.0 && red[2] < 6.0, "{red:?}");
+    }
+
+    /// A held magnetometer output (the same reading on all three axes as the sample before)
+    /// is one reading of the tumble; a reading that returns after another is a new one.
+    #[test]
+    fn held_magnetometer_readings_count_once_in_the_tumble() {
+        let m = |x: f64, y: f64| LogSample {
+            a: [0.0, 0.0, 1.0],
+            m: Some([x, y, 300.0]),
+        };
+        let samples = [
+            m(1.0, 2.0),
+            m(1.0, 2.0),
+            m(1.0, 2.0),
+            m(1.0, 3.0),
+            m(1.0, 2.0),
+            m(1.0, 2.0),
+        ];
+        let t = tumble_of(&samples);
+        assert_eq!(
+            t,
+            vec![
+                Vec3::new(1.0, 2.0, 300.0),
+                Vec3::new(1.0, 3.0, 300.0),
+                Vec3::new(1.0, 2.0, 300.0)
+            ]
+        );
     }
 
     fn message(r: Result<FieldFit, FieldError>) -> String {
@@ -1622,6 +2095,114 @@ mod tests {
         ));
         assert!(m.contains("the tumble does not cover the sphere"), "{m}");
         assert!(m.contains("-axis 3"), "{m}");
+    }
+
+    /// A log with too few magnetometer samples for the ellipsoid (six short holds, window 3):
+    /// refused naming the count and what is needed.
+    #[test]
+    fn too_few_tumble_samples_are_refused() {
+        let mut rng = Rng::new(13);
+        let poses: Vec<Mat3> = (0..6)
+            .map(|k| {
+                let mut down = Vec3::zeros();
+                down[k / 2] = if k % 2 == 0 { 1.0 } else { -1.0 };
+                field_sim::pose_with_gravity(&mut rng, &down)
+            })
+            .collect();
+        let c = SimConfig {
+            hold: 7,
+            moves: 1,
+            ..Default::default()
+        };
+        let log = field_sim::simulate_at(&sensor(), &c, &poses, &mut rng);
+        assert_eq!(log.samples.len(), 47);
+        let rule = StillRule {
+            window: 3,
+            threshold: 10.0,
+        };
+        assert_eq!(
+            find_still_poses(&log.samples, &rule).unwrap().poses.len(),
+            6
+        );
+        let r = fit_field(&log.samples, &rule, reference(&c));
+        assert_eq!(r, Err(FieldError::TooFewTumbleSamples { given: 47 }));
+        let m = message(r);
+        assert!(m.contains("only 47 magnetometer samples"), "{m}");
+        assert!(m.contains("at least 50 from a tumble"), "{m}");
+    }
+
+    /// A point of the hyperboloid `x^2 + y^2 - z^2 = radius^2` for the direction `d`
+    /// (its azimuth kept, its elevation stretched).
+    fn on_a_hyperboloid(d: &Vec3, radius: f64) -> [f64; 3] {
+        let d = d.normalize();
+        let (u, v) = (d[1].atan2(d[0]), 1.5 * d[2]);
+        [
+            radius * v.cosh() * u.cos(),
+            radius * v.cosh() * u.sin(),
+            radius * v.sinh(),
+        ]
+    }
+
+    /// Readings on a hyperboloid (spread over every direction the rules ask for) are not
+    /// of one sensor in a constant field: refused naming the triad and what it means.
+    #[test]
+    fn readings_not_on_an_ellipsoid_are_refused() {
+        let c = SimConfig::default();
+        let s = sensor();
+        let mut rng = Rng::new(14);
+        let clean = field_sim::simulate(&s, &c, &mut rng);
+        let period = c.hold + c.moves;
+        let pose_of = |i: usize| clean.poses[(i / period).min(clean.poses.len() - 1)];
+        let g_fixed = model::gravity_fixed(1.0);
+        let t_fixed = model::field_fixed(c.field_nt, c.dip_deg.to_radians());
+        // The accelerometer's still poses on a hyperboloid (the moves as simulated), no
+        // magnetometer.
+        let mut log = clean.clone();
+        for (i, sample) in log.samples.iter_mut().enumerate() {
+            if i % period < c.hold {
+                let a = on_a_hyperboloid(&(pose_of(i) * g_fixed), 1.0);
+                sample.a = a.map(|x| x + c.accel_noise * rng.normal());
+            }
+            sample.m = None;
+        }
+        let r = fit_field(
+            &log.samples,
+            &StillRule::default(),
+            FieldReference {
+                gravity: 1.0,
+                field_nt: None,
+            },
+        );
+        assert!(
+            matches!(
+                r,
+                Err(FieldError::NotAnEllipsoid {
+                    what: "accelerometer",
+                    ..
+                })
+            ),
+            "{r:?}"
+        );
+        let m = message(r);
+        assert!(
+            m.contains("the accelerometer readings do not lie on an ellipsoid"),
+            "{m}"
+        );
+        assert!(m.contains("constant gravity"), "{m}");
+        // The magnetometer's tumble on a hyperboloid, the accelerometer as simulated.
+        let mut log = clean.clone();
+        for (i, sample) in log.samples.iter_mut().enumerate() {
+            let m = on_a_hyperboloid(&(pose_of(i) * t_fixed), c.field_nt);
+            sample.m = Some(m.map(|x| x + c.mag_noise * rng.normal()));
+        }
+        let r = fit_field(&log.samples, &StillRule::default(), reference(&c));
+        assert_eq!(r, Err(MAG_NOT_AN_ELLIPSOID));
+        let m = message(r);
+        assert!(
+            m.contains("the magnetometer readings do not lie on an ellipsoid"),
+            "{m}"
+        );
+        assert!(m.contains("constant field"), "{m}");
     }
 
     #[test]
