@@ -18,7 +18,7 @@ impl AtomicFile {
     }
 
     /// Creates the temporary file for `target` readable and writable by its owner only.
-    pub fn create_private(target: &Path) -> std::io::Result<Self> {
+    pub(crate) fn create_private(target: &Path) -> std::io::Result<Self> {
         Self::create_with(target, Some(0o600))
     }
 
@@ -81,7 +81,7 @@ pub fn write_atomic(target: &Path, contents: &[u8]) -> std::io::Result<()> {
 }
 
 /// Writes `contents` to `target` atomically, readable and writable by its owner only.
-pub fn write_atomic_private(target: &Path, contents: &[u8]) -> std::io::Result<()> {
+pub(crate) fn write_atomic_private(target: &Path, contents: &[u8]) -> std::io::Result<()> {
     let mut f = AtomicFile::create_private(target)?;
     f.write_all(contents)?;
     f.commit()

@@ -102,7 +102,7 @@ pub fn push_orientation(b: &mut Batch, o: &OrientationSample) {
 
 /// Row `i` of the result columns from a result payload (the inverse of
 /// `orientation_sample` for the results; flags and identity are the caller's).
-pub fn set_results(r: &mut Results, i: usize, o: &OrientationSample) {
+pub(crate) fn set_results(r: &mut Results, i: usize, o: &OrientationSample) {
     r.zenith_deg[i] = o.zenith_deg;
     r.azimuth_deg[i] = o.azimuth_deg;
     r.sighting_deg[i] = o.sighting_deg;

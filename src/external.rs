@@ -27,7 +27,7 @@ use crate::convert::{orientation_sample, set_results};
 /// `[[stages]] type = "external"`.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ExternalConfig {
+pub(crate) struct ExternalConfig {
     /// The stage's name: services `inclino/<site>/stage/<name>/request|response`.
     pub name: String,
     /// How long to wait for the reply, milliseconds.
@@ -39,7 +39,7 @@ fn default_timeout_ms() -> u64 {
     200
 }
 
-pub struct ExternalStage {
+pub(crate) struct ExternalStage {
     _node: Node<ipc::Service>,
     request: OrientationTopic,
     requests: BatchPublisher<OrientationSample>,
@@ -51,7 +51,7 @@ pub struct ExternalStage {
 }
 
 /// Service names of an external stage.
-pub fn external_services(site: &str, name: &str) -> (String, String) {
+pub(crate) fn external_services(site: &str, name: &str) -> (String, String) {
     (
         format!("inclino/{site}/stage/{name}/request"),
         format!("inclino/{site}/stage/{name}/response"),

@@ -128,7 +128,7 @@ pub fn process_file_with_events(
 }
 
 /// Runs `process` for a resolved site with a given registry.
-pub fn process_site(
+pub(crate) fn process_site(
     site: &Site,
     registry: &Registry,
     input: &Path,

@@ -69,7 +69,7 @@ impl Pipeline {
 
     /// Gives stage `index` back what it learned for `slot`; `Ok(false)` when that stage
     /// is not of `type_name` (the site changed: it learns afresh).
-    pub fn restore(
+    pub(crate) fn restore(
         &mut self,
         index: usize,
         type_name: &str,
@@ -173,11 +173,11 @@ pub const HEALTH_FLAGS: [(Flag, &str); 7] = [
 /// the steps around it takes the jitter out (the stamps' own jitter enters only at the
 /// two ends of the span: +-j of the period over 31 steps is 2 j / 31 of it)
 /// (docs/health-on-real-signals.md).
-pub const NOMINAL_STEPS: usize = 31;
+pub(crate) const NOMINAL_STEPS: usize = 31;
 
 /// Time order and gaps per channel slot, from the samples' own time.
 #[derive(Debug, Clone)]
-pub struct GapDetector {
+pub(crate) struct GapDetector {
     gap_factor: f64,
     last_t_s: Vec<f64>,
     /// Per slot, its last `NOMINAL_STEPS` steps (a ring; each step after refused samples
@@ -193,13 +193,13 @@ pub struct GapDetector {
 
 /// A sample whose time does not advance.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TimeOrderError {
+pub(crate) struct TimeOrderError {
     pub previous_t_s: f64,
 }
 
 /// A sample's step from its channel's previous one.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TimeStep {
+pub(crate) struct TimeStep {
     /// The step is beyond `gap_factor` nominal steps.
     pub gap: bool,
     /// s; NaN for a channel's first sample.
@@ -227,7 +227,7 @@ impl GapDetector {
 
     /// The nominal step of `slot` (`NOMINAL_STEPS`; the median is the lower middle of an
     /// even number), NaN before its first step.
-    pub fn nominal_s(&self, slot: usize) -> f64 {
+    pub(crate) fn nominal_s(&self, slot: usize) -> f64 {
         let n = usize::from(self.steps_len[slot]);
         if n == 0 {
             return f64::NAN;
@@ -254,7 +254,7 @@ impl GapDetector {
 
     /// Records a sample of `slot` at `t_s`: its step (a `gap` or not), or an error when
     /// time does not increase within the channel (the channel's newest time is kept).
-    pub fn observe(&mut self, slot: usize, t_s: f64) -> Result<TimeStep, TimeOrderError> {
+    pub(crate) fn observe(&mut self, slot: usize, t_s: f64) -> Result<TimeStep, TimeOrderError> {
         let last = self.last_t_s[slot];
         self.last_t_s[slot] = t_s;
         let nominal_s = self.nominal_s(slot);
@@ -288,13 +288,13 @@ impl GapDetector {
 /// Per-channel sequence numbers: a jump is a gap (counted), a repeat or a step back a
 /// duplicate (dropped, counted), so every sample reaches the results exactly once.
 #[derive(Debug, Clone)]
-pub struct SequenceTracker {
+pub(crate) struct SequenceTracker {
     next: Vec<Option<u64>>,
 }
 
 /// What a sample's sequence number says.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SequenceVerdict {
+pub(crate) enum SequenceVerdict {
     InOrder,
     /// `missing` samples before this one, from `first_missing` on.
     Gap {
@@ -322,7 +322,7 @@ impl SequenceTracker {
         self.next[slot] = Some(seq + 1);
     }
 
-    pub fn observe(&mut self, slot: usize, seq: u64) -> SequenceVerdict {
+    pub(crate) fn observe(&mut self, slot: usize, seq: u64) -> SequenceVerdict {
         let verdict = match self.next[slot] {
             None => SequenceVerdict::InOrder,
             Some(next) if seq == next => SequenceVerdict::InOrder,
@@ -357,14 +357,14 @@ pub struct Intake {
 }
 
 /// Samples without a time-only gap before another raises an event.
-pub const TIME_GAP_QUIET_SAMPLES: u32 = 100;
+pub(crate) const TIME_GAP_QUIET_SAMPLES: u32 = 100;
 
 /// A sample at `seq`, `t_s` of a channel whose newest is `position` (seq, time) was
 /// taken before: its seq is not newer, and its time does not go on (a seq stepping back
 /// while time goes on is a restarted source, a new stream). The rule `Intake::admit`
 /// applies, and the one a subscriber de-duplicates results by.
 #[inline]
-pub fn already_taken(position: (u64, f64), seq: u64, t_s: f64) -> bool {
+pub(crate) fn already_taken(position: (u64, f64), seq: u64, t_s: f64) -> bool {
     // "Time does not go on", so that a NaN time counts as not going on, as in
     // `Intake::admit`.
     seq <= position.0 && t_s.partial_cmp(&position.1) != Some(std::cmp::Ordering::Greater)
@@ -418,7 +418,7 @@ impl Intake {
     /// Continues `slot` after `seq` at `t_s` (a checkpoint's position): what comes next
     /// is judged against it, so a restart's missed samples are a counted gap and the
     /// ones already taken are repeats.
-    pub fn resume_at(&mut self, slot: usize, seq: u64, t_s: f64) {
+    pub(crate) fn resume_at(&mut self, slot: usize, seq: u64, t_s: f64) {
         self.sequence.next[slot] = Some(seq.saturating_add(1));
         self.gaps.last_t_s[slot] = t_s;
     }

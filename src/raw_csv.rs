@@ -146,7 +146,7 @@ impl RawCsvReader {
     }
 
     /// The `x_` columns' names, in file order.
-    pub fn carried_names(&self) -> Vec<&str> {
+    pub(crate) fn carried_names(&self) -> Vec<&str> {
         self.carried
             .iter()
             .map(|&i| self.table.header()[i].as_str())
@@ -155,7 +155,7 @@ impl RawCsvReader {
 
     /// Appends the current row's `x_` cells to `out`, each after a comma, quoted as CSV
     /// where it needs it (so a cell reads back as it was read).
-    pub fn push_carried_cells(&self, out: &mut String) {
+    pub(crate) fn push_carried_cells(&self, out: &mut String) {
         for &i in &self.carried {
             out.push(',');
             let cell = &self.table.fields()[i];

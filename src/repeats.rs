@@ -48,7 +48,7 @@ pub struct EventRepeats {
 }
 
 /// Events remembered (far more than a checkpoint interval raises).
-pub const EVENT_WINDOW: usize = 1 << 16;
+pub(crate) const EVENT_WINDOW: usize = 1 << 16;
 
 impl EventRepeats {
     pub fn is_new(&mut self, e: &inclino_ipc::EventSample) -> bool {

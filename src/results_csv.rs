@@ -25,7 +25,7 @@ pub struct ResultColumns {
 }
 
 /// The movement columns, in the order they follow the others.
-pub const MOVEMENT_HEADER: &str = ",tilt1_change_deg,tilt2_change_deg,tilt_change_deg,tilt_change_arcsec,tilt_change_mm_per_m,tilt_change_direction_deg,tilt_change_rate_mm_per_m_per_day,displacement_mm,alarm_level";
+pub(crate) const MOVEMENT_HEADER: &str = ",tilt1_change_deg,tilt2_change_deg,tilt_change_deg,tilt_change_arcsec,tilt_change_mm_per_m,tilt_change_direction_deg,tilt_change_rate_mm_per_m_per_day,displacement_mm,alarm_level";
 
 impl ResultColumns {
     /// The header row, without the newline.
@@ -58,12 +58,12 @@ fn number(out: &mut String, v: f64) {
 }
 
 /// Significant digits every number carries at least (docs/interfaces.md).
-pub const MIN_SIGNIFICANT_DIGITS: usize = 9;
+pub(crate) const MIN_SIGNIFICANT_DIGITS: usize = 9;
 
 /// Appends `v` so that it reads back as the same f64 and shows at least
 /// `MIN_SIGNIFICANT_DIGITS` significant digits: Rust's shortest round-trip form, with
 /// trailing zeros added where that form is shorter (`92.5` is written `92.5000000`).
-pub fn write_full_precision(out: &mut String, v: f64) {
+pub(crate) fn write_full_precision(out: &mut String, v: f64) {
     let start = out.len();
     let _ = write!(out, "{v}");
     let text = &out[start..];
@@ -90,7 +90,7 @@ pub fn format_batch(batch: &Batch, columns: ResultColumns, out: &mut String) {
 
 /// `format_batch`, each row ending with `carried[i]` (a raw file's `x_` cells, each after
 /// a comma) where given.
-pub fn format_batch_carrying(
+pub(crate) fn format_batch_carrying(
     batch: &Batch,
     columns: ResultColumns,
     carried: &[String],
@@ -166,7 +166,11 @@ impl<W: Write> ResultsWriter<W> {
 
     /// A writer whose header ends with `carried` (a raw file's `x_` columns); rows get their
     /// cells through `write_batch_carrying`.
-    pub fn carrying(mut out: W, columns: ResultColumns, carried: &[&str]) -> std::io::Result<Self> {
+    pub(crate) fn carrying(
+        mut out: W,
+        columns: ResultColumns,
+        carried: &[&str],
+    ) -> std::io::Result<Self> {
         let mut header = columns.header();
         for name in carried {
             header.push(',');
@@ -185,7 +189,7 @@ impl<W: Write> ResultsWriter<W> {
     }
 
     /// Writes the rows of `batch`, row `i` ending with `carried[i]`.
-    pub fn write_batch_carrying(
+    pub(crate) fn write_batch_carrying(
         &mut self,
         batch: &Batch,
         carried: &[String],

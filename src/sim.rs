@@ -38,7 +38,12 @@ impl Default for ErrorRanges {
 
 /// A triad with random errors: `S = diag(K_i) (I + M)`, `M` off-diagonal misalignments.
 /// `gain` is the nominal raw units per unit field, `amplitude` the field magnitude.
-pub fn random_triad(rng: &mut Rng, gain: f64, amplitude: f64, e: &ErrorRanges) -> TriadCalibration {
+pub(crate) fn random_triad(
+    rng: &mut Rng,
+    gain: f64,
+    amplitude: f64,
+    e: &ErrorRanges,
+) -> TriadCalibration {
     let mis = e.misalignment_deg.to_radians();
     let mut matrix = [[0.0; 3]; 3];
     let mut offset = [0.0; 3];

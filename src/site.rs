@@ -13,11 +13,11 @@ use crate::wmm::{self, FieldError};
 
 /// The site file's `[rerun]` table: the sink's options, checked against the channels.
 #[cfg(feature = "rerun")]
-pub type RerunTable = inclino_rerun::RerunConfig;
+pub(crate) type RerunTable = inclino_rerun::RerunConfig;
 /// Built without Rerun (`--no-default-features`): the `[rerun]` table is taken as written,
 /// unchecked and unused (`Site::warnings` says so).
 #[cfg(not(feature = "rerun"))]
-pub type RerunTable = toml::Table;
+pub(crate) type RerunTable = toml::Table;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -119,7 +119,7 @@ pub struct Site {
 }
 
 /// How a site's sensor files are read: from disk, or from texts built into the binary.
-pub type SensorReader<'a> = &'a dyn Fn(&Path) -> Result<String, std::io::Error>;
+pub(crate) type SensorReader<'a> = &'a dyn Fn(&Path) -> Result<String, std::io::Error>;
 
 fn read_from_disk(path: &Path) -> Result<String, std::io::Error> {
     std::fs::read_to_string(path)
@@ -252,7 +252,7 @@ impl Site {
     }
 
     /// Resolves a site from its text; `path` names it and anchors relative sensor paths.
-    pub fn from_text(path: &Path, text: &str) -> Result<Site, SiteError> {
+    pub(crate) fn from_text(path: &Path, text: &str) -> Result<Site, SiteError> {
         Self::from_text_with(path, text, &read_from_disk)
     }
 

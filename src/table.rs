@@ -74,7 +74,7 @@ pub fn listed(names: &[String]) -> String {
 }
 
 /// Splits one line into fields, unquoting. `None` on an unterminated quote.
-pub fn split_fields(line: &str, out: &mut Vec<String>) -> Option<()> {
+pub(crate) fn split_fields(line: &str, out: &mut Vec<String>) -> Option<()> {
     out.clear();
     let mut chars = line.chars().peekable();
     loop {
@@ -207,7 +207,7 @@ impl TableReader {
     }
 
     /// An error at the current line.
-    pub fn line_error(&self, message: String) -> TableError {
+    pub(crate) fn line_error(&self, message: String) -> TableError {
         TableError::Line {
             path: self.path.clone(),
             line: self.line,

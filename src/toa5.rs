@@ -37,7 +37,7 @@ pub use crate::table::parse_timestamp;
 use crate::table::{TableError, listed, shown, split_fields};
 
 /// Our column names a mapping may give.
-pub const OURS: &[&str] = &[
+pub(crate) const OURS: &[&str] = &[
     "channel",
     "a1",
     "a2",
@@ -320,13 +320,17 @@ impl Toa5Reader {
 
     /// Continues the per-channel row counts of an earlier reader (a tailed file's
     /// successor, a resumed run): the next row of channel `c` gets `seq = rows[c]`.
-    pub fn set_rows(&mut self, rows: HashMap<u32, u64>) {
+    pub(crate) fn set_rows(&mut self, rows: HashMap<u32, u64>) {
         self.rows = rows;
     }
 
     /// The sample of one data line (`text` without its line end), line `line` of the file;
     /// `None` for a blank line. For a file read piece by piece (`live::toa5_tail`).
-    pub fn parse_line(&mut self, text: &str, line: usize) -> Result<Option<RawSample>, TableError> {
+    pub(crate) fn parse_line(
+        &mut self,
+        text: &str,
+        line: usize,
+    ) -> Result<Option<RawSample>, TableError> {
         self.line = line;
         if text.trim().is_empty() {
             return Ok(None);

@@ -1,7 +1,7 @@
 //! TOML errors as one message, with the line and column of the key they are about.
 
 /// A TOML parse error as one message: `line L, column C: what`.
-pub fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
+pub(crate) fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
     // One short line whatever the text holds (a key's name is quoted in the message).
     let what = crate::table::clipped(e.message().trim(), 300);
     match e.span() {
@@ -14,7 +14,7 @@ pub fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
 }
 
 /// The line (from 1) of byte `offset` of `text`.
-pub fn line_of(text: &str, offset: usize) -> usize {
+pub(crate) fn line_of(text: &str, offset: usize) -> usize {
     line_column(text, offset).0
 }
 
@@ -26,7 +26,7 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
 }
 
 /// The key whose value starts at `offset` (`key = value`), or the key at `offset` itself.
-pub fn key_at(text: &str, offset: usize) -> Option<String> {
+pub(crate) fn key_at(text: &str, offset: usize) -> Option<String> {
     let offset = offset.min(text.len());
     let is_key = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.';
     let after: String = text[offset..].chars().take_while(|c| is_key(*c)).collect();

@@ -363,7 +363,7 @@ impl Workload {
 }
 
 /// Columns one after the other, little-endian.
-pub fn f64_bytes(cols: &[&[f64]]) -> Vec<u8> {
+pub(crate) fn f64_bytes(cols: &[&[f64]]) -> Vec<u8> {
     cols.iter()
         .flat_map(|c| c.iter().flat_map(|v| v.to_le_bytes()))
         .collect()
@@ -373,7 +373,7 @@ pub fn f64_bytes(cols: &[&[f64]]) -> Vec<u8> {
 /// accelerometer, then the magnetometer, 28 each: reference_c, offset[3], temperature
 /// offset [o1, o2] per axis (6), temperature scale [s1, s2] per axis (6), matrix
 /// row-major (9), hard_iron[3] (0 for the accelerometer); then deviation A..E.
-pub fn channel_params(site: &Site) -> Result<Vec<f64>, WorkloadError> {
+pub(crate) fn channel_params(site: &Site) -> Result<Vec<f64>, WorkloadError> {
     let mut p = Vec::new();
     for c in &site.context.channels {
         let missing = |what: &str| WorkloadError::NotBenchSensor {

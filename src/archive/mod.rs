@@ -36,17 +36,17 @@ pub use writer::{ArchiveWriter, RESERVE_NAME, Rotation, WriteSummary};
 /// `<fnv1a-64 of the content, hex>\t<bytes>\t<the path given>`.
 pub const IMPORTED_LIST: &str = "imported.tsv";
 /// The schema's metadata key and value.
-pub const ARCHIVE_KEY: &str = "inclino.archive";
-pub const ARCHIVE_VERSION: &str = "raw/1";
+pub(crate) const ARCHIVE_KEY: &str = "inclino.archive";
+pub(crate) const ARCHIVE_VERSION: &str = "raw/1";
 
 /// The footer's custom metadata key of the record batches' CRC-32s (8 hex digits each,
 /// comma separated, in batch order): each batch's columns in schema order, each column's
 /// values as little-endian bytes. Files written before it have none and are read
 /// unchecked.
-pub const BATCH_CRC_KEY: &str = "inclino.batch_crc32";
+pub(crate) const BATCH_CRC_KEY: &str = "inclino.batch_crc32";
 
 /// The f64 columns after `flags`, in order.
-pub const F64_COLUMNS: [&str; 10] = [
+pub(crate) const F64_COLUMNS: [&str; 10] = [
     "a1", "a2", "a3", "m1", "m2", "m3", "w1", "w2", "w3", "temp_c",
 ];
 

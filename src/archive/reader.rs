@@ -297,7 +297,7 @@ impl<R: Read> ArchiveReader<R> {
 
     /// Byte offset just after the last record batch read (where a sealed file's
     /// end-of-stream marker goes).
-    pub fn end_of_batches(&self) -> u64 {
+    pub(crate) fn end_of_batches(&self) -> u64 {
         self.blocks
             .last()
             .map_or(self.after_schema, |(o, m, b)| o + m + b)
@@ -414,7 +414,7 @@ impl<R: Read> ArchiveReader<R> {
 
     /// The next record batch as Arrow arrays, `None` at the end of a complete file. After
     /// damage it returns `ArchiveError::Damaged` (once; then `None`).
-    pub fn next_record_batch(&mut self) -> Result<Option<RecordBatch>, ArchiveError> {
+    pub(crate) fn next_record_batch(&mut self) -> Result<Option<RecordBatch>, ArchiveError> {
         if self.ending != Ending::Open {
             return Ok(None);
         }
@@ -593,7 +593,7 @@ impl<R: Read> ArchiveReader<R> {
     }
 
     /// Appends the samples of a record batch this reader gave to `out`.
-    pub fn append_samples(&self, batch: &RecordBatch, out: &mut Vec<RawSample>) {
+    pub(crate) fn append_samples(&self, batch: &RecordBatch, out: &mut Vec<RawSample>) {
         append_samples(batch, &self.columns, out);
     }
 }

@@ -68,7 +68,7 @@ impl AlarmBoard {
     }
 
     /// Applies an event of the channel in `slot` (other kinds are passed over).
-    pub fn observe(&mut self, slot: usize, e: &Event) {
+    pub(crate) fn observe(&mut self, slot: usize, e: &Event) {
         let Some(c) = self.channels.get_mut(slot) else {
             return;
         };
@@ -110,7 +110,7 @@ impl AlarmBoard {
 
     /// For the status line: `alarms: 3 alert, 1 alarm (ch 17 alarm 1.2 mm/m), no data 2`,
     /// `alarms: none raised`; empty when the site has no alarms and none were seen.
-    pub fn brief(&self) -> String {
+    pub(crate) fn brief(&self) -> String {
         if !self.monitored {
             return String::new();
         }

@@ -334,7 +334,7 @@ pub const RAW_GRACE: Duration = Duration::from_millis(500);
 /// used to lose whole batches (`inclino bench`: "4096 samples missing"); one that hangs or
 /// died costs this once, then is struck (plugins/ipc `Delivery`). Shorter than `RAW_GRACE`,
 /// so a stalled results subscriber never makes the raw publisher drop for the pipeline.
-pub const RESULTS_GRACE: Duration = Duration::from_millis(300);
+pub(crate) const RESULTS_GRACE: Duration = Duration::from_millis(300);
 
 fn pid_source_id(role: u64) -> u64 {
     (u64::from(std::process::id()) << 8) | role

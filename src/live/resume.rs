@@ -437,7 +437,7 @@ impl Progress {
     }
 
     /// Gives the worker's stages back what they learned before (its channels').
-    pub fn restore_learned(
+    pub(crate) fn restore_learned(
         &self,
         worker: &mut Worker,
         path: &Path,
@@ -545,7 +545,7 @@ const POLL: Duration = Duration::from_millis(100);
 
 /// What a worker's catch-up did.
 #[derive(Debug, Clone, Default)]
-pub struct CatchUp {
+pub(crate) struct CatchUp {
     /// Channels whose first live sample the archive did not reach within the wait (what is
     /// between is a counted gap).
     pub not_reached: usize,

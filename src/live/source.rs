@@ -554,7 +554,7 @@ impl Simulator {
     }
 
     /// Faults begun so far, per kind.
-    pub fn faults_begun(&self) -> Vec<(FaultKind, u64)> {
+    pub(crate) fn faults_begun(&self) -> Vec<(FaultKind, u64)> {
         self.faults.as_ref().map_or_else(Vec::new, |f| {
             FaultKind::ALL.iter().copied().zip(f.begun).collect()
         })

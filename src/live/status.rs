@@ -18,7 +18,7 @@ const EPISODES: [EventKind; 5] = [
 ];
 
 /// Names of the faults a channel can have now (bits of a `HealthBoard` mask).
-pub const FAULT_NAMES: [&str; 6] = [
+pub(crate) const FAULT_NAMES: [&str; 6] = [
     "invalid_input",
     "saturated",
     "stuck",
@@ -191,7 +191,7 @@ impl Counters {
     }
 
     /// Counts the health flags of processed samples.
-    pub fn count_flags(&mut self, flags: &[u32]) {
+    pub(crate) fn count_flags(&mut self, flags: &[u32]) {
         for &bits in flags {
             if bits & Flag::HEALTH_BITS == 0 {
                 continue;
@@ -209,7 +209,7 @@ impl Counters {
     }
 
     /// Counts what published events say about health.
-    pub fn count_event(&mut self, e: &Event) {
+    pub(crate) fn count_event(&mut self, e: &Event) {
         match e.kind {
             EventKind::AnomalyOnset => self.anomalies += 1,
             EventKind::ChannelVanished => self.vanished += 1,
@@ -228,7 +228,7 @@ impl Counters {
     }
 
     /// One status line.
-    pub fn status_line(&self, elapsed_s: f64, rate: f64, health: &HealthBoard) -> String {
+    pub(crate) fn status_line(&self, elapsed_s: f64, rate: f64, health: &HealthBoard) -> String {
         format!(
             "[inclino] {elapsed_s:7.1} s  samples {}  {rate:.0}/s  gaps {} (missing {})  duplicates {}  drops: raw {} batches, subscribers {} samples  anomalies {}  faults {}  unhealthy {}  events {}",
             self.processed,
@@ -339,7 +339,7 @@ impl HealthBoard {
     }
 
     /// The same, for a site with alarm rules: its status line shows the alarm states.
-    pub fn with_alarms(mut self, monitored: bool) -> Self {
+    pub(crate) fn with_alarms(mut self, monitored: bool) -> Self {
         self.alarms = AlarmBoard::new(self.ids.clone(), monitored);
         self
     }
@@ -357,7 +357,7 @@ impl HealthBoard {
     }
 
     /// Applies a health event of the channel in `slot`.
-    pub fn observe(&mut self, slot: usize, e: &Event) {
+    pub(crate) fn observe(&mut self, slot: usize, e: &Event) {
         self.alarms.observe(slot, e);
         let Some(mask) = self.faults.get_mut(slot) else {
             return;
@@ -396,12 +396,12 @@ impl HealthBoard {
             })
     }
 
-    pub fn unhealthy_count(&self) -> usize {
+    pub(crate) fn unhealthy_count(&self) -> usize {
         self.faults.iter().filter(|m| **m != 0).count()
     }
 
     /// `N` and the first `first` ids: `3 [2 5 9]`, `12 [2 5 9 ...]`.
-    pub fn brief(&self, first: usize) -> String {
+    pub(crate) fn brief(&self, first: usize) -> String {
         let n = self.unhealthy_count();
         if n == 0 {
             return "0".into();

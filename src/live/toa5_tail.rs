@@ -73,7 +73,7 @@ struct Whole {
 
 /// Where a run stopped: written after every published batch.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TailState {
+pub(crate) struct TailState {
     /// The file's path when it was written (it may have been renamed since).
     pub file: PathBuf,
     pub dev: u64,

@@ -41,9 +41,9 @@ struct LevelsSection {
 }
 
 /// `persistence_s` when the table does not give it.
-pub const DEFAULT_PERSISTENCE_S: f64 = 60.0;
+pub(crate) const DEFAULT_PERSISTENCE_S: f64 = 60.0;
 /// `hysteresis` when the table does not give it.
-pub const DEFAULT_HYSTERESIS: f64 = 0.1;
+pub(crate) const DEFAULT_HYSTERESIS: f64 = 0.1;
 
 /// A channel's monitoring keys as the site file gives them.
 #[derive(Debug, Clone, Default)]

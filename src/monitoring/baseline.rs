@@ -107,7 +107,7 @@ pub struct Thermal {
 
 impl BaselineChannel {
     /// What the `movement` stage needs of it.
-    pub fn to_context(&self) -> ChannelBaseline {
+    pub(crate) fn to_context(&self) -> ChannelBaseline {
         ChannelBaseline {
             tilt1_deg: self.tilt1_deg,
             tilt2_deg: self.tilt2_deg,

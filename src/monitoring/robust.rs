@@ -4,7 +4,7 @@
 //! threshold, a few samples of a passing vibration) cannot pull a baseline.
 
 /// Values farther than this many robust sigmas from the median are left out.
-pub const TRIM_SIGMAS: f64 = 3.0;
+pub(crate) const TRIM_SIGMAS: f64 = 3.0;
 
 /// A robust mean, its standard error and how many values it used.
 #[derive(Debug, Clone, Copy, PartialEq)]

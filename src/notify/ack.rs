@@ -96,7 +96,7 @@ pub enum AckError {
 
 /// The records of a journal's text; a last line without its newline (an `inclino ack`
 /// killed while writing it, which published nothing) is left out.
-pub fn parse_journal(path: &Path, text: &str) -> Result<Vec<AckRecord>, AckError> {
+pub(crate) fn parse_journal(path: &Path, text: &str) -> Result<Vec<AckRecord>, AckError> {
     let complete = match text.rfind('\n') {
         Some(i) => &text[..=i],
         None => "",
@@ -125,7 +125,7 @@ pub fn parse_journal(path: &Path, text: &str) -> Result<Vec<AckRecord>, AckError
 }
 
 /// Reads the journal (a missing one holds nothing).
-pub fn read_journal(path: &Path) -> Result<Vec<AckRecord>, AckError> {
+pub(crate) fn read_journal(path: &Path) -> Result<Vec<AckRecord>, AckError> {
     match std::fs::read_to_string(path) {
         Ok(text) => parse_journal(path, &text),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
@@ -198,7 +198,7 @@ pub fn append(path: &Path, req: &AckRequest, at_unix_s: f64) -> Result<AckRecord
 }
 
 /// `YYYY-MM-DDTHH:MM:SS.mmmZ`.
-pub fn iso_utc(unix_s: f64) -> String {
+pub(crate) fn iso_utc(unix_s: f64) -> String {
     let whole = unix_s.floor();
     let ms = ((unix_s - whole) * 1000.0).floor().min(999.0) as u32;
     match time::OffsetDateTime::from_unix_timestamp(whole as i64) {
@@ -215,7 +215,7 @@ pub fn iso_utc(unix_s: f64) -> String {
     }
 }
 
-pub fn now_unix_s() -> f64 {
+pub(crate) fn now_unix_s() -> f64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())

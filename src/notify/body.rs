@@ -7,7 +7,7 @@ use inclino_sdk::{AlarmLevel, AlarmQuantity, AlarmUnit, EventKind};
 use serde::{Deserialize, Serialize};
 
 /// The body's `schema`: changed only when a field changes meaning.
-pub const SCHEMA: &str = "inclino.notification/1";
+pub(crate) const SCHEMA: &str = "inclino.notification/1";
 
 /// One notification, as delivered. Numbers that are not known are `null`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -104,7 +104,7 @@ fn values_hash(values: &[f64; 6]) -> u64 {
 
 /// The idempotency key of an event: `SITE/CHANNEL/KIND/SEQ/T_S/HASH`, spelled out so a
 /// person can read it (docs/notifications.md).
-pub fn event_key(site: &str, e: &EventSample) -> String {
+pub(crate) fn event_key(site: &str, e: &EventSample) -> String {
     let kind = EventKind::from_u32(e.kind).map_or("unknown", |k| k.name());
     format!(
         "{}/{}/{kind}/{}/{}/{:016x}",
@@ -117,7 +117,7 @@ pub fn event_key(site: &str, e: &EventSample) -> String {
 }
 
 /// The idempotency key of acknowledgement number `number`.
-pub fn ack_key(site: &str, channel: u32, number: u64) -> String {
+pub(crate) fn ack_key(site: &str, channel: u32, number: u64) -> String {
     format!(
         "{}/{channel}/alarm_acknowledged/ack-{number}",
         key_piece(site)
@@ -126,7 +126,7 @@ pub fn ack_key(site: &str, channel: u32, number: u64) -> String {
 
 /// What identifies an event received twice (a restarted pipeline raises the same events
 /// again, bit for bit; the service's history hands a new subscriber recent ones again).
-pub fn dedupe_key(e: &EventSample) -> String {
+pub(crate) fn dedupe_key(e: &EventSample) -> String {
     if e.kind == EventKind::AlarmAcknowledged as u32 && e.values[1].is_finite() {
         return format!("ack:{}", e.values[1] as u64);
     }
@@ -151,7 +151,7 @@ pub fn dedupe_key(e: &EventSample) -> String {
 
 impl Notification {
     /// The notification of an event (`ack`: the journal's record of an acknowledgement).
-    pub fn from_event(
+    pub(crate) fn from_event(
         site: &str,
         e: &EventSample,
         ack: Option<AckInfo>,

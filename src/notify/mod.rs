@@ -149,12 +149,8 @@ pub struct Control {
 
 impl Control {
     /// Asks the notifier to stop once its spool is delivered, or at `deadline`.
-    pub fn finish_by(&self, deadline: Instant) {
+    pub(crate) fn finish_by(&self, deadline: Instant) {
         *self.drain.lock().unwrap_or_else(|e| e.into_inner()) = Some(deadline);
-    }
-
-    pub fn stop_now(&self) {
-        self.stop.store(true, Ordering::SeqCst);
     }
 
     /// Waits (up to `limit`) until the notifier has received what was published before

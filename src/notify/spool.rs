@@ -130,7 +130,7 @@ pub struct Recovered {
 
 /// An open spool; held by one notifier at a time (a lock on `LOCK`).
 #[derive(Debug)]
-pub struct Spool {
+pub(crate) struct Spool {
     dir: PathBuf,
     entries: PathBuf,
     failed: PathBuf,
@@ -263,7 +263,7 @@ impl Spool {
     }
 
     /// Target `t` has finished every entry up to `id`.
-    pub fn set_cursor(&self, t: usize, id: u64) -> Result<(), SpoolError> {
+    pub(crate) fn set_cursor(&self, t: usize, id: u64) -> Result<(), SpoolError> {
         let path = self.cursor_path(self.targets[t]);
         crate::atomic::write_atomic(&path, format!("{id}\n").as_bytes()).map_err(io_at(&path))?;
         sync_dir(&self.dir).map_err(io_at(&self.dir))

@@ -32,13 +32,13 @@ pub use read::{
 pub use writer::{ResultsArchiveWriter, WriteSummary};
 
 /// The schema's metadata key (the same as the raw archive's).
-pub const ARCHIVE_KEY: &str = crate::archive::ARCHIVE_KEY;
-pub const RESULTS_VERSION: &str = "results/1";
-pub const EVENTS_VERSION: &str = "events/1";
+pub(crate) const ARCHIVE_KEY: &str = crate::archive::ARCHIVE_KEY;
+pub(crate) const RESULTS_VERSION: &str = "results/1";
+pub(crate) const EVENTS_VERSION: &str = "events/1";
 /// The file metadata key of the row groups' CRC-32s.
-pub const CRC_KEY: &str = "inclino.row_group_crc32";
+pub(crate) const CRC_KEY: &str = "inclino.row_group_crc32";
 /// Rows a row group holds at most.
-pub const ROW_GROUP_ROWS: usize = 131_072;
+pub(crate) const ROW_GROUP_ROWS: usize = 131_072;
 
 /// The f64 columns of a result after `flags`, in order: the payload's fields, named as
 /// in `OrientationSample`.
@@ -176,7 +176,7 @@ pub fn results_schema() -> Schema {
 }
 
 /// The events files' Arrow schema (every column non-null).
-pub fn events_schema() -> Schema {
+pub(crate) fn events_schema() -> Schema {
     let mut fields = vec![
         Field::new("channel", DataType::UInt32, false),
         Field::new("seq", DataType::UInt64, false),
@@ -320,7 +320,7 @@ impl Row for EventSample {
 
 /// The UTC date of `t_s` (Unix seconds) as `YYYY-MM-DD`: the day folder of a row.
 /// A time that is no date (NaN, infinite, beyond a million years) is `undated`.
-pub fn day_of(t_s: f64) -> String {
+pub(crate) fn day_of(t_s: f64) -> String {
     if !(t_s.is_finite() && t_s.abs() < 3.0e13) {
         return "undated".into();
     }
