@@ -2,36 +2,17 @@
 //! the results archive (docs/results-archive.md, "Query"). Only the day folders the range
 //! needs are listed and opened; every file read is checked (schema, row group CRC-32s).
 
-use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{DataType, Field, Schema};
 
-use crate::commands::reprocess::inside;
-use crate::results_archive::{RESULT_F64, day_range, list_files, read_results};
+use crate::results_archive::RESULT_F64;
+use crate::results_archive::aggregate::{AggregateSpec, aggregate};
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Stat {
-    Mean,
-    Min,
-    Max,
-    /// A percentile, 0..=100 (linear between the two nearest ranks).
-    P(f64),
-}
-
-impl Stat {
-    fn name(&self) -> String {
-        match self {
-            Stat::Mean => "mean".into(),
-            Stat::Min => "min".into(),
-            Stat::Max => "max".into(),
-            Stat::P(p) => format!("p{p}"),
-        }
-    }
-}
+pub use crate::results_archive::aggregate::{Stat, parse_every, utc};
 
 #[derive(Debug, Clone)]
 pub struct QueryOptions {
@@ -43,28 +24,6 @@ pub struct QueryOptions {
     pub stats: String,
     pub columns: String,
     pub output: PathBuf,
-}
-
-/// `1h`, `1d`, `15m`, `30s`, `3600` (seconds): the interval, seconds.
-pub fn parse_every(text: &str) -> Result<f64, String> {
-    let bad = || format!("--every `{text}`: give a number with s, m, h or d (`1h`, `1d`, `15m`)");
-    let (n, unit) = match text.char_indices().last() {
-        Some((i, c)) if c.is_ascii_alphabetic() => (&text[..i], c),
-        _ => (text, 's'),
-    };
-    let n: f64 = n.parse().map_err(|_| bad())?;
-    let factor = match unit {
-        's' => 1.0,
-        'm' => 60.0,
-        'h' => 3600.0,
-        'd' => 86_400.0,
-        _ => return Err(bad()),
-    };
-    let s = n * factor;
-    if !(s.is_finite() && s > 0.0) {
-        return Err(bad());
-    }
-    Ok(s)
 }
 
 /// `1,5-9`: the channel ids.
@@ -107,28 +66,6 @@ pub fn parse_stats(text: &str) -> Result<Vec<Stat>, String> {
         .collect()
 }
 
-/// The value at `q` (0..=1) of sorted values, linear between the two nearest ranks (as
-/// numpy's default and DuckDB's `quantile_cont`).
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let pos = q * (sorted.len() - 1) as f64;
-    let lo = pos.floor() as usize;
-    let hi = pos.ceil() as usize;
-    let (a, b) = (sorted[lo], sorted[hi]);
-    a + (b - a) * (pos - lo as f64)
-}
-
-#[derive(Default)]
-struct Cell {
-    n: u64,
-    sum: f64,
-    min: f64,
-    max: f64,
-    values: Vec<f64>,
-}
-
 pub fn query(o: &QueryOptions) -> Result<String, String> {
     let every = parse_every(&o.every)?;
     let stats = parse_stats(&o.stats)?;
@@ -166,71 +103,40 @@ pub fn query(o: &QueryOptions) -> Result<String, String> {
         }
     };
     let started = std::time::Instant::now();
-    let (from_day, to_day) = day_range(o.from_s, o.to_s);
-    let files = list_files(&o.archive, from_day, to_day).map_err(|e| e.to_string())?;
     let keep_values = stats.iter().any(|s| matches!(s, Stat::P(_)));
-    // (channel, interval index, column) -> cell.
-    let mut cells: BTreeMap<(u32, i64, usize), Cell> = BTreeMap::new();
-    let mut rows_read = 0u64;
-    for f in &files.results {
-        let rows = read_results(f).map_err(|e| e.to_string())?;
-        rows_read += rows.len() as u64;
-        for r in &rows {
-            if !inside(r.t_s, o.from_s, o.to_s) {
-                continue;
-            }
-            if channels
-                .as_ref()
-                .is_some_and(|c| c.binary_search(&r.channel).is_err())
-            {
-                continue;
-            }
-            let k = (r.t_s / every).floor() as i64;
-            let values = crate::results_archive::result_values(r);
-            for (ci, (i, _)) in columns.iter().enumerate() {
-                let x = values[*i];
-                if !x.is_finite() {
-                    continue;
-                }
-                let c = cells.entry((r.channel, k, ci)).or_insert_with(|| Cell {
-                    min: f64::INFINITY,
-                    max: f64::NEG_INFINITY,
-                    ..Default::default()
-                });
-                c.n += 1;
-                c.sum += x;
-                c.min = c.min.min(x);
-                c.max = c.max.max(x);
-                if keep_values {
-                    c.values.push(x);
-                }
-            }
-        }
-    }
-    // Long format: one row a (channel, interval, column).
+    let agg = aggregate(
+        &o.archive,
+        &AggregateSpec {
+            from_s: o.from_s,
+            to_s: o.to_s,
+            every_s: every,
+            channels,
+            columns: columns.iter().map(|(i, _)| *i).collect(),
+            keep_values,
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    // Long format: one row a (channel, interval, column) with values.
     let mut out_channel = Vec::new();
     let mut out_start = Vec::new();
     let mut out_date = Vec::new();
     let mut out_column = Vec::new();
     let mut out_count = Vec::new();
     let mut out_stats: Vec<Vec<f64>> = vec![Vec::new(); stats.len()];
-    for ((channel, k, ci), mut c) in cells {
-        let start = k as f64 * every;
-        out_channel.push(channel);
-        out_start.push(start);
-        out_date.push(utc(start));
-        out_column.push(columns[ci].1.to_string());
-        out_count.push(c.n);
-        if keep_values {
-            c.values.sort_by(f64::total_cmp);
-        }
-        for (s, col) in stats.iter().zip(out_stats.iter_mut()) {
-            col.push(match s {
-                Stat::Mean => c.sum / c.n as f64,
-                Stat::Min => c.min,
-                Stat::Max => c.max,
-                Stat::P(p) => quantile(&c.values, p / 100.0),
-            });
+    for ((channel, k), b) in &agg.buckets {
+        for (ci, c) in b.cells.iter().enumerate() {
+            if c.n == 0 {
+                continue;
+            }
+            let start = *k as f64 * every;
+            out_channel.push(*channel);
+            out_start.push(start);
+            out_date.push(utc(start));
+            out_column.push(columns[ci].1.to_string());
+            out_count.push(c.n);
+            for (s, col) in stats.iter().zip(out_stats.iter_mut()) {
+                col.push(c.stat(*s));
+            }
         }
     }
     let names: Vec<String> = stats.iter().map(Stat::name).collect();
@@ -289,30 +195,11 @@ pub fn query(o: &QueryOptions) -> Result<String, String> {
         "{} rows into {} from {} results read in {} file(s) of {} day folder(s) in {:.3} s\n",
         out_channel.len(),
         o.output.display(),
-        rows_read,
-        files.results.len(),
-        count_days(&files.results),
+        agg.rows_read,
+        agg.files.len(),
+        agg.days,
         started.elapsed().as_secs_f64()
     ))
-}
-
-fn count_days(files: &[PathBuf]) -> usize {
-    let mut days: Vec<&Path> = files.iter().filter_map(|f| f.parent()).collect();
-    days.dedup();
-    days.len()
-}
-
-/// `YYYY-MM-DDTHH:MM:SSZ` of Unix seconds (whole seconds).
-fn utc(t_s: f64) -> String {
-    let s = t_s.floor() as i64;
-    let (y, m, d) = crate::results_archive::civil_from_days(s.div_euclid(86_400));
-    let r = s.rem_euclid(86_400);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
-        r / 3600,
-        r % 3600 / 60,
-        r % 60
-    )
 }
 
 #[cfg(test)]
@@ -333,15 +220,5 @@ mod tests {
         );
         assert!(parse_stats("median").is_err());
         assert_eq!(utc(1_797_379_200.0 + 3723.5), "2026-12-16T01:02:03Z");
-    }
-
-    #[test]
-    fn quantiles_are_linear_between_ranks() {
-        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
-        assert_eq!(quantile(&v, 0.0), 1.0);
-        assert_eq!(quantile(&v, 1.0), 5.0);
-        assert_eq!(quantile(&v, 0.5), 3.0);
-        assert!((quantile(&v, 0.95) - 4.8).abs() < 1e-12);
-        assert_eq!(quantile(&[7.0], 0.95), 7.0);
     }
 }

@@ -15,6 +15,7 @@
 //! - `writer`: per-day files, journals, backlog while the disk refuses writes;
 //! - `read`: listing by day, reading back with the checks.
 
+pub mod aggregate;
 pub(crate) mod read;
 mod writer;
 
