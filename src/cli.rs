@@ -332,6 +332,43 @@ pub enum Command {
         #[arg(long)]
         output: PathBuf,
     },
+    /// A static HTML report of a period of a results archive: per channel the change since
+    /// baseline with its alarm levels, temperature, availability and health, the alarm
+    /// episodes with their acknowledgements, a site map (docs/results-archive.md, "Reports").
+    Report {
+        /// The results archive folder.
+        #[arg(long)]
+        archive: PathBuf,
+        /// The site file: alarm levels, groups, positions (`position_m`), the unit.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Results at or after this time: Unix seconds or a UTC date YYYY-MM-DD[THH:MM[:SS]].
+        #[arg(long, value_parser = crate::commands::reprocess::parse_time)]
+        from: Option<f64>,
+        /// Results before this time.
+        #[arg(long, value_parser = crate::commands::reprocess::parse_time)]
+        to: Option<f64>,
+        /// The plots' interval: `1h`, `1d`, `15m` (aligned to the Unix epoch, as `query`).
+        #[arg(long, default_value = "1h")]
+        every: String,
+        /// The notifier's acknowledgement journal (`ack_journal` of NOTIFY.toml): who
+        /// acknowledged, and the note.
+        #[arg(long)]
+        acks: Option<PathBuf>,
+        /// The unit of tilt change: deg, arcsec or mm_per_m (default: the site's tilt rule's).
+        #[arg(long)]
+        unit: Option<String>,
+        /// Plots of every channel up to this many channels; beyond, of those that reached
+        /// alert and the largest changes, this many in all.
+        #[arg(long, default_value_t = crate::report::DEFAULT_PLOTS)]
+        plots: usize,
+        /// The HTML file to write.
+        #[arg(long)]
+        output: PathBuf,
+        /// Also print it to this PDF file with headless Chromium.
+        #[arg(long)]
+        pdf: Option<PathBuf>,
+    },
     /// Import a raw samples CSV or a Campbell Scientific TOA5 file into the archive format.
     Import {
         /// The file to import.
@@ -883,6 +920,29 @@ pub fn run(cli: Cli) -> Result<String, String> {
             stats,
             columns,
             output,
+        }),
+        Command::Report {
+            archive,
+            config,
+            from,
+            to,
+            every,
+            acks,
+            unit,
+            plots,
+            output,
+            pdf,
+        } => crate::commands::report::report(&crate::commands::report::ReportOptions {
+            archive,
+            config,
+            from_s: from,
+            to_s: to,
+            every,
+            acks,
+            unit,
+            plots,
+            output,
+            pdf,
         }),
         Command::Reprocess {
             config,

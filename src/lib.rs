@@ -19,6 +19,7 @@ pub mod notify;
 pub mod pipeline;
 pub mod raw_csv;
 pub mod registry;
+pub mod report;
 pub mod results_archive;
 pub mod results_csv;
 pub mod schema;

@@ -11,6 +11,7 @@ pub mod publish_events;
 pub mod query;
 pub mod record;
 pub mod replay;
+pub mod report;
 pub mod reprocess;
 pub mod run;
 pub mod subscribe;

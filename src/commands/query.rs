@@ -113,6 +113,7 @@ pub fn query(o: &QueryOptions) -> Result<String, String> {
             channels,
             columns: columns.iter().map(|(i, _)| *i).collect(),
             keep_values,
+            flag_mask: u32::MAX,
         },
     )
     .map_err(|e| e.to_string())?;

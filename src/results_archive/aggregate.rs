@@ -109,7 +109,7 @@ impl Cell {
 pub struct Bucket {
     /// Results in the interval (whatever their values).
     pub rows: u64,
-    /// Results with any flag bit set.
+    /// Results with any flag bit of the spec's `flag_mask` set.
     pub flagged: u64,
     /// The highest `alarm_level` of 0..=3 (`None`: no rule evaluated one).
     pub alarm_level: Option<u32>,
@@ -153,6 +153,8 @@ pub struct AggregateSpec {
     pub columns: Vec<usize>,
     /// Keep every value (for percentiles).
     pub keep_values: bool,
+    /// The flag bits a bucket's `flagged` counts.
+    pub flag_mask: u32,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -194,7 +196,7 @@ pub fn aggregate(dir: &Path, spec: &AggregateSpec) -> Result<Aggregates, ReadErr
                 ..Default::default()
             });
             b.rows += 1;
-            if r.flags != 0 {
+            if r.flags & spec.flag_mask != 0 {
                 b.flagged += 1;
             }
             if r.alarm_level <= 3 {

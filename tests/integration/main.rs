@@ -25,6 +25,7 @@ mod monitoring_example;
 mod notify;
 mod plugins;
 mod record;
+mod report;
 #[cfg(feature = "rerun")]
 mod rerun;
 #[cfg(feature = "rerun")]
