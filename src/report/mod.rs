@@ -278,8 +278,10 @@ pub fn gather(o: &ReportOptions) -> Result<Report, ReportError> {
     }
 
     let mut by_channel: BTreeMap<u32, Vec<(i64, Bucket)>> = BTreeMap::new();
-    for ((ch, k), b) in &agg.buckets {
-        by_channel.entry(*ch).or_default().push((*k, b.clone()));
+    let rows_read = agg.rows_read;
+    let (files, days) = (agg.files.len(), agg.days);
+    for ((ch, k), b) in agg.buckets {
+        by_channel.entry(ch).or_default().push((k, b));
     }
     let mut channels: Vec<ChannelReport> = Vec::new();
     for (id, totals) in &agg.channels {
@@ -326,9 +328,9 @@ pub fn gather(o: &ReportOptions) -> Result<Report, ReportError> {
         channels,
         episodes,
         plot_rule,
-        rows_read: agg.rows_read,
-        files: agg.files.len(),
-        days: agg.days,
+        rows_read,
+        files,
+        days,
     })
 }
 
@@ -354,16 +356,16 @@ fn choose_plotted(channels: &mut [ChannelReport], n: usize) -> String {
     let mut rest: Vec<usize> = (0..channels.len())
         .filter(|i| !channels[*i].plotted)
         .collect();
-    rest.sort_by(|a, b| {
-        let key = |i: &usize| channels[*i].max_change_deg.abs();
-        key(b).total_cmp(&key(a))
-    });
+    // Largest first; channels without a change (no `movement` stage) last, by id.
+    let key = |i: &usize| {
+        let v = channels[*i].max_change_deg.abs();
+        if v.is_nan() { f64::NEG_INFINITY } else { v }
+    };
+    rest.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
     let mut largest = 0;
     for i in rest.into_iter().take(n.saturating_sub(over)) {
-        if channels[i].max_change_deg.is_finite() {
-            channels[i].plotted = true;
-            largest += 1;
-        }
+        channels[i].plotted = true;
+        largest += 1;
     }
     format!(
         "{} channels: plots of the {over} that reached alert or above and of the {largest} next largest changes (at most {n} in all unless more reached alert)",
@@ -578,4 +580,63 @@ fn tempfile_dir() -> std::io::Result<PathBuf> {
     let d = std::env::temp_dir().join(format!("inclino-report-{}", std::process::id()));
     std::fs::create_dir_all(&d)?;
     Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ch(id: u32, change: f64, level: Option<u32>) -> ChannelReport {
+        ChannelReport {
+            id,
+            group: None,
+            position_m: None,
+            thresholds_deg: [None; 3],
+            totals: ChannelTotals::default(),
+            buckets: Vec::new(),
+            last_change_deg: change,
+            max_change_deg: change,
+            max_level: level,
+            availability: 1.0,
+            plotted: false,
+        }
+    }
+
+    #[test]
+    fn a_large_site_plots_those_over_alert_then_the_largest_changes() {
+        // 30 channels: 7 and 9 reached alert (small changes), 20..=29 the largest changes,
+        // 3 has none (NaN).
+        let mut cs: Vec<ChannelReport> = (0..30)
+            .map(|i| {
+                ch(
+                    i,
+                    if i == 3 { f64::NAN } else { -(i as f64) * 0.01 },
+                    Some(u32::from(i == 7 || i == 9)),
+                )
+            })
+            .collect();
+        let rule = choose_plotted(&mut cs, 5);
+        let plotted: Vec<u32> = cs.iter().filter(|c| c.plotted).map(|c| c.id).collect();
+        assert_eq!(plotted, vec![7, 9, 27, 28, 29], "{rule}");
+        // At most N channels: all of them.
+        let mut few: Vec<ChannelReport> = (0..4).map(|i| ch(i, f64::NAN, None)).collect();
+        choose_plotted(&mut few, 5);
+        assert!(few.iter().all(|c| c.plotted));
+        // Without any change, the lowest ids fill the plots.
+        let mut none: Vec<ChannelReport> = (0..10).map(|i| ch(i, f64::NAN, None)).collect();
+        choose_plotted(&mut none, 3);
+        let plotted: Vec<u32> = none.iter().filter(|c| c.plotted).map(|c| c.id).collect();
+        assert_eq!(plotted, vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn tilt_units_convert_to_degrees_and_back() {
+        for u in [AlarmUnit::Deg, AlarmUnit::Arcsec, AlarmUnit::MmPerM] {
+            for v in [0.0, 0.5, 2.0, 45.0] {
+                let back = u.from_deg(to_deg(u, v));
+                assert!((back - v).abs() <= 1e-12 * v.max(1.0), "{u:?} {v} {back}");
+            }
+        }
+        assert!((to_deg(AlarmUnit::Arcsec, 3600.0) - 1.0).abs() < 1e-15);
+    }
 }
