@@ -23,6 +23,7 @@ pub mod procfs;
 pub mod raw_csv;
 pub mod registry;
 pub mod repeats;
+pub mod report;
 pub mod results_archive;
 pub mod results_csv;
 pub mod schema;
