@@ -557,6 +557,11 @@ fn print_pdf(html: &Path, pdf: &Path) -> Result<(), ReportError> {
             "--no-sandbox",
             "--disable-gpu",
             "--no-pdf-header-footer",
+            // Nothing to fetch: a closed network otherwise refuses its background calls.
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
         ])
         .arg(format!("--user-data-dir={}", profile.display()))
         .arg(format!("--print-to-pdf={}", pdf.display()))

@@ -389,6 +389,10 @@ fn bad_report_inputs_are_refused_naming_what() {
     } else {
         assert!(!run.ok());
         assert!(run.stderr.contains("install Chromium"), "{}", run.stderr);
+        crate::common::skipped(
+            "report::bad_report_inputs_are_refused_naming_what (the PDF)",
+            "no chromium on the PATH (scripts/test installs it as root); only the message checked",
+        );
     }
     drop(results);
 }
