@@ -218,6 +218,137 @@ pub fn fit_hard_iron(
     rows: &[TurnRow],
     reference: Option<ReferenceField>,
 ) -> Result<HardIronFit, HardIronError> {
+    let (mag, given) = checked_inputs(base, rows, reference)?;
+    let n = rows.len();
+    let mut notes = Vec::new();
+    let v: Vec<Vec3> = {
+        let inv = inverse(mag);
+        let o = mag.offset_vector();
+        rows.iter().map(|r| inv * (Vec3::from(r.m) - o)).collect()
+    };
+    if mag.hard_iron.is_some() {
+        notes.push(
+            "the hard iron already in the base calibration was ignored and is replaced".to_string(),
+        );
+    }
+    let circle = turn_circle(&v, rows, given == n, &mut notes)?;
+    let [h1, h2] = circle.centre;
+
+    let gravity = body_gravity(base, rows, &mut notes);
+    let (axis3, h3, axis3_se) = axis3_hard_iron(&v, &gravity, &circle, reference, &mut notes)?;
+    let h = Vec3::new(h1, h2, h3);
+    let finite = h.iter().all(|x| x.is_finite())
+        && circle.radius.is_finite()
+        && circle.residual_rms.is_finite()
+        && circle.condition_number.is_finite()
+        && circle
+            .centre_se
+            .is_none_or(|e| e.iter().all(|x| x.is_finite()))
+        && axis3_se.is_none_or(f64::is_finite);
+    if !finite {
+        return Err(HardIronError::Overflow);
+    }
+    let (earth_field_nt, dip_seen_deg) = if axis3 == Axis3Method::NotDetermined {
+        (None, None)
+    } else {
+        let mean_field = v.iter().map(|x| (x - h).norm()).sum::<f64>() / n as f64;
+        let dip = (!gravity.is_empty()).then(|| {
+            gravity
+                .iter()
+                .map(|(k, g)| {
+                    let t = v[*k] - h;
+                    (g.dot(&t) / (g.norm() * t.norm()))
+                        .clamp(-1.0, 1.0)
+                        .asin()
+                        .to_degrees()
+                })
+                .sum::<f64>()
+                / gravity.len() as f64
+        });
+        (Some(mean_field), dip)
+    };
+
+    Ok(HardIronFit {
+        hard_iron: [h1, h2, h3],
+        centre_se_nt: circle.centre_se,
+        axis3_se_nt: axis3_se,
+        axis3,
+        circle: circle.method,
+        turn_reversed: circle.reversed,
+        radius_nt: circle.radius,
+        residual_rms_nt: circle.residual_rms,
+        condition_number: circle.condition_number,
+        arc_deg: circle.arc_deg,
+        rows: n,
+        accel_rows: if axis3 == Axis3Method::FromDip {
+            gravity.len()
+        } else {
+            0
+        },
+        reference,
+        earth_field_nt,
+        dip_seen_deg,
+        notes,
+    })
+}
+
+/// The circle the turn draws in the axis-1/axis-2 plane: with the turn angles where every
+/// row gives one (refused under half a turn), else algebraically; checked to be a circle,
+/// with notes where the readings stray from it or turn against the sighting angle.
+fn turn_circle(
+    v: &[Vec3],
+    rows: &[TurnRow],
+    with_angles: bool,
+    notes: &mut Vec<String>,
+) -> Result<Circle, HardIronError> {
+    let circle = if with_angles {
+        let psi: Vec<f64> = rows
+            .iter()
+            .map(|r| r.turn_deg.unwrap_or(0.0).to_radians())
+            .collect();
+        let arc_deg = arc_of(psi.iter().map(|p| p.to_degrees()));
+        if arc_deg < MIN_ARC_DEG - ARC_SLACK_DEG {
+            return Err(HardIronError::ArcTooShort { arc_deg });
+        }
+        fit_with_angles(v, &psi, arc_deg)?
+    } else {
+        fit_circle(v)?
+    };
+    let largest = v.iter().map(|x| x.norm()).fold(0.0, f64::max);
+    if circle.radius.is_nan() || circle.radius <= 1e-6 * largest {
+        return Err(HardIronError::NotACircle {
+            detail: format!(
+                "the circle radius is {:.3e} nT: the axis-1/axis-2 field did not change",
+                circle.radius
+            ),
+        });
+    }
+    if circle.residual_rms > 0.05 * circle.radius {
+        notes.push(format!(
+            "the readings stray from the circle by {:.1} nT RMS ({:.1} % of its radius): the \
+             sensor may have wobbled off axis 3, or the field changed during the turn",
+            circle.residual_rms,
+            100.0 * circle.residual_rms / circle.radius
+        ));
+    }
+    if circle.reversed {
+        notes.push(
+            "turn_deg runs against the sighting angle (docs/math.md: turning increases phi); it was \
+             fitted with that sense"
+                .to_string(),
+        );
+    }
+    Ok(circle)
+}
+
+/// The checks before any arithmetic: the base calibration, the reference, every cell of
+/// every row and the turn angles given for all rows or none. Returns the magnetometer's
+/// calibration and how many rows give `turn_deg`.
+fn checked_inputs<'a>(
+    base: &'a SensorCalibration,
+    rows: &[TurnRow],
+    reference: Option<ReferenceField>,
+) -> Result<(&'a TriadCalibration, usize), HardIronError> {
     let mag = base
         .magnetometer
         .as_ref()
@@ -280,58 +411,17 @@ pub fn fit_hard_iron(
         });
     }
 
-    let mut notes = Vec::new();
-    let v: Vec<Vec3> = {
-        let inv = inverse(mag);
-        let o = mag.offset_vector();
-        rows.iter().map(|r| inv * (Vec3::from(r.m) - o)).collect()
-    };
-    if mag.hard_iron.is_some() {
-        notes.push(
-            "the hard iron already in the base calibration was ignored and is replaced".to_string(),
-        );
-    }
-    let circle = if given == n {
-        let psi: Vec<f64> = rows
-            .iter()
-            .map(|r| r.turn_deg.unwrap_or(0.0).to_radians())
-            .collect();
-        let arc_deg = arc_of(psi.iter().map(|p| p.to_degrees()));
-        if arc_deg < MIN_ARC_DEG - ARC_SLACK_DEG {
-            return Err(HardIronError::ArcTooShort { arc_deg });
-        }
-        fit_with_angles(&v, &psi, arc_deg)?
-    } else {
-        fit_circle(&v)?
-    };
-    let largest = v.iter().map(|x| x.norm()).fold(0.0, f64::max);
-    if circle.radius.is_nan() || circle.radius <= 1e-6 * largest {
-        return Err(HardIronError::NotACircle {
-            detail: format!(
-                "the circle radius is {:.3e} nT: the axis-1/axis-2 field did not change",
-                circle.radius
-            ),
-        });
-    }
-    if circle.residual_rms > 0.05 * circle.radius {
-        notes.push(format!(
-            "the readings stray from the circle by {:.1} nT RMS ({:.1} % of its radius): the \
-             sensor may have wobbled off axis 3, or the field changed during the turn",
-            circle.residual_rms,
-            100.0 * circle.residual_rms / circle.radius
-        ));
-    }
-    if circle.reversed {
-        notes.push(
-            "turn_deg runs against the sighting angle (docs/math.md: turning increases phi); it was \
-             fitted with that sense"
-                .to_string(),
-        );
-    }
-    let [h1, h2] = circle.centre;
+    Ok((mag, given))
+}
 
-    // Gravity in the body, where the readings and the base allow.
-    let gravity: Vec<(usize, Vec3)> = match &base.accelerometer {
+/// Gravity in the body for each row with accelerometer readings, where the base has an
+/// accelerometer calibration (row index, g).
+fn body_gravity(
+    base: &SensorCalibration,
+    rows: &[TurnRow],
+    notes: &mut Vec<String>,
+) -> Vec<(usize, Vec3)> {
+    match &base.accelerometer {
         Some(acc) => {
             let inv = inverse(acc);
             let o = acc.offset_vector();
@@ -351,8 +441,21 @@ pub fn fit_hard_iron(
             }
             Vec::new()
         }
-    };
+    }
+}
 
+/// Axis 3 of the hard iron, which a turn about it cannot show: from the dip with the
+/// accelerometer where it can, else from the total field (the smaller of two roots), else
+/// not determined. Returns the method, h3 and its standard error.
+fn axis3_hard_iron(
+    v: &[Vec3],
+    gravity: &[(usize, Vec3)],
+    circle: &Circle,
+    reference: Option<ReferenceField>,
+    notes: &mut Vec<String>,
+) -> Result<(Axis3Method, f64, Option<f64>), HardIronError> {
+    let n = v.len();
+    let [h1, h2] = circle.centre;
     let mut axis3 = Axis3Method::NotDetermined;
     let mut h3 = 0.0;
     let mut axis3_se = None;
@@ -383,8 +486,8 @@ pub fn fit_hard_iron(
                 ));
             } else {
                 from_dip = Some(axis3_from_dip(
-                    &v,
-                    &gravity,
+                    v,
+                    gravity,
                     [h1, h2],
                     f,
                     dip_deg.to_radians(),
@@ -439,60 +542,7 @@ pub fn fit_hard_iron(
         );
     }
 
-    let h = Vec3::new(h1, h2, h3);
-    let finite = h.iter().all(|x| x.is_finite())
-        && circle.radius.is_finite()
-        && circle.residual_rms.is_finite()
-        && circle.condition_number.is_finite()
-        && circle
-            .centre_se
-            .is_none_or(|e| e.iter().all(|x| x.is_finite()))
-        && axis3_se.is_none_or(f64::is_finite);
-    if !finite {
-        return Err(HardIronError::Overflow);
-    }
-    let (earth_field_nt, dip_seen_deg) = if axis3 == Axis3Method::NotDetermined {
-        (None, None)
-    } else {
-        let mean_field = v.iter().map(|x| (x - h).norm()).sum::<f64>() / n as f64;
-        let dip = (!gravity.is_empty()).then(|| {
-            gravity
-                .iter()
-                .map(|(k, g)| {
-                    let t = v[*k] - h;
-                    (g.dot(&t) / (g.norm() * t.norm()))
-                        .clamp(-1.0, 1.0)
-                        .asin()
-                        .to_degrees()
-                })
-                .sum::<f64>()
-                / gravity.len() as f64
-        });
-        (Some(mean_field), dip)
-    };
-
-    Ok(HardIronFit {
-        hard_iron: [h1, h2, h3],
-        centre_se_nt: circle.centre_se,
-        axis3_se_nt: axis3_se,
-        axis3,
-        circle: circle.method,
-        turn_reversed: circle.reversed,
-        radius_nt: circle.radius,
-        residual_rms_nt: circle.residual_rms,
-        condition_number: circle.condition_number,
-        arc_deg: circle.arc_deg,
-        rows: n,
-        accel_rows: if axis3 == Axis3Method::FromDip {
-            gravity.len()
-        } else {
-            0
-        },
-        reference,
-        earth_field_nt,
-        dip_seen_deg,
-        notes,
-    })
+    Ok((axis3, h3, axis3_se))
 }
 
 /// S^-1 of a validated triad (validation guarantees it exists).
