@@ -3,10 +3,13 @@
 //! "Query" and "Reports"). Only the day folders of the range are listed and opened; every
 //! file read is checked (schema, row group CRC-32s).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-use super::{ReadError, day_range, list_files, read_results, result_values};
+use arrow_array::{Float64Array, UInt32Array};
+use inclino_ipc::OrientationSample;
+
+use super::{RESULT_F64, ReadError, column, day_range, list_files, read_batches};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Stat {
@@ -176,73 +179,40 @@ pub fn aggregate(dir: &Path, spec: &AggregateSpec) -> Result<Aggregates, ReadErr
         days: count_days(&files.results),
         ..Default::default()
     };
+    // Column by column, batch by batch: a file's rows are never all in memory (a day of
+    // 500 channels at 1 Hz is 43 M rows), and a channel's open bucket is kept at hand (the
+    // rows come in time order, the channels interleaved).
+    let mut acc = Accumulator::default();
     for f in &files.results {
-        let rows = read_results(f)?;
-        out.rows_read += rows.len() as u64;
-        for r in &rows {
-            if !inside(r.t_s, spec.from_s, spec.to_s) {
-                continue;
+        read_batches::<OrientationSample>(f, |b| {
+            let schema = |reason: String| ReadError::Schema {
+                path: f.to_owned(),
+                reason,
+            };
+            let channel = column::<UInt32Array>(b, "channel").map_err(schema)?;
+            let t_s = column::<Float64Array>(b, "t_s").map_err(schema)?;
+            let flags = column::<UInt32Array>(b, "flags").map_err(schema)?;
+            let alarm = column::<UInt32Array>(b, "alarm_level").map_err(schema)?;
+            let values: Vec<&Float64Array> = spec
+                .columns
+                .iter()
+                .map(|&i| column::<Float64Array>(b, RESULT_F64[i]))
+                .collect::<Result<_, _>>()
+                .map_err(schema)?;
+            out.rows_read += b.num_rows() as u64;
+            for i in 0..b.num_rows() {
+                let r = Sample {
+                    channel: channel.value(i),
+                    t_s: t_s.value(i),
+                    flags: flags.value(i),
+                    alarm_level: alarm.value(i),
+                };
+                acc.add(&mut out, spec, r, |c| values[c].value(i));
             }
-            if spec
-                .channels
-                .as_ref()
-                .is_some_and(|c| c.binary_search(&r.channel).is_err())
-            {
-                continue;
-            }
-            let k = (r.t_s / spec.every_s).floor() as i64;
-            let b = out.buckets.entry((r.channel, k)).or_insert_with(|| Bucket {
-                cells: vec![Cell::default(); spec.columns.len()],
-                ..Default::default()
-            });
-            b.rows += 1;
-            if r.flags & spec.flag_mask != 0 {
-                b.flagged += 1;
-            }
-            if r.alarm_level <= 3 {
-                b.alarm_level = Some(
-                    b.alarm_level
-                        .map_or(r.alarm_level, |l| l.max(r.alarm_level)),
-                );
-            }
-            let values = result_values(r);
-            for (c, i) in b.cells.iter_mut().zip(&spec.columns) {
-                let x = values[*i];
-                if !x.is_finite() {
-                    continue;
-                }
-                c.n += 1;
-                c.sum += x;
-                c.min = c.min.min(x);
-                c.max = c.max.max(x);
-                if spec.keep_values {
-                    c.values.push(x);
-                }
-            }
-            let t = out
-                .channels
-                .entry(r.channel)
-                .or_insert_with(|| ChannelTotals {
-                    first_t_s: r.t_s,
-                    last_t_s: r.t_s,
-                    last_seen: r.t_s,
-                    ..Default::default()
-                });
-            t.rows += 1;
-            if r.flags != 0 {
-                for (bit, n) in t.flag_bits.iter_mut().enumerate() {
-                    *n += u64::from(r.flags >> bit & 1);
-                }
-            }
-            t.first_t_s = t.first_t_s.min(r.t_s);
-            t.last_t_s = t.last_t_s.max(r.t_s);
-            let dt = r.t_s - t.last_seen;
-            if dt > 0.0 && t.intervals.len() < INTERVALS_KEPT {
-                t.intervals.push(dt);
-            }
-            t.last_seen = r.t_s;
-        }
+            Ok(())
+        })?;
     }
+    acc.close(&mut out);
     out.files = files.results;
     if spec.keep_values {
         for b in out.buckets.values_mut() {
@@ -252,6 +222,128 @@ pub fn aggregate(dir: &Path, spec: &AggregateSpec) -> Result<Aggregates, ReadErr
         }
     }
     Ok(out)
+}
+
+/// The fields of a result every aggregate uses.
+#[derive(Clone, Copy)]
+struct Sample {
+    channel: u32,
+    t_s: f64,
+    flags: u32,
+    alarm_level: u32,
+}
+
+/// Each channel's open bucket and totals, so that a row costs one hash lookup; a bucket
+/// goes into (or comes back out of) the ordered map only when the channel's interval
+/// changes, so every cell sums its values in the order they were read.
+#[derive(Default)]
+struct Accumulator {
+    slot_of: HashMap<u32, usize>,
+    open: Vec<(u32, i64, Bucket)>,
+    totals: Vec<ChannelTotals>,
+}
+
+impl Accumulator {
+    /// One result into its bucket and its channel's totals, where the spec's range and
+    /// channels take it; `value(c)` is the spec's `c`-th column.
+    fn add(
+        &mut self,
+        out: &mut Aggregates,
+        spec: &AggregateSpec,
+        r: Sample,
+        value: impl Fn(usize) -> f64,
+    ) {
+        if !inside(r.t_s, spec.from_s, spec.to_s) {
+            return;
+        }
+        if spec
+            .channels
+            .as_ref()
+            .is_some_and(|c| c.binary_search(&r.channel).is_err())
+        {
+            return;
+        }
+        let k = (r.t_s / spec.every_s).floor() as i64;
+        let new_bucket = || Bucket {
+            cells: vec![Cell::default(); spec.columns.len()],
+            ..Default::default()
+        };
+        let slot = match self.slot_of.get(&r.channel) {
+            Some(&slot) => slot,
+            None => {
+                let slot = self.open.len();
+                self.slot_of.insert(r.channel, slot);
+                let bucket = out
+                    .buckets
+                    .remove(&(r.channel, k))
+                    .unwrap_or_else(new_bucket);
+                self.open.push((r.channel, k, bucket));
+                self.totals.push(ChannelTotals {
+                    first_t_s: r.t_s,
+                    last_t_s: r.t_s,
+                    last_seen: r.t_s,
+                    ..Default::default()
+                });
+                slot
+            }
+        };
+        let (channel, open_k, bucket) = &mut self.open[slot];
+        if *open_k != k {
+            let next = out
+                .buckets
+                .remove(&(*channel, k))
+                .unwrap_or_else(new_bucket);
+            let done = std::mem::replace(bucket, next);
+            out.buckets.insert((*channel, *open_k), done);
+            *open_k = k;
+        }
+        let b = bucket;
+        b.rows += 1;
+        if r.flags & spec.flag_mask != 0 {
+            b.flagged += 1;
+        }
+        if r.alarm_level <= 3 {
+            b.alarm_level = Some(
+                b.alarm_level
+                    .map_or(r.alarm_level, |l| l.max(r.alarm_level)),
+            );
+        }
+        for (ci, c) in b.cells.iter_mut().enumerate() {
+            let x = value(ci);
+            if !x.is_finite() {
+                continue;
+            }
+            c.n += 1;
+            c.sum += x;
+            c.min = c.min.min(x);
+            c.max = c.max.max(x);
+            if spec.keep_values {
+                c.values.push(x);
+            }
+        }
+        let t = &mut self.totals[slot];
+        t.rows += 1;
+        if r.flags != 0 {
+            for (bit, n) in t.flag_bits.iter_mut().enumerate() {
+                *n += u64::from(r.flags >> bit & 1);
+            }
+        }
+        t.first_t_s = t.first_t_s.min(r.t_s);
+        t.last_t_s = t.last_t_s.max(r.t_s);
+        let dt = r.t_s - t.last_seen;
+        if dt > 0.0 && t.intervals.len() < INTERVALS_KEPT {
+            t.intervals.push(dt);
+        }
+        t.last_seen = r.t_s;
+    }
+
+    /// The open buckets and the totals into `out`.
+    fn close(self, out: &mut Aggregates) {
+        for ((channel, k, bucket), totals) in self.open.into_iter().zip(self.totals) {
+            out.buckets.insert((channel, k), bucket);
+            out.channels.insert(channel, totals);
+        }
+    }
 }
 
 /// `YYYY-MM-DDTHH:MM:SSZ` of Unix seconds (whole seconds).
