@@ -713,7 +713,9 @@ impl From<&str> for CliError {
     }
 }
 
-/// Runs a parsed command; the error is one message for stderr.
+/// Runs a parsed command; the error is one message for stderr. Long (one match arm a
+/// command, each only moving the parsed flags into that command's options): a dispatch
+/// table, not a function of many jobs.
 pub fn run(cli: Cli) -> Result<String, CliError> {
     refuse_clobber(&cli.command)?;
     match cli.command {
