@@ -361,7 +361,7 @@ pub enum Command {
         unit: Option<String>,
         /// Plots of every channel up to this many channels; beyond, of those that reached
         /// alert and the largest changes, this many in all.
-        #[arg(long, default_value_t = crate::report::DEFAULT_PLOTS)]
+        #[arg(long, default_value_t = inclino::report::DEFAULT_PLOTS)]
         plots: usize,
         /// The HTML file to write.
         #[arg(long)]
