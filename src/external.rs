@@ -16,6 +16,7 @@ use inclino_ipc::iceoryx2::prelude::ipc;
 use inclino_ipc::{
     BatchPublisher, BatchSubscriber, Delivery, Limits, OrientationSample, OrientationTopic, Wakeups,
 };
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     Batch, BuildError, Event, EventKind, EventLevel, Flag, SiteContext, Stage, StageError,
     StagePlugin,
@@ -60,6 +61,12 @@ pub(crate) fn external_services(site: &str, name: &str) -> (String, String) {
 
 impl StagePlugin for ExternalStage {
     const TYPE: &'static str = "external";
+    /// The helper gets the results and may change them. The uncertainty and movement
+    /// columns go through it too, but it does not make them: the stages that do come first.
+    const ACCESS: Access = Access {
+        reads: &[Columns::Angles, Columns::Tilts],
+        writes: &[Columns::Angles, Columns::Tilts],
+    };
     type Config = ExternalConfig;
 
     fn build(config: ExternalConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

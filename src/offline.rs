@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use inclino_sdk::{Batch, EventKind, EventLevel, FLAG_WORDS};
+use inclino_sdk::{Batch, Columns, EventKind, EventLevel, FLAG_WORDS};
 
 use crate::atomic::AtomicFile;
 use crate::pipeline::{Admission, BATCH_SAMPLES, HEALTH_FLAGS, Intake, Pipeline};
@@ -121,10 +121,11 @@ pub fn process_file_with_events(
     events: Option<&Path>,
 ) -> Result<ProcessSummary, ProcessError> {
     let site = Site::load(config)?;
-    for w in site.warnings() {
+    let registry = Registry::builtin();
+    for w in site.warnings(&registry.declarations()) {
         eprintln!("inclino: warning: {w}");
     }
-    process_site(&site, &Registry::builtin(), input, output, events)
+    process_site(&site, &registry, input, output, events)
 }
 
 /// Runs `process` for a resolved site with a given registry.
@@ -146,12 +147,8 @@ pub(crate) fn process_site(
     let columns = ResultColumns {
         true_azimuth: site.context.reference.declination_deg.is_some(),
         gyro_azimuth: inputs.gyro,
-        uncertainty: pipeline
-            .stage_names()
-            .contains(&<inclino_uncertainty::UncertaintyStage as inclino_sdk::StagePlugin>::TYPE),
-        movement: pipeline
-            .stage_names()
-            .contains(&<inclino_movement::MovementStage as inclino_sdk::StagePlugin>::TYPE),
+        uncertainty: pipeline.writes(Columns::Uncertainty),
+        movement: pipeline.writes(Columns::Movement),
     };
     let out_error = |source| ProcessError::Output {
         path: output.to_owned(),

@@ -5,8 +5,8 @@
 
 use inclino_sdk::model::wrap_360;
 use inclino_sdk::{
-    Batch, ChannelShare, Event, EventKind, EventLevel, Flag, InputColumns, RawInput, SiteContext,
-    Stage, StageError,
+    Batch, ChannelShare, Columns, Event, EventKind, EventLevel, Flag, InputColumns, RawInput,
+    SiteContext, Stage, StageError,
 };
 
 use crate::registry::{Registry, StageBuildError};
@@ -14,6 +14,8 @@ use crate::site::Site;
 
 pub struct Pipeline {
     stages: Vec<Box<dyn Stage>>,
+    /// What the stages declared they write (`StagePlugin::ACCESS`).
+    writes: Vec<Columns>,
     declination_deg: Option<f64>,
 }
 
@@ -39,14 +41,21 @@ impl Pipeline {
             share,
             ..site.context.clone()
         };
-        check_health_first(site)?;
+        check_order(site, registry)?;
         let stages = site
             .stages
             .iter()
             .map(|spec| registry.build(spec, &context))
             .collect::<Result<_, _>>()?;
+        let writes = site
+            .stages
+            .iter()
+            .filter_map(|spec| registry.access(&spec.type_name))
+            .flat_map(|a| a.writes.iter().copied())
+            .collect();
         Ok(Pipeline {
             stages,
+            writes,
             declination_deg: context.reference.declination_deg,
         })
     }
@@ -89,6 +98,11 @@ impl Pipeline {
         self.stages.iter().map(|s| s.type_name()).collect()
     }
 
+    /// Whether a stage declares it writes `columns` (the results' optional columns).
+    pub fn writes(&self, columns: Columns) -> bool {
+        self.writes.contains(&columns)
+    }
+
     /// Runs every stage over the batch, then derives the true azimuth and puts the
     /// batch's events in time order.
     pub fn process(&mut self, batch: &mut Batch) -> Result<(), StageError> {
@@ -110,29 +124,65 @@ impl Pipeline {
     }
 }
 
-/// The health stage reads raw signals (its full scales are mapped through the sensor's
-/// raw calibration): after a stage that corrects them its checks would be silently wrong.
-fn check_health_first(site: &Site) -> Result<(), StageBuildError> {
-    let health = <inclino_health::HealthStage as inclino_sdk::StagePlugin>::TYPE;
-    let correcting = ["temperature", "misalignment"];
-    let mut seen = None;
+/// The stage order against what each stage declares it reads and writes
+/// (`StagePlugin::ACCESS`, docs/architecture.md): a stage that reads the raw signals after
+/// one that corrects them would be silently wrong (the health stage's full scales are
+/// mapped through the raw calibration), and one that reads a result no stage before it
+/// writes would find it empty. A type the registry does not know is left to
+/// `Registry::build`, which refuses it.
+fn check_order(site: &Site, registry: &Registry) -> Result<(), StageBuildError> {
+    let mut corrected_by: Option<&str> = None;
+    let mut written: Vec<Columns> = Vec::new();
     for spec in &site.stages {
-        if correcting.contains(&spec.type_name.as_str()) {
-            seen.get_or_insert(spec.type_name.as_str());
-        } else if spec.type_name == health
-            && let Some(before) = seen
+        let Some(access) = registry.access(&spec.type_name) else {
+            continue;
+        };
+        let refuse = |message: String| StageBuildError {
+            line: spec.line,
+            index: spec.index,
+            type_name: spec.type_name.clone(),
+            message,
+        };
+        if access.reads(Columns::RawTriads)
+            && let Some(before) = corrected_by
         {
-            return Err(StageBuildError {
-                line: spec.line,
-                index: spec.index,
-                type_name: spec.type_name.clone(),
-                message: format!(
-                    "must come before `{before}`: it checks the raw signals, which `{before}` corrects"
-                ),
-            });
+            return Err(refuse(format!(
+                "must come before `{before}`: it reads the raw signals, which `{before}` corrects"
+            )));
         }
+        if let Some(missing) = access
+            .reads
+            .iter()
+            .find(|c| c.is_result() && !written.contains(c))
+        {
+            return Err(refuse(format!(
+                "it reads {}, which no stage before it writes{}",
+                missing.words(),
+                after(registry, *missing)
+            )));
+        }
+        if access.corrects() {
+            corrected_by.get_or_insert(spec.type_name.as_str());
+        }
+        written.extend(access.writes.iter().copied());
     }
     Ok(())
+}
+
+/// `: put it after `T`` for the types that make `columns` (write them without reading
+/// them), or nothing when no registered type does.
+fn after(registry: &Registry, columns: Columns) -> String {
+    let makers: Vec<String> = registry
+        .declarations()
+        .into_iter()
+        .filter(|(_, a)| a.writes(columns) && !a.reads(columns))
+        .map(|(n, _)| format!("`{n}`"))
+        .collect();
+    if makers.is_empty() {
+        String::new()
+    } else {
+        format!(": put it after {}", makers.join(" or "))
+    }
 }
 
 /// Sorts events by `t_s`, equal times in the order they were raised. The runtime's (a
@@ -750,5 +800,125 @@ mod tests {
         assert!((gaps[0][2] - 0.4).abs() < 1e-12 && (gaps[0][3] - 0.1).abs() < 1e-12);
         assert!(gaps[1][0].is_nan() && gaps[1][1].is_nan());
         assert!((gaps[1][2] - 0.4).abs() < 1e-12);
+    }
+
+    fn order(stages: &[&str]) -> Result<(), String> {
+        let site = Site::in_memory("order", Default::default(), Vec::new(), stages);
+        check_order(&site, &Registry::builtin()).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn the_stage_order_is_checked_from_the_declarations() {
+        let shipped = [
+            "health",
+            "temperature",
+            "misalignment",
+            "orientation",
+            "deviation",
+            "anomaly",
+            "uncertainty",
+            "tilt_rate",
+            "movement",
+            "external",
+        ];
+        assert_eq!(order(&shipped), Ok(()));
+        assert_eq!(order(&[]), Ok(()));
+        // Unknown types are left to the build, which names them.
+        assert_eq!(order(&["kalman", "health"]), Ok(()));
+        let e = order(&["temperature", "misalignment", "health"]).unwrap_err();
+        assert!(
+            e.contains("stage 3 (type = \"health\")")
+                && e.contains(
+                    "must come before `temperature`: it reads the raw signals, which `temperature` corrects"
+                ),
+            "{e}"
+        );
+        let e = order(&["misalignment", "temperature"]).unwrap_err();
+        assert!(
+            e.contains("stage 2") && e.contains("before `misalignment`"),
+            "{e}"
+        );
+        let e = order(&["misalignment", "deviation", "orientation"]).unwrap_err();
+        assert!(
+            e.contains("type = \"deviation\"")
+                && e.contains(
+                    "reads the angles, which no stage before it writes: put it after `orientation`"
+                ),
+            "{e}"
+        );
+        let e = order(&["misalignment", "movement"]).unwrap_err();
+        assert!(
+            e.contains("reads the tilts") && e.contains("`orientation`"),
+            "{e}"
+        );
+        let e = order(&["external", "orientation"]).unwrap_err();
+        assert!(e.contains("type = \"external\""), "{e}");
+    }
+
+    #[test]
+    fn every_builtin_stage_declares_what_it_touches() {
+        let registry = Registry::builtin();
+        for (name, access) in registry.declarations() {
+            assert!(
+                !access.reads.is_empty(),
+                "`{name}` declares nothing it reads"
+            );
+        }
+        let only = |c: Columns| -> Vec<&str> {
+            registry
+                .declarations()
+                .into_iter()
+                .filter(|(_, a)| a.writes(c) && !a.reads(c))
+                .map(|(n, _)| n)
+                .collect()
+        };
+        // One maker of each result group, and one stage that applies the calibration.
+        for c in [
+            Columns::Angles,
+            Columns::Tilts,
+            Columns::Uncertainty,
+            Columns::Movement,
+        ] {
+            assert_eq!(only(c).len(), 1, "{c:?}: {:?}", only(c));
+        }
+        assert_eq!(only(Columns::CalibratedTriads).len(), 1);
+    }
+
+    #[test]
+    fn the_calibration_warning_names_the_stage_that_applies_it() {
+        let sensor = inclino_sdk::SensorCalibration {
+            accelerometer: Some(inclino_sdk::TriadCalibration {
+                offset: [0.01, 0.0, 0.0],
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let declared = Registry::builtin().declarations();
+        let warnings = |stages: &[&str]| {
+            Site::in_memory("w", Default::default(), vec![sensor.clone()], stages)
+                .warnings(&declared)
+        };
+        let w = warnings(&["health", "orientation"]);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(
+            w[0].contains("there is no `misalignment` stage")
+                && w[0].ends_with("Add [[stages]] type = \"misalignment\" before `orientation`"),
+            "{w:?}"
+        );
+        assert_eq!(
+            warnings(&["misalignment", "orientation"]),
+            Vec::<String>::new()
+        );
+        // Nothing declares applying it: nothing to suggest.
+        assert_eq!(
+            Site::in_memory(
+                "w",
+                Default::default(),
+                vec![sensor.clone()],
+                &["orientation"]
+            )
+            .warnings(&[]),
+            Vec::<String>::new()
+        );
     }
 }

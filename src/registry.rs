@@ -2,7 +2,7 @@
 //! `deny_unknown_fields` config from its TOML table and builds the runtime stage.
 //! A stage in its own crate is added with `Registry::register::<ItsPlugin>()`.
 
-use inclino_sdk::{SiteContext, Stage, StagePlugin};
+use inclino_sdk::{Access, SiteContext, Stage, StagePlugin};
 
 use crate::site::StageSpec;
 
@@ -18,9 +18,9 @@ fn build_with<P: StagePlugin>(
     P::build(config, site).map_err(|e| e.to_string())
 }
 
-/// Stage types by name.
+/// Stage types by name, each with what it reads and writes (`StagePlugin::ACCESS`).
 pub struct Registry {
-    entries: Vec<(&'static str, BuildFn)>,
+    entries: Vec<(&'static str, BuildFn, Access)>,
 }
 
 /// A stage that could not be built; names the site file line and the stage.
@@ -59,13 +59,26 @@ impl Registry {
 
     /// Adds (or replaces) a stage type.
     pub fn register<P: StagePlugin>(&mut self) {
-        self.entries.retain(|(name, _)| *name != P::TYPE);
-        self.entries.push((P::TYPE, build_with::<P>));
+        self.entries.retain(|(name, _, _)| *name != P::TYPE);
+        self.entries.push((P::TYPE, build_with::<P>, P::ACCESS));
     }
 
     /// The registered type names.
     pub fn types(&self) -> Vec<&'static str> {
-        self.entries.iter().map(|(n, _)| *n).collect()
+        self.entries.iter().map(|(n, _, _)| *n).collect()
+    }
+
+    /// What a registered type reads and writes; `None` for a type not registered.
+    pub fn access(&self, type_name: &str) -> Option<Access> {
+        self.entries
+            .iter()
+            .find(|(n, _, _)| *n == type_name)
+            .map(|(_, _, a)| *a)
+    }
+
+    /// Every registered type with its declaration, in registration order.
+    pub fn declarations(&self) -> Vec<(&'static str, Access)> {
+        self.entries.iter().map(|(n, _, a)| (*n, *a)).collect()
     }
 
     /// Builds one configured stage.
@@ -80,10 +93,10 @@ impl Registry {
             type_name: spec.type_name.clone(),
             message,
         };
-        let (_, build) = self
+        let (_, build, _) = self
             .entries
             .iter()
-            .find(|(n, _)| *n == spec.type_name)
+            .find(|(n, _, _)| *n == spec.type_name)
             .ok_or_else(|| {
                 error(format!(
                     "unknown stage type; known types: {}",

@@ -5,7 +5,9 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use inclino_sdk::{ChannelContext, ReferenceSource, SensorCalibration, SiteContext, SiteReference};
+use inclino_sdk::{
+    Access, ChannelContext, Columns, ReferenceSource, SensorCalibration, SiteContext, SiteReference,
+};
 use serde::Deserialize;
 
 use crate::sensor_file::{self, SensorFileError};
@@ -518,8 +520,9 @@ fn is_identity(t: &inclino_sdk::TriadCalibration) -> bool {
 
 impl Site {
     /// Settings that run but are probably not what was meant (docs/operating-mistakes.md):
-    /// said at the start of `run` and `process`, never refused.
-    pub fn warnings(&self) -> Vec<String> {
+    /// said at the start of `run` and `process`, never refused. `declared`: the stage
+    /// types with what they read and write (`Registry::declarations`).
+    pub fn warnings(&self, declared: &[(&'static str, Access)]) -> Vec<String> {
         let mut out = Vec::new();
         #[cfg(not(feature = "rerun"))]
         if self.rerun.is_some() {
@@ -528,8 +531,23 @@ impl Site {
                 self.path.display()
             ));
         }
-        let has = |t: &str| self.stages.iter().any(|s| s.type_name == t);
-        if !has("misalignment") {
+        let access = |t: &str| declared.iter().find(|(n, _)| *n == t).map(|(_, a)| *a);
+        let calibrated_by = |a: &Access| a.writes(Columns::CalibratedTriads);
+        let applied = self
+            .stages
+            .iter()
+            .any(|s| access(&s.type_name).is_some_and(|a| calibrated_by(&a)));
+        // The type that applies the sensor calibration, and the first stage that wants it
+        // applied (the site's, else the first registered type's).
+        let applier = declared.iter().find(|(_, a)| calibrated_by(a));
+        let reads = |a: &Access| a.reads(Columns::CalibratedTriads);
+        let reader = self
+            .stages
+            .iter()
+            .map(|s| s.type_name.as_str())
+            .find(|t| access(t).is_some_and(|a| reads(&a)))
+            .or_else(|| declared.iter().find(|(_, a)| reads(a)).map(|(n, _)| *n));
+        if !applied && let Some((applier, _)) = applier {
             let calibrated: Vec<String> = self
                 .context
                 .channels
@@ -547,8 +565,9 @@ impl Site {
                 .map(|c| c.id.to_string())
                 .collect();
             if !calibrated.is_empty() {
+                let before = reader.map(|r| format!(" before `{r}`")).unwrap_or_default();
                 out.push(format!(
-                    "site file {}: there is no `misalignment` stage, so the calibrations in the sensor files of channel(s) {} (offset, matrix) are not applied: the angles come from the raw signals. Add [[stages]] type = \"misalignment\" before `orientation`",
+                    "site file {}: there is no `{applier}` stage, so the calibrations in the sensor files of channel(s) {} (offset, matrix) are not applied: the angles come from the raw signals. Add [[stages]] type = \"{applier}\"{before}",
                     self.path.display(),
                     calibrated.join(", ")
                 ));

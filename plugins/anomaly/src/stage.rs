@@ -6,6 +6,7 @@
 //! anomaly flags `anomaly_corrected`.
 
 use inclino_sdk::model::wrap_360;
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     Batch, BuildError, Event, EventKind, EventLevel, Flag, SiteContext, Stage, StageError,
     StagePlugin,
@@ -212,6 +213,11 @@ fn one_of<'a>(key: &'static str, value: &str, allowed: &[&'a str]) -> Result<&'a
 
 impl StagePlugin for AnomalyStage {
     const TYPE: &'static str = "anomaly";
+    /// Its checks read |g|, |T| and dip, its detector the field vector; it corrects the azimuth and heading.
+    const ACCESS: Access = Access {
+        reads: &[Columns::CalibratedTriads, Columns::Angles],
+        writes: &[Columns::Angles],
+    };
     type Config = AnomalyConfig;
 
     fn build(config: AnomalyConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

@@ -3,6 +3,7 @@
 //! the misalignment stage (it is part of the triad correction in the sensor file).
 
 use inclino_sdk::model::wrap_360;
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{Batch, BuildError, SiteContext, Stage, StageError, StagePlugin};
 use serde::Deserialize;
 
@@ -20,6 +21,11 @@ pub struct DeviationStage {
 
 impl StagePlugin for DeviationStage {
     const TYPE: &'static str = "deviation";
+    /// It corrects the azimuth and heading.
+    const ACCESS: Access = Access {
+        reads: &[Columns::Angles],
+        writes: &[Columns::Angles],
+    };
     type Config = DeviationConfig;
 
     fn build(_config: DeviationConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

@@ -2,6 +2,7 @@
 //! and a spike detector per axis, its presence, and one rate-limited episode per kind of
 //! fault; all allocated at build.
 
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     Batch, BuildError, Event, EventKind, EventLevel, Flag, SiteContext, Stage, StageError,
     StagePlugin,
@@ -161,6 +162,11 @@ fn full_scale(key: &'static str, value: f64, unit: &str) -> Result<f64, BuildErr
 
 impl StagePlugin for HealthStage {
     const TYPE: &'static str = "health";
+    /// It checks the signals as acquired (its full scales are mapped through the raw calibration); a failed or saturated reading it empties, which corrects nothing.
+    const ACCESS: Access = Access {
+        reads: &[Columns::RawTriads],
+        writes: &[],
+    };
     type Config = HealthConfig;
 
     fn build(config: HealthConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

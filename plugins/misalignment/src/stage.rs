@@ -1,6 +1,7 @@
 //! The misalignment stage: raw triad signals to ideal body components, `v = S^-1 (u - o)`
 //! (minus the hard iron for the magnetometer), or the paper's first-order form.
 
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     Batch, BuildError, Mat3, SiteContext, Stage, StageError, StagePlugin, TriadCalibration,
     TriadColumns, Vec3,
@@ -84,6 +85,11 @@ pub struct MisalignmentStage {
 
 impl StagePlugin for MisalignmentStage {
     const TYPE: &'static str = "misalignment";
+    /// It applies the sensor calibration to the signals as the stages before left them (the temperature drift removed).
+    const ACCESS: Access = Access {
+        reads: &[Columns::CorrectedTriads],
+        writes: &[Columns::CalibratedTriads],
+    };
     type Config = MisalignmentConfig;
 
     fn build(config: MisalignmentConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

@@ -2,6 +2,7 @@
 //! window and a state per alarm rule, all allocated at build.
 
 use inclino_sdk::model::wrap_360;
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     AlarmLevel, AlarmQuantity, AlarmRule, AlarmUnit, Batch, BuildError, ChannelBaseline, Event,
     EventKind, EventLevel, Flag, SiteContext, Stage, StageError, StagePlugin,
@@ -123,6 +124,11 @@ fn missing(what: String) -> BuildError {
 
 impl StagePlugin for MovementStage {
     const TYPE: &'static str = "movement";
+    /// The change of the tilts since the baseline.
+    const ACCESS: Access = Access {
+        reads: &[Columns::Tilts],
+        writes: &[Columns::Movement],
+    };
     type Config = MovementConfig;
 
     fn build(config: MovementConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

@@ -2,6 +2,7 @@
 //! (docs/math.md, "Angles from corrected body components"), four samples at a time
 //! through `kernel`, then the per-sample decisions (flags, what is left empty).
 
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     Batch, BuildError, Flag, SiteContext, Stage, StageError, StagePlugin, TriadColumns,
 };
@@ -51,6 +52,11 @@ pub struct OrientationStage {
 
 impl StagePlugin for OrientationStage {
     const TYPE: &'static str = "orientation";
+    /// Angles and tilts from the ideal body components.
+    const ACCESS: Access = Access {
+        reads: &[Columns::CalibratedTriads],
+        writes: &[Columns::Angles, Columns::Tilts],
+    };
     type Config = OrientationConfig;
 
     fn build(config: OrientationConfig, _site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

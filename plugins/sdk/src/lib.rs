@@ -36,7 +36,7 @@ pub use flags::{FLAG_WORDS, Flag, flag_words};
 pub use model::{Angles, Mat3, Orientation, Vec3};
 pub use monitoring::{AlarmRule, ChannelBaseline, ChannelMonitoring, Monitoring, ThermalTilt};
 pub use stage::{
-    BuildError, ChannelContext, ChannelShare, InputColumns, ReferenceSource, SiteContext,
-    SiteReference, Stage, StageError, StagePlugin,
+    Access, BuildError, ChannelContext, ChannelShare, Columns, InputColumns, ReferenceSource,
+    SiteContext, SiteReference, Stage, StageError, StagePlugin,
 };
 pub use uncertainty::{CalibrationUncertainty, TriadUncertainty};

@@ -57,10 +57,90 @@ pub enum BuildError {
     MissingInput { stage: &'static str, what: String },
 }
 
+/// The parts of a batch a stage can read or write, for the runtime's checks of the stage
+/// order and for what the results carry (docs/architecture.md, "Adding a stage"). Flags
+/// and events are not listed: any stage may raise them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Columns {
+    /// The sensor triads as acquired. A stage that reads them must come before every
+    /// stage that writes `CorrectedTriads` or `CalibratedTriads`.
+    RawTriads,
+    /// The triads as the stages before left them; a stage that writes them corrects them
+    /// (the temperature drift).
+    CorrectedTriads,
+    /// The triads with the sensor file's calibration (offset, matrix, hard iron) applied:
+    /// ideal body components. The stage that writes them applies the sensor calibration
+    /// (without one the angles come from the raw signals: a warning, not an error).
+    CalibratedTriads,
+    /// Zenith, azimuth, sighting, heading, |g|, |T|, dip and the gyro azimuth.
+    Angles,
+    /// Tilt1 and tilt2.
+    Tilts,
+    /// The 1-sigma columns of zenith, azimuth and sighting.
+    Uncertainty,
+    /// The change since the baseline, its rate, the displacement and the alarm level.
+    Movement,
+}
+
+impl Columns {
+    /// In words, for messages.
+    pub fn words(self) -> &'static str {
+        match self {
+            Columns::RawTriads => "the raw signals",
+            Columns::CorrectedTriads => "the corrected signals",
+            Columns::CalibratedTriads => "the calibrated signals",
+            Columns::Angles => "the angles",
+            Columns::Tilts => "the tilts",
+            Columns::Uncertainty => "the uncertainty columns",
+            Columns::Movement => "the movement columns",
+        }
+    }
+
+    /// A result column group (not triads): one a stage reads must be written by a stage
+    /// before it.
+    pub fn is_result(self) -> bool {
+        !matches!(
+            self,
+            Columns::RawTriads | Columns::CorrectedTriads | Columns::CalibratedTriads
+        )
+    }
+}
+
+/// What a stage reads and writes (`StagePlugin::ACCESS`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Access {
+    pub reads: &'static [Columns],
+    pub writes: &'static [Columns],
+}
+
+impl Access {
+    /// Declares nothing: the runtime checks nothing about the stage's place.
+    pub const NONE: Access = Access {
+        reads: &[],
+        writes: &[],
+    };
+
+    pub fn reads(&self, c: Columns) -> bool {
+        self.reads.contains(&c)
+    }
+
+    pub fn writes(&self, c: Columns) -> bool {
+        self.writes.contains(&c)
+    }
+
+    /// Whether it changes the triads (a stage that reads the raw ones must come before).
+    pub fn corrects(&self) -> bool {
+        self.writes(Columns::CorrectedTriads) || self.writes(Columns::CalibratedTriads)
+    }
+}
+
 /// A stage type that can be built from its TOML table (the registry's entry).
 pub trait StagePlugin {
     /// The `type` name in `[[stages]]`.
     const TYPE: &'static str;
+    /// What its `process` reads and writes; the runtime refuses a stage order that
+    /// contradicts it. The default declares nothing (nothing is checked).
+    const ACCESS: Access = Access::NONE;
     /// Its options; `#[serde(deny_unknown_fields)]`, every field with a default.
     type Config: DeserializeOwned;
     fn build(config: Self::Config, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError>;

@@ -4,6 +4,7 @@
 //! Inverse of the model in docs/math.md: `u'_i = o_i + (u_i - o_i - o1 dT - o2 dT^2) /
 //! (1 + s1 dT + s2 dT^2)`, after which the misalignment stage's `S^-1 (u' - o)` holds.
 
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     Batch, BuildError, Flag, SiteContext, Stage, StageError, StagePlugin, TriadCalibration,
     TriadColumns,
@@ -57,6 +58,11 @@ pub struct TemperatureStage {
 
 impl StagePlugin for TemperatureStage {
     const TYPE: &'static str = "temperature";
+    /// Its drift model is in the raw signals; it removes the drift from them.
+    const ACCESS: Access = Access {
+        reads: &[Columns::RawTriads],
+        writes: &[Columns::CorrectedTriads],
+    };
     type Config = TemperatureConfig;
 
     fn build(_config: TemperatureConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

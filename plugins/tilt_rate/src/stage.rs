@@ -1,6 +1,7 @@
 //! The tilt-rate stage: per channel slot a `SlopeWindow` over tilt1 and tilt2 and a small
 //! alarm state machine (hold to raise, hold to clear), all allocated at build.
 
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     Batch, BuildError, Event, EventKind, EventLevel, Flag, SiteContext, Stage, StageError,
     StagePlugin,
@@ -147,6 +148,11 @@ fn bad(key: &'static str, reason: String) -> BuildError {
 
 impl StagePlugin for TiltRateStage {
     const TYPE: &'static str = "tilt_rate";
+    /// It watches the tilts (flags and events only).
+    const ACCESS: Access = Access {
+        reads: &[Columns::Tilts],
+        writes: &[],
+    };
     type Config = TiltRateConfig;
 
     fn build(config: TiltRateConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

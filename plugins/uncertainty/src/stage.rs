@@ -15,6 +15,7 @@
 //! cells for the angles that triad feeds.
 
 use inclino_sdk::uncertainty::TriadUncertainty;
+use inclino_sdk::{Access, Columns};
 use inclino_sdk::{
     Batch, BuildError, Mat3, SiteContext, Stage, StageError, StagePlugin, TriadCalibration, Vec3,
 };
@@ -91,6 +92,11 @@ pub struct UncertaintyStage {
 
 impl StagePlugin for UncertaintyStage {
     const TYPE: &'static str = "uncertainty";
+    /// The angles' 1-sigma from the body vectors, where the angle exists.
+    const ACCESS: Access = Access {
+        reads: &[Columns::CalibratedTriads, Columns::Angles],
+        writes: &[Columns::Uncertainty],
+    };
     type Config = UncertaintyConfig;
 
     fn build(config: UncertaintyConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {

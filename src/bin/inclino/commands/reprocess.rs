@@ -150,7 +150,7 @@ fn name_t_s(path: &Path) -> Option<f64> {
 
 pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
     let site = Site::load(&o.config).map_err(|e| e.to_string())?;
-    for w in site.warnings() {
+    for w in site.warnings(&Registry::builtin().declarations()) {
         eprintln!("inclino: warning: {w}");
     }
     if let (Some(a), Some(b)) = (o.from_s, o.to_s)

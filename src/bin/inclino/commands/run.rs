@@ -302,7 +302,7 @@ pub fn run(
         }
     }
     if config.is_some() {
-        for w in site.warnings() {
+        for w in site.warnings(&Registry::builtin().declarations()) {
             eprintln!("inclino: warning: {w}");
         }
     }
