@@ -117,3 +117,146 @@ fn the_checker_finds_a_cycle() {
         BTreeSet::from(["site".to_string(), "table".to_string()])
     );
 }
+
+/// The string literals of Rust code, comments skipped (raw strings, escapes and char
+/// literals are read as the compiler reads them; escapes are kept as written).
+fn string_literals(code: &str) -> Vec<String> {
+    let t = code.as_bytes();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < t.len() {
+        let rest = &code[i..];
+        if rest.starts_with("//") {
+            i += rest.find('\n').unwrap_or(rest.len());
+        } else if rest.starts_with("/*") {
+            i += rest.find("*/").map_or(rest.len(), |e| e + 2);
+        } else if t[i] == b'r'
+            && (rest.starts_with("r\"") || rest.starts_with("r#"))
+            && (i == 0 || !(t[i - 1].is_ascii_alphanumeric() || t[i - 1] == b'_'))
+        {
+            let hashes = rest[1..].bytes().take_while(|b| *b == b'#').count();
+            if rest.as_bytes().get(1 + hashes) != Some(&b'"') {
+                i += 1;
+                continue;
+            }
+            let body = &rest[2 + hashes..];
+            let end = body
+                .find(&format!("\"{}", "#".repeat(hashes)))
+                .unwrap_or(body.len());
+            out.push(body[..end].to_string());
+            i += 2 + hashes + end + 1 + hashes;
+        } else if t[i] == b'"' {
+            let mut j = i + 1;
+            while j < t.len() && t[j] != b'"' {
+                j += if t[j] == b'\\' { 2 } else { 1 };
+            }
+            out.push(code[i + 1..j.min(t.len())].to_string());
+            i = j + 1;
+        } else if t[i] == b'\'' && t.get(i + 1) == Some(&b'\\') {
+            // '\'' or '\u{..}': to the closing quote after the escaped character.
+            i += 3 + rest[3..].find('\'').unwrap_or(0) + 1;
+        } else if t[i] == b'\'' && t.get(i + 2) == Some(&b'\'') {
+            i += 3;
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+/// The stage type names `code` (before its `#[cfg(test)]` part) names in a string: a
+/// literal that is the name, or has it in backticks or quotes (`type = \"x\"`).
+fn named_stages(code: &str, types: &[&str]) -> Vec<String> {
+    let code = code.split("#[cfg(test)]").next().unwrap_or("");
+    let mut out = Vec::new();
+    for lit in string_literals(code) {
+        for t in types {
+            let quoted = [format!("`{t}`"), format!("\\\"{t}\\\""), format!("'{t}'")];
+            if lit == *t || quoted.iter().any(|q| lit.contains(q.as_str())) {
+                out.push(format!("{t} in {lit:?}"));
+            }
+        }
+    }
+    out
+}
+
+/// The runtime knows stages by what they declare they read and write
+/// (`StagePlugin::ACCESS`, docs/architecture.md), not by name: its files that build and
+/// order the stages, decide the results' columns and warn about a site name no stage type
+/// and use no stage's crate but the registry.
+/// (Stage-specific prose elsewhere, the binary's commands and `external.rs`, which is a
+/// stage, are not scanned.)
+#[test]
+fn the_runtime_names_no_stage_type() {
+    let registry = inclino::registry::Registry::builtin();
+    let types = registry.types();
+    assert!(types.len() >= 10, "{types:?}");
+    let src = repo().join("src");
+    let mut files: Vec<std::path::PathBuf> = [
+        "pipeline.rs",
+        "offline.rs",
+        "site.rs",
+        "registry.rs",
+        "results_csv.rs",
+        "convert.rs",
+    ]
+    .iter()
+    .map(|f| src.join(f))
+    .collect();
+    for entry in std::fs::read_dir(src.join("live")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "rs") {
+            files.push(path);
+        }
+    }
+    let mut found = Vec::new();
+    for path in &files {
+        let text = std::fs::read_to_string(path).unwrap();
+        for hit in named_stages(&text, &types) {
+            found.push(format!("{}: {hit}", path.display()));
+        }
+        // Nor by their crates' items (`<inclino_x::XStage as StagePlugin>::TYPE`): only
+        // the registry lists the built-in stages.
+        if !path.ends_with("registry.rs") {
+            let code = text.split("#[cfg(test)]").next().unwrap_or("");
+            for t in &types {
+                if code.contains(&format!("inclino_{t}::")) {
+                    found.push(format!("{}: uses the crate of `{t}`", path.display()));
+                }
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "stage types named in the runtime:\n{}",
+        found.join("\n")
+    );
+}
+
+#[test]
+fn the_checker_finds_a_stage_named_in_a_string() {
+    let types = ["misalignment", "tilt_rate"];
+    let found = |code: &str| named_stages(code, &types);
+    assert_eq!(found("fn f() -> bool { t == \"misalignment\" }").len(), 1);
+    assert_eq!(
+        found("fn f() { w(\"there is no `tilt_rate` stage\") }").len(),
+        1
+    );
+    assert_eq!(
+        found("const S: &str = r#\"type = \\\"misalignment\\\"\"#;").len(),
+        1
+    );
+    assert_eq!(
+        found("const S: &str = \"type = \\\"misalignment\\\"\";").len(),
+        1
+    );
+    // Prose, comments, char literals and the tests are not names.
+    assert!(found("fn f() { w(\"a misalignment of the axes\") }").is_empty());
+    assert!(found("// \"misalignment\"\nfn f() -> char { '\"' }").is_empty());
+    assert!(found("fn f() -> char { '\\'' } const S: &str = \"ok\";").is_empty());
+    assert!(found("fn f() {}\n#[cfg(test)]\nconst S: &str = \"misalignment\";").is_empty());
+    assert_eq!(
+        string_literals("let a = '\"'; let b = \"x\\\"y\"; let c = r\"z\";"),
+        ["x\\\"y", "z"]
+    );
+}
