@@ -6,7 +6,7 @@
 //! file once space is freed.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use crate::common::{assert_refused, inclino, repo, scratch};
@@ -227,6 +227,8 @@ fn a_truncated_or_corrupt_file_is_refused_and_its_sound_part_replays_when_asked(
     }
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn a_recorder_killed_with_sigkill_leaves_a_partial_that_replays_and_is_sealed_on_restart() {
     let _serial = serial();
@@ -429,65 +431,6 @@ impl Drop for Tmpfs {
     }
 }
 
-/// A child with stderr into a file that the test reads while it runs; killed on drop.
-struct Watched {
-    child: Child,
-    stderr: PathBuf,
-}
-
-impl Watched {
-    fn spawn(cmd: &mut Command, stderr: PathBuf) -> Watched {
-        let f = std::fs::File::create(&stderr).unwrap();
-        let child = cmd
-            .stdout(Stdio::piped())
-            .stderr(Stdio::from(f))
-            .spawn()
-            .unwrap();
-        Watched { child, stderr }
-    }
-
-    fn stderr(&self) -> String {
-        std::fs::read_to_string(&self.stderr).unwrap_or_default()
-    }
-
-    fn wait_for_stderr(&self, needle: &str, limit: Duration) {
-        let start = Instant::now();
-        while !self.stderr().contains(needle) {
-            assert!(
-                start.elapsed() < limit,
-                "`{needle}` not on stderr within {limit:?}: {}",
-                self.stderr()
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-
-    fn finish(mut self, limit: Duration) -> (Option<i32>, String, String) {
-        let start = Instant::now();
-        while self.child.try_wait().unwrap().is_none() {
-            assert!(start.elapsed() < limit, "did not finish: {}", self.stderr());
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let mut out = String::new();
-        use std::io::Read;
-        self.child
-            .stdout
-            .take()
-            .unwrap()
-            .read_to_string(&mut out)
-            .unwrap();
-        let code = self.child.wait().unwrap().code();
-        (code, out, self.stderr())
-    }
-}
-
-impl Drop for Watched {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
 /// What a recorder said and wrote through a disk-full outage of about a second.
 struct Outage {
     code: Option<i32>,
@@ -510,7 +453,8 @@ fn through_a_full_disk(test: &str, backlog_mb: &str) -> Option<Outage> {
     let out = disk.path.join("archive");
     let site = unique_site("disk-full");
     let ready = d.join("rec.ready");
-    let rec = Watched::spawn(
+    let rec = Proc::spawn_stderr_to(
+        "recorder",
         bin()
             .args(["record", "--site", &site, "--output"])
             .arg(&out)
@@ -558,8 +502,8 @@ fn through_a_full_disk(test: &str, backlog_mb: &str) -> Option<Outage> {
             ])
             .arg(&file),
     );
-    rec.wait_for_stderr("No space left on device", Duration::from_secs(30));
-    let err = rec.stderr();
+    rec.wait_for_log("No space left on device", Duration::from_secs(30));
+    let err = rec.log();
     let first = err.lines().next().unwrap();
     assert!(first.starts_with("inclino record: error: "), "{err}");
     assert!(first.contains(".arrow.partial: cannot write"), "{first}");
@@ -582,7 +526,7 @@ fn through_a_full_disk(test: &str, backlog_mb: &str) -> Option<Outage> {
         assert!(name(f) > name(&sealed), "{during:?}");
     }
     std::fs::remove_file(&filler).unwrap();
-    rec.wait_for_stderr("inclino record: writing again", Duration::from_secs(20));
+    rec.wait_for_log("inclino record: writing again", Duration::from_secs(20));
     let (code, _, err) = replay.finish(Duration::from_secs(60));
     assert_eq!(code, Some(0), "replay: {err}");
     let (code, stdout, stderr) = rec.finish(Duration::from_secs(30));

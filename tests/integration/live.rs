@@ -4,81 +4,12 @@
 //! its services are its own.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use crate::common::{inclino, read_results, repo, scratch};
 
-/// A child process killed on drop, so a failing test leaves nothing running.
-pub(crate) struct Proc {
-    name: &'static str,
-    child: Option<Child>,
-}
-
-impl Proc {
-    pub(crate) fn spawn(name: &'static str, cmd: &mut Command) -> Proc {
-        let child = cmd
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
-        Proc {
-            name,
-            child: Some(child),
-        }
-    }
-
-    pub(crate) fn pid(&self) -> i32 {
-        self.child.as_ref().unwrap().id() as i32
-    }
-
-    pub(crate) fn signal(&self, sig: i32) {
-        // kill(1), not libc: the project has no `unsafe` outside iceoryx2's payloads.
-        let _ = Command::new("kill")
-            .arg(format!("-{sig}"))
-            .arg(self.pid().to_string())
-            .status();
-    }
-
-    /// Waits for the exit (bounded); returns (status code, stdout, stderr).
-    pub(crate) fn finish(mut self, limit: Duration) -> (Option<i32>, String, String) {
-        let mut child = self.child.take().unwrap();
-        let start = Instant::now();
-        loop {
-            if let Some(_status) = child.try_wait().unwrap() {
-                break;
-            }
-            if start.elapsed() > limit {
-                let _ = child.kill();
-                let out = child.wait_with_output().unwrap();
-                panic!(
-                    "{} did not finish within {limit:?}; stderr: {}",
-                    self.name,
-                    String::from_utf8_lossy(&out.stderr)
-                );
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let out = child.wait_with_output().unwrap();
-        (
-            out.status.code(),
-            String::from_utf8_lossy(&out.stdout).into_owned(),
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-pub(crate) const SIGTERM: i32 = 15;
-pub(crate) const SIGKILL: i32 = 9;
+pub(crate) use crate::process::{Proc, SIGKILL, SIGTERM};
 
 /// The live tests start several processes each; run one at a time so they do not starve
 /// each other on a 2-core machine (their timing assertions are about the pipeline, not the
@@ -157,6 +88,8 @@ pub(crate) fn same_number(a: &str, b: &str) -> bool {
     }
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn publisher_pipeline_and_two_subscribers_in_separate_processes_match_process_bit_for_bit() {
     let _serial = serial();

@@ -25,6 +25,7 @@ mod monitoring;
 mod monitoring_example;
 mod notify;
 mod plugins;
+mod process;
 mod record;
 mod report;
 #[cfg(feature = "rerun")]

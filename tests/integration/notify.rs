@@ -6,85 +6,15 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use crate::common::{assert_refused, inclino, put, repo, scratch};
-use crate::live::{SIGKILL, SIGTERM, bin, unique_site};
+use crate::live::{Proc, bin, unique_site};
 
-/// A process whose output goes to a log file (a pipe nobody reads would fill and stall
-/// it), killed on drop.
-struct Bg {
-    name: String,
-    child: Option<Child>,
-    log: PathBuf,
-}
-
-impl Bg {
-    fn spawn(name: &str, dir: &Path, cmd: &mut Command) -> Bg {
-        let log = dir.join(format!("{name}.log"));
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&log)
-            .unwrap();
-        let child = cmd
-            .stdout(Stdio::from(file.try_clone().unwrap()))
-            .stderr(Stdio::from(file))
-            .stdin(Stdio::null())
-            .spawn()
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
-        Bg {
-            name: name.to_string(),
-            child: Some(child),
-            log,
-        }
-    }
-
-    fn signal(&self, sig: i32) {
-        let pid = self.child.as_ref().unwrap().id();
-        let _ = Command::new("kill")
-            .arg(format!("-{sig}"))
-            .arg(pid.to_string())
-            .status();
-    }
-
-    /// SIGKILL and reap.
-    fn kill(mut self) {
-        self.signal(SIGKILL);
-        let _ = self.child.take().unwrap().wait();
-    }
-
-    /// SIGTERM, wait for the exit (bounded); returns the exit code and the log.
-    fn stop(mut self) -> (Option<i32>, String) {
-        self.signal(SIGTERM);
-        let mut child = self.child.take().unwrap();
-        let start = Instant::now();
-        let status = loop {
-            if let Some(s) = child.try_wait().unwrap() {
-                break s;
-            }
-            if start.elapsed() > Duration::from_secs(60) {
-                let _ = child.kill();
-                panic!("{} did not stop: {}", self.name, self.log());
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        (status.code(), self.log())
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-}
-
-impl Drop for Bg {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
+/// A process whose output goes to `<dir>/<name>.log`, killed on drop.
+fn bg(name: &str, dir: &Path, cmd: &mut Command) -> Proc {
+    Proc::spawn_logged(name, cmd, dir.join(format!("{name}.log")))
 }
 
 /// Waits for `what` (bounded, generous: a loaded 2-core machine).
@@ -97,10 +27,10 @@ fn wait_until(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
 }
 
 /// The receiver, on `port` (0: any free one); returns it and its port.
-fn receiver(d: &Path, port: u16, extra: &[&str]) -> (Bg, u16) {
+fn receiver(d: &Path, port: u16, extra: &[&str]) -> (Proc, u16) {
     let ready = d.join("receiver.port");
     let _ = std::fs::remove_file(&ready);
-    let bg = Bg::spawn(
+    let bg = bg(
         "receiver",
         d,
         Command::new("python3")
@@ -150,9 +80,9 @@ fn notify_file(d: &Path, port: u16, repeat_action_s: f64, timeout_s: f64) -> Pat
     )
 }
 
-fn notifier(d: &Path, site: &str, config: &Path, tag: &str) -> Bg {
+fn notifier(d: &Path, site: &str, config: &Path, tag: &str) -> Proc {
     let ready = d.join(format!("{tag}.ready"));
-    let bg = Bg::spawn(
+    let bg = bg(
         tag,
         d,
         bin()
@@ -396,7 +326,7 @@ fn the_notifier_runs_as_a_thread_of_the_pipeline() {
     let (_rx, port) = receiver(d, 0, &[]);
     let config = notify_file(d, port, 0.0, 5.0);
     let site_file = crate::live::example_site(d, &site, "1.0");
-    let run = Bg::spawn(
+    let run = bg(
         "run",
         d,
         bin()
@@ -444,6 +374,8 @@ fn the_notifier_runs_as_a_thread_of_the_pipeline() {
     );
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn an_acknowledgement_is_journaled_published_and_stops_the_repeats_of_its_action_alarm() {
     let dir = scratch();
@@ -451,7 +383,7 @@ fn an_acknowledgement_is_journaled_published_and_stops_the_repeats_of_its_action
     let site = unique_site("notify-ack");
     let (_rx, port) = receiver(d, 0, &[]);
     let config = notify_file(d, port, 1.0, 5.0);
-    let subscriber = Bg::spawn(
+    let subscriber = bg(
         "subscriber",
         d,
         bin()
