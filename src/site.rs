@@ -29,8 +29,8 @@ struct SiteFile {
     channels: Vec<ChannelSection>,
     #[serde(default)]
     stages: Vec<toml::Spanned<toml::Table>>,
-    /// Where `inclino run` takes raw samples from (its keys are checked by the live runtime).
-    source: Option<toml::Table>,
+    /// Where `inclino run` takes raw samples from (docs/interfaces.md, "Site file").
+    source: Option<toml::Spanned<crate::source_config::SourceConfig>>,
     /// How the Rerun sink decimates and lays out a recording (plugins/rerun_sink).
     rerun: Option<RerunTable>,
     /// Alarm levels on the change since baseline (the `movement` stage; docs/monitoring.md).
@@ -109,8 +109,8 @@ pub struct Site {
     pub gap_factor: f64,
     /// Per channel slot: its position on the structure, metres, when configured.
     pub positions: Vec<Option<[f64; 3]>>,
-    /// The `[source]` table for `inclino run`, when given.
-    pub source: Option<toml::Table>,
+    /// The `[source]` table for `inclino run`, when given, read and checked.
+    pub source: Option<crate::source_config::SourceConfig>,
     /// The site file's text when it has a `[source]`: sources that read their table with
     /// spans (a Modbus register map) name the line of a mistake.
     pub source_text: Option<String>,
@@ -318,53 +318,7 @@ impl Site {
             if !seen.insert(c.id) {
                 return Err(invalid(format!("channel id {} is configured twice", c.id)));
             }
-            let sensor_path = base.join(&c.sensor);
-            let sensor_error = |source| SiteError::Sensor {
-                path: path.to_owned(),
-                channel: c.id,
-                source,
-            };
-            let sensor_text = read_sensor(&sensor_path).map_err(|source| {
-                sensor_error(SensorFileError::Io {
-                    path: sensor_path.clone(),
-                    source,
-                })
-            })?;
-            let doc = sensor_file::parse(&sensor_path, &sensor_text).map_err(sensor_error)?;
-            if let Some(p) = c.position_m
-                && !p.iter().all(|x| x.is_finite())
-            {
-                return Err(invalid(format!(
-                    "channel {}: position_m is not finite",
-                    c.id
-                )));
-            }
-            if doc.calibration.accelerometer.is_none()
-                && doc.calibration.kind != inclino_sdk::SensorKind::Tilt
-            {
-                return Err(invalid(format!(
-                    "channel {}: sensor file {} has no [accelerometer] section; an inclinometer \
-                     channel needs one (an empty `[accelerometer]` means an ideal triad; a tilt-only instrument is `kind = \"tilt\"`)",
-                    c.id,
-                    sensor_path.display()
-                )));
-            }
-            if let Some(a) = c.installation_azimuth_deg
-                && !a.is_finite()
-            {
-                return Err(invalid(format!(
-                    "channel {}: installation_azimuth_deg is not finite",
-                    c.id
-                )));
-            }
-            let uncertainty = sensor_file::uncertainty(&sensor_path, &doc).map_err(sensor_error)?;
-            channels.push(ChannelContext {
-                id: c.id,
-                sensor_path: sensor_path.display().to_string(),
-                sensor: doc.calibration,
-                installation_azimuth_deg: c.installation_azimuth_deg,
-                uncertainty,
-            });
+            channels.push(channel(path, c, read_sensor)?);
         }
         if channels.is_empty() {
             return Err(invalid("no [[channels]] are configured".into()));
@@ -375,31 +329,16 @@ impl Site {
             r.validate(&ids).map_err(|e| invalid(e.to_string()))?;
         }
 
-        let mut stages = Vec::with_capacity(file.stages.len());
-        for (i, spanned) in file.stages.into_iter().enumerate() {
-            let line = crate::toml_text::line_of(text, spanned.span().start);
-            let mut options = spanned.into_inner();
-            let type_name = match options.remove("type") {
-                Some(toml::Value::String(t)) => t,
-                Some(other) => {
-                    return Err(invalid(format!(
-                        "line {line}: stage {}: `type` must be a string, not {other}",
-                        i + 1
-                    )));
-                }
-                None => {
-                    return Err(invalid(format!(
-                        "line {line}: stage {} has no `type`",
-                        i + 1
-                    )));
-                }
-            };
-            stages.push(StageSpec {
-                index: i + 1,
-                line,
-                type_name,
-                options,
-            });
+        let stages = stage_specs(text, file.stages).map_err(invalid)?;
+        if let Some(source) = &file.source
+            && let crate::source_config::SourceConfig::Simulator(sim) = source.get_ref()
+        {
+            sim.check().map_err(|m| {
+                invalid(format!(
+                    "line {}: {m}",
+                    crate::toml_text::line_of(text, source.span().start)
+                ))
+            })?;
         }
 
         let keys: Vec<crate::monitoring::alarms::ChannelKeys> = file
@@ -436,11 +375,103 @@ impl Site {
             gap_factor,
             positions: file.channels.iter().map(|c| c.position_m).collect(),
             source_text: file.source.as_ref().map(|_| text.to_string()),
-            source: file.source,
+            source: file.source.map(toml::Spanned::into_inner),
             rerun: file.rerun,
             baseline: file.site.baseline.as_ref().map(|b| base.join(b)),
         })
     }
+}
+
+/// One `[[channels]]` table with its sensor file read (by `read_sensor`) and checked.
+fn channel(
+    path: &Path,
+    c: &ChannelSection,
+    read_sensor: SensorReader<'_>,
+) -> Result<ChannelContext, SiteError> {
+    let invalid = |message: String| SiteError::Invalid {
+        path: path.to_owned(),
+        message,
+    };
+    let base = path.parent().unwrap_or(Path::new("."));
+    let sensor_path = base.join(&c.sensor);
+    let sensor_error = |source| SiteError::Sensor {
+        path: path.to_owned(),
+        channel: c.id,
+        source,
+    };
+    let sensor_text = read_sensor(&sensor_path).map_err(|source| {
+        sensor_error(SensorFileError::Io {
+            path: sensor_path.clone(),
+            source,
+        })
+    })?;
+    let doc = sensor_file::parse(&sensor_path, &sensor_text).map_err(sensor_error)?;
+    if let Some(p) = c.position_m
+        && !p.iter().all(|x| x.is_finite())
+    {
+        return Err(invalid(format!(
+            "channel {}: position_m is not finite",
+            c.id
+        )));
+    }
+    if doc.calibration.accelerometer.is_none()
+        && doc.calibration.kind != inclino_sdk::SensorKind::Tilt
+    {
+        return Err(invalid(format!(
+            "channel {}: sensor file {} has no [accelerometer] section; an inclinometer \
+             channel needs one (an empty `[accelerometer]` means an ideal triad; a tilt-only instrument is `kind = \"tilt\"`)",
+            c.id,
+            sensor_path.display()
+        )));
+    }
+    if let Some(a) = c.installation_azimuth_deg
+        && !a.is_finite()
+    {
+        return Err(invalid(format!(
+            "channel {}: installation_azimuth_deg is not finite",
+            c.id
+        )));
+    }
+    let uncertainty = sensor_file::uncertainty(&sensor_path, &doc).map_err(sensor_error)?;
+    Ok(ChannelContext {
+        id: c.id,
+        sensor_path: sensor_path.display().to_string(),
+        sensor: doc.calibration,
+        installation_azimuth_deg: c.installation_azimuth_deg,
+        uncertainty,
+    })
+}
+
+/// The `[[stages]]` tables in order, each with its `type` taken out of its options.
+fn stage_specs(
+    text: &str,
+    tables: Vec<toml::Spanned<toml::Table>>,
+) -> Result<Vec<StageSpec>, String> {
+    let mut stages = Vec::with_capacity(tables.len());
+    for (i, spanned) in tables.into_iter().enumerate() {
+        let line = crate::toml_text::line_of(text, spanned.span().start);
+        let mut options = spanned.into_inner();
+        let type_name = match options.remove("type") {
+            Some(toml::Value::String(t)) => t,
+            Some(other) => {
+                return Err(format!(
+                    "line {line}: stage {}: `type` must be a string, not {other}",
+                    i + 1
+                ));
+            }
+            None => {
+                return Err(format!("line {line}: stage {} has no `type`", i + 1));
+            }
+        };
+        stages.push(StageSpec {
+            index: i + 1,
+            line,
+            type_name,
+            options,
+        });
+    }
+
+    Ok(stages)
 }
 
 enum Resolve {

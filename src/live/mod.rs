@@ -184,12 +184,9 @@ pub fn open_source(site: &Site, t0_s: f64) -> Result<Option<Box<dyn Source>>, Ru
         path: site.path.clone(),
         message,
     };
-    let Some(table) = site.source.clone() else {
+    let Some(config) = site.source.clone() else {
         return Err(config_error("no [source] table: say where raw samples come from (type = \"simulator\", \"csv\", \"modbus\", \"toa5_tail\" or \"ipc\")".into()));
     };
-    let config: SourceConfig = table
-        .try_into()
-        .map_err(|e: toml::de::Error| config_error(e.message().trim().to_string()))?;
     match config {
         SourceConfig::Ipc {} => Ok(None),
         SourceConfig::Modbus(_) => Ok(Some(Box::new(modbus::open(site)?))),
@@ -216,9 +213,7 @@ pub fn lock_site(site: &Site, role: Role) -> Result<Vec<inclino_ipc::SiteLock>, 
     let own_source = site
         .source
         .as_ref()
-        .and_then(|t| t.get("type"))
-        .and_then(|v| v.as_str())
-        .is_some_and(|t| t != "ipc");
+        .is_some_and(|s| !matches!(s, SourceConfig::Ipc {}));
     let mut locks = Vec::new();
     if matches!(role, Role::Publisher) || (matches!(role, Role::All) && own_source) {
         locks.push(inclino_ipc::lock_site(name, Publishes::Raw)?);

@@ -211,6 +211,39 @@ fn unknown_site_key() {
     );
 }
 
+/// A mistake in `[source]` is named when the site is read, by a command that never opens
+/// the source (`process`), with a line (of the `type`, or of the table) and the key: an
+/// unknown type, an unknown key, a simulator rate out of range.
+#[test]
+fn bad_source_table_is_refused_when_the_site_is_read() {
+    let rows = format!("channel,t_s,a1,a2,a3,m1,m2,m3\n{ROWS}");
+    for (source, needles) in [
+        (
+            "[source]\ntype = \"simulater\"\n",
+            &["site.toml", "line 14", "unknown variant `simulater`"][..],
+        ),
+        (
+            "[source]\ntype = \"csv\"\npath = \"raw.csv\"\nsped = 2.0\n",
+            &["site.toml", "line 13", "unknown field `sped`"][..],
+        ),
+        (
+            "[source]\ntype = \"simulator\"\nrate_hz = 0.0\n",
+            &["site.toml", "line 13", "rate_hz = 0", "(0, 10000] Hz"][..],
+        ),
+    ] {
+        let (dir, out) = setup(&format!("{ORIENTATION}{source}"), &rows);
+        assert_refused(&process(&dir), needles, Some(&out));
+    }
+    // The same table, well formed, is no error for `process`.
+    let (dir, out) = setup(
+        &format!("{ORIENTATION}[source]\ntype = \"simulator\"\nrate_hz = 10.0\n"),
+        &rows,
+    );
+    let run = process(&dir);
+    assert!(run.ok(), "{}", run.stderr);
+    assert!(out.exists());
+}
+
 #[test]
 fn missing_sensor_file() {
     let (dir, out) = setup(

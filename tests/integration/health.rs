@@ -143,6 +143,8 @@ fn num(s: &str) -> f64 {
         .unwrap_or_else(|_| panic!("`{s}` is not a number"))
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn process_flags_each_fault_and_reports_each_episode_once() {
     let dir = scratch();
@@ -397,7 +399,7 @@ fn default_site(dir: &Path, name: &str, speed: f64, faults: &str) -> (std::path:
 }
 
 fn simulator(site: &Site) -> Simulator {
-    let config: SourceConfig = site.source.clone().unwrap().try_into().unwrap();
+    let config: SourceConfig = site.source.clone().unwrap();
     let SourceConfig::Simulator(c) = config else {
         panic!("a simulator source")
     };
@@ -484,6 +486,9 @@ fn expected_word(kind: FaultKind) -> Option<&'static str> {
 ///   a dropout `gap`, after a vanishing `channel_appeared`;
 /// - no sample carries a health flag without a fault on its channel near it;
 /// - the events name each channel's faults.
+///
+/// Long: one scenario with real processes and files, run once, each check beside the step it
+/// checks (split, the steps would pass their state through arguments).
 #[test]
 fn live_run_with_injected_faults_flags_every_one_and_loses_nothing() {
     let _serial = serial();
