@@ -260,3 +260,133 @@ fn the_checker_finds_a_stage_named_in_a_string() {
         ["x\\\"y", "z"]
     );
 }
+
+/// The names a crate root makes public: its `pub mod`s, the names its `pub use`s bring
+/// in (`x::*` as written, `a as b` as `b`), and the items it defines `pub`. Code after
+/// `#[cfg(test)]` and comments are left out.
+fn root_public_names(lib_rs: &str) -> BTreeSet<String> {
+    let code: String = lib_rs
+        .split("#[cfg(test)]")
+        .next()
+        .unwrap_or("")
+        .lines()
+        .map(|l| l.split("//").next().unwrap_or(""))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let mut names = BTreeSet::new();
+    let ident = |s: &str| -> String {
+        s.trim()
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
+    for (i, _) in code.match_indices("\npub ") {
+        let rest = &code[i + 5..];
+        let (kind, after) = rest.split_once(' ').unwrap_or((rest, ""));
+        match kind {
+            "use" => {
+                let stmt = after.split(';').next().unwrap_or("");
+                let stmt: String = stmt.split_whitespace().collect::<Vec<_>>().join(" ");
+                if let Some((_, list)) = stmt.split_once('{') {
+                    for n in list.trim_end_matches('}').split(',') {
+                        if !n.trim().is_empty() {
+                            names.insert(n.trim().to_string());
+                        }
+                    }
+                } else if let Some((_, alias)) = stmt.split_once(" as ") {
+                    names.insert(alias.trim().to_string());
+                } else if stmt.ends_with("::*") {
+                    names.insert(stmt);
+                } else {
+                    names.insert(stmt.rsplit("::").next().unwrap_or("").to_string());
+                }
+            }
+            "mod" | "struct" | "enum" | "fn" | "const" | "static" | "type" | "trait" => {
+                names.insert(ident(after));
+            }
+            _ => {}
+        }
+    }
+    names
+}
+
+/// The names the crate documentation's "## Public API" list gives: in each bullet, the
+/// backquoted names before its first `: `.
+fn listed_public_names(lib_rs: &str) -> Option<BTreeSet<String>> {
+    let doc: Vec<&str> = lib_rs
+        .lines()
+        .take_while(|l| l.starts_with("//!"))
+        .map(|l| l.trim_start_matches("//!").trim())
+        .collect();
+    let start = doc.iter().position(|l| *l == "## Public API")?;
+    let mut bullets: Vec<String> = Vec::new();
+    for l in &doc[start + 1..] {
+        if l.starts_with("## ") {
+            break;
+        }
+        if let Some(b) = l.strip_prefix("- ") {
+            bullets.push(b.to_string());
+        } else if let Some(last) = bullets.last_mut()
+            && !l.is_empty()
+        {
+            last.push(' ');
+            last.push_str(l);
+        }
+    }
+    let mut names = BTreeSet::new();
+    for b in bullets {
+        let head = b.split(": ").next().unwrap_or("");
+        for (k, part) in head.split('`').enumerate() {
+            if k % 2 == 1 {
+                names.insert(part.to_string());
+            }
+        }
+    }
+    Some(names)
+}
+
+/// Every crate's documentation lists what its root makes public, no more and no less
+/// (docs/architecture.md, "Where things live and why"): a new public item is a choice the
+/// list records.
+#[test]
+fn every_crate_lists_its_public_api() {
+    let root = repo();
+    let mut libs = vec![root.join("src/lib.rs")];
+    for entry in std::fs::read_dir(root.join("plugins")).unwrap() {
+        let lib = entry.unwrap().path().join("src/lib.rs");
+        if lib.exists() {
+            libs.push(lib);
+        }
+    }
+    assert!(libs.len() >= 15, "{libs:?}");
+    let mut problems = Vec::new();
+    for lib in &libs {
+        let text = std::fs::read_to_string(lib).unwrap();
+        let public = root_public_names(&text);
+        let Some(listed) = listed_public_names(&text) else {
+            problems.push(format!("{}: no \"## Public API\" list", lib.display()));
+            continue;
+        };
+        let unlisted: Vec<_> = public.difference(&listed).collect();
+        let stale: Vec<_> = listed.difference(&public).collect();
+        if !unlisted.is_empty() || !stale.is_empty() {
+            problems.push(format!(
+                "{}: public but not listed {unlisted:?}; listed but not public {stale:?}",
+                lib.display()
+            ));
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
+#[test]
+fn the_api_list_check_sees_an_unlisted_item() {
+    let text = "//! A crate.\n//!\n//! ## Public API\n//!\n//! - `a`, `B`: things.\n\npub mod a;\npub use a::{B, C};\npub fn d() {}\n";
+    let public = root_public_names(text);
+    assert_eq!(
+        public,
+        ["B", "C", "a", "d"].map(String::from).into_iter().collect()
+    );
+    let listed = listed_public_names(text).unwrap();
+    assert_eq!(listed, ["B", "a"].map(String::from).into_iter().collect());
+}

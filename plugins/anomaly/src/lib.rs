@@ -141,6 +141,16 @@
 //! that drives past, parks and leaves) and prints detection rate and delay per amplitude,
 //! false alarms per channel-day, the error of the anomaly vector and of the corrected
 //! azimuth, each beside the baseline checks.
+//!
+//! ## Public API
+//!
+//! Everything public at the crate's root (the `api_lists` test holds this list to the code):
+//!
+//! - `arl`: average run lengths of the CUSUM, for its drift and threshold.
+//! - `detector`: one channel's detector: reference, CUSUM, anomaly vector, residual monitor.
+//! - `stage`: the anomaly stage.
+//! - `vector`: the field vector, the anomaly vector and the corrected azimuth.
+//! - `AnomalyConfig`, `AnomalyStage`: re-exported from `stage`.
 
 #![forbid(unsafe_code)]
 

@@ -4,6 +4,18 @@
 //!
 //! The bounds and the simulation answer the same question for an uncompensated sensor:
 //! how far the angles are off when the grade's errors are not calibrated out.
+//!
+//! ## Public API
+//!
+//! Everything public at the crate's root (the `api_lists` test holds this list to the code):
+//!
+//! - `analytic`: the paper's analytic error bounds.
+//! - `monte_carlo`: Monte Carlo over the forward model.
+//! - `spec`: the grade, site and working range a budget is for.
+//! - `PaperBounds`, `Terms`, `paper_bounds`: re-exported from `analytic`.
+//! - `Sample`, `Spread`, `simulate`, `spread`: re-exported from `monte_carlo`.
+//! - `Angle`, `DipTerm`, `Draw`, `Grade`, `WorkingRange`: re-exported from `spec`.
+//! - `Budget`, `budget`: the budget over a grade and working range.
 
 #![forbid(unsafe_code)]
 

@@ -80,6 +80,20 @@
 //!   each channel's own nominal step (the mean of its last 16 steps).
 //! - `clear_samples = 100` (10 s at 10 Hz, 1 s at 100 Hz): an intermittent fault stays one
 //!   episode instead of an event pair each time it comes back.
+//!
+//! ## Public API
+//!
+//! Everything public at the crate's root (the `api_lists` test holds this list to the code):
+//!
+//! - `axis`: one triad's elements as the stage judges them.
+//! - `episode`: a fault as an episode: one event at its onset, one at its end.
+//! - `learn`: an axis's quantum, hold and noise, learned from its readings.
+//! - `presence`: channels that vanish and appear, by the data's time.
+//! - `saturation`: the saturation limits of an element.
+//! - `spike`: the causal spike detector of one axis.
+//! - `stage`: the health stage.
+//! - `stuck`: the stuck-element rule.
+//! - `HealthConfig`, `HealthStage`: re-exported from `stage`.
 
 pub mod axis;
 pub mod episode;

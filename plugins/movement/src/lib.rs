@@ -7,6 +7,12 @@
 //! Flagged samples (invalid, saturated, stuck, spike, time going back, |g| wrong, a
 //! magnetic anomaly) get their change computed but never move the smoothing, so a spike,
 //! a crane standing by a sensor or a failing element cannot raise a level.
+//!
+//! ## Public API
+//!
+//! Everything public at the crate's root (the `api_lists` test holds this list to the code):
+//!
+//! - `EXCLUDED_FLAGS`, `MovementConfig`, `MovementStage`: re-exported from `stage`.
 
 #![forbid(unsafe_code)]
 

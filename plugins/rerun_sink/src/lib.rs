@@ -27,6 +27,24 @@
 //! (`blueprint`) puts an overview first.
 //!
 //! This is the only crate of the workspace that depends on `rerun`.
+//!
+//! ## Public API
+//!
+//! Everything public at the crate's root (the `api_lists` test holds this list to the code):
+//!
+//! - `blueprint`: the layout sent with a recording.
+//! - `config`: the site file's `[rerun]` table.
+//! - `decimate`: decimation to a display rate with min/max envelopes.
+//! - `layout`: entity paths, quantities and the channel table.
+//! - `monitor`: a monitoring site's state, as the overview shows it.
+//! - `sink`: the sink: a subscriber that writes a Rerun recording.
+//! - `structure`: the 3D picture of a sensor.
+//! - `target`: where a recording goes.
+//! - `ConfigError`, `RerunConfig`, `TimelineKind`: re-exported from `config`.
+//! - `Channels`: re-exported from `layout`.
+//! - `SinkControl`, `SinkCounters`, `SinkError`, `SinkOptions`, `SinkSummary`, `SinkThread`, `run`:
+//!   re-exported from `sink`.
+//! - `Target`, `TargetError`: re-exported from `target`.
 
 pub mod blueprint;
 pub mod config;

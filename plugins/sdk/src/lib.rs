@@ -1,15 +1,33 @@
 //! inclino's plugin SDK: the contract shared by the runtime and every stage.
 //!
-//! - `model`: frames, the Euler-Krylov rotation and the angles (docs/math.md).
-//! - `calibration`: a sensor's calibration file and its forward model.
-//! - `alarm`: alarm levels, quantities and units (the `movement` stage, the notifier).
-//! - `batch`: the structure-of-arrays batch that stages work on.
-//! - `stage`: the `Stage` lifecycle and the context a stage is built against.
+//! ## Public API
+//!
+//! Everything public at the crate's root (the `api_lists` test holds this list to the code):
+//!
+//! - `alarm`: alarm levels, quantities and units.
+//! - `batch`: the structure-of-arrays batch stages work on.
+//! - `calibration`: a sensor's calibration and its forward model.
+//! - `event`: events and their kinds and levels.
 //! - `flags`: per-sample flag bits and their words.
-//! - `lsq`: least squares with the statistics calibration reports need.
-//! - `monitoring`: baselines, gauge lengths and alarm rules, as the site resolves them.
-//! - `rng`: a small reproducible random generator for simulations.
-//! - `uncertainty`: a channel's calibration covariance and noise, for the uncertainty stage.
+//! - `lsq`: least squares with the statistics fit reports need.
+//! - `model`: frames, the Euler-Krylov rotation and the angles (docs/math.md).
+//! - `monitoring`: baselines, gauge lengths and alarm rules as the site resolves them.
+//! - `rng`: a small reproducible random generator.
+//! - `stage`: the `Stage` lifecycle, declarations and the context a stage is built against.
+//! - `uncertainty`: a channel's calibration covariance and noise.
+//! - `AlarmLevel`, `AlarmQuantity`, `AlarmUnit`: re-exported from `alarm`.
+//! - `Batch`, `EVENTS_PER_BATCH`, `RawInput`, `Results`, `TriadColumns`: re-exported from `batch`.
+//! - `CalibrationError`, `SensorCalibration`, `SensorKind`, `TemperatureCoefficients`,
+//!   `TriadCalibration`, `TriadKind`: re-exported from `calibration`.
+//! - `Event`, `EventKind`, `EventLevel`: re-exported from `event`.
+//! - `FLAG_WORDS`, `Flag`, `flag_words`: re-exported from `flags`.
+//! - `Angles`, `Mat3`, `Orientation`, `Vec3`: re-exported from `model`.
+//! - `AlarmRule`, `ChannelBaseline`, `ChannelMonitoring`, `Monitoring`, `ThermalTilt`: re-exported
+//!   from `monitoring`.
+//! - `Access`, `BuildError`, `ChannelContext`, `ChannelShare`, `Columns`, `InputColumns`,
+//!   `ReferenceSource`, `SiteContext`, `SiteReference`, `Stage`, `StageError`, `StagePlugin`:
+//!   re-exported from `stage`.
+//! - `CalibrationUncertainty`, `TriadUncertainty`: re-exported from `uncertainty`.
 
 #![forbid(unsafe_code)]
 

@@ -10,6 +10,13 @@
 //! #[global_allocator]
 //! static GLOBAL: inclino_testkit::CountingAllocator = inclino_testkit::CountingAllocator;
 //! ```
+//!
+//! ## Public API
+//!
+//! Everything public at the crate's root (the `api_lists` test holds this list to the code):
+//!
+//! - `CountingAllocator`, `allocations_on_this_thread`: a counting allocator for the
+//!   zero-allocation tests.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

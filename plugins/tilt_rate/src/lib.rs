@@ -79,6 +79,15 @@
 //!
 //! Vibration of a real structure is not white: check the rate's noise on the site's own
 //! quiet data before lowering the threshold.
+//!
+//! ## Public API
+//!
+//! Everything public at the crate's root (the `api_lists` test holds this list to the code):
+//!
+//! - `stage`: the tilt-rate stage.
+//! - `window`: a sliding least-squares slope.
+//! - `MAX_WINDOW_SAMPLES`, `TiltRateConfig`, `TiltRateStage`: re-exported from `stage`.
+//! - `SlopeWindow`: re-exported from `window`.
 
 #![forbid(unsafe_code)]
 
