@@ -696,7 +696,13 @@ pub enum CliError {
     #[cfg(feature = "rerun")]
     #[error(transparent)]
     View(#[from] crate::commands::view::ViewError),
-    /// What the commands not yet typed say (reprocess, query, verify, option checks).
+    #[error(transparent)]
+    Reprocess(#[from] crate::commands::reprocess::ReprocessError),
+    #[error(transparent)]
+    Query(#[from] crate::commands::query::QueryError),
+    #[error(transparent)]
+    Verify(#[from] crate::commands::verify::VerifyError),
+    /// What the command not yet typed says (bench), and the option checks made here.
     #[error("{0}")]
     Message(String),
 }

@@ -808,23 +808,17 @@ fn median(v: &mut [f64]) -> Option<f64> {
     Some(v[v.len() / 2])
 }
 
-/// Runs the soak.
-pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
-    if !(o.minutes.is_finite() && o.minutes > 0.0) {
-        return Err(BenchError::Io {
-            path: PathBuf::from("--soak"),
-            reason: format!("{}: give the minutes to run, above 0", o.minutes),
-        });
-    }
-    let tmp;
-    let dir = match &o.dir {
+/// The soak's folder (`--dir`, or a temporary one, removed when dropped) with its
+/// subfolders and the default sensor files.
+fn working_folder(o: &SoakOptions) -> Result<(PathBuf, Option<TempDir>), BenchError> {
+    let (dir, tmp) = match &o.dir {
         Some(d) => {
             std::fs::create_dir_all(d).map_err(|e| io_error(d, e))?;
-            d.clone()
+            (d.clone(), None)
         }
         None => {
-            tmp = TempDir::new()?;
-            tmp.0.clone()
+            let tmp = TempDir::new()?;
+            (tmp.0.clone(), Some(tmp))
         }
     };
     for sub in ["logs", "subscribers", "sensors"] {
@@ -835,6 +829,19 @@ pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
         let p = dir.join("sensors").join(name);
         std::fs::write(&p, text).map_err(|e| io_error(&p, e))?;
     }
+    Ok((dir, tmp))
+}
+
+/// Runs the soak.
+pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
+    if !(o.minutes.is_finite() && o.minutes > 0.0) {
+        return Err(BenchError::Io {
+            path: PathBuf::from("--soak"),
+            reason: format!("{}: give the minutes to run, above 0", o.minutes),
+        });
+    }
+    // A temporary folder lives until the end of the run.
+    let (dir, _tmp) = working_folder(o)?;
     let seed = o.seed.unwrap_or_else(|| {
         SystemTime::now()
             .duration_since(UNIX_EPOCH)
@@ -881,23 +888,7 @@ pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
         rng: Rng::new(seed),
         seed,
     };
-    say(&format!(
-        "soak: {} channels x {} Hz for {} min, {} pipeline worker(s), resume {}, seed {seed}, in {}",
-        o.channels,
-        o.rate_hz,
-        o.minutes,
-        o.workers,
-        if o.resume { "on" } else { "OFF" },
-        dir.display()
-    ));
-    match o.fault_every_s {
-        Some(e) => say(&format!(
-            "faults: one {e} s after the previous recovered, in turn: pipeline, publisher, recorder, subscriber, slow subscriber"
-        )),
-        None => say(
-            "faults: one 45-105 s after the previous recovered, each round of five a random order of pipeline, publisher, recorder, subscriber, slow subscriber",
-        ),
-    }
+    s.say_plan();
     s.spawn(Role::Recorder)?;
     s.spawn(Role::Pipeline)?;
     let stop_verifier = Arc::new(AtomicBool::new(false));
@@ -937,82 +928,8 @@ pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
     let first_result_s = s.elapsed_s();
     s.log("first result: the soak runs");
 
-    // The fault schedule.
-    let end_s = first_result_s + o.minutes * 60.0;
-    let mut round: Vec<Role> = Vec::new();
-    let mut next_s = first_result_s
-        + match o.fault_every_s {
-            Some(e) => e,
-            None => s.rng.uniform(20.0, 60.0),
-        };
-    let mut last_report = Instant::now();
-    while s.elapsed_s() < end_s && !s.interrupted() && s.failures.is_empty() {
-        if s.elapsed_s() >= next_s {
-            if round.is_empty() {
-                round = vec![
-                    Role::SlowSubscriber,
-                    Role::Subscriber,
-                    Role::Recorder,
-                    Role::Publisher,
-                    Role::Pipeline,
-                ];
-                if o.fault_every_s.is_none() {
-                    // Fisher-Yates from the seeded generator.
-                    for i in (1..round.len()).rev() {
-                        let j = (s.rng.unit() * (i + 1) as f64) as usize % (i + 1);
-                        round.swap(i, j);
-                    }
-                }
-            }
-            let role = round.pop().unwrap_or(Role::Pipeline);
-            // A fault the site did not recover from ends the schedule, not the report.
-            if let Err(e) = s.inject(role) {
-                s.log(&format!("{} did not recover: {e}", role.what()));
-                s.failures
-                    .push(format!("{} did not recover: {e}", role.what()));
-                break;
-            }
-            next_s = s.elapsed_s()
-                + match o.fault_every_s {
-                    Some(e) => e,
-                    None => s.rng.uniform(45.0, 105.0),
-                };
-        }
-        if let Err(e) = s.watch(0.25) {
-            s.failures.push(e.to_string());
-            break;
-        }
-        if last_report.elapsed() >= Duration::from_secs(60) {
-            last_report = Instant::now();
-            let v = s.live.lock().unwrap_or_else(|e| e.into_inner()).received;
-            s.log(&format!("{v} results so far"));
-        }
-    }
-    let ran_s = s.elapsed_s() - first_result_s;
-
-    // The end: the source first, then the pipeline once it has drained, then the rest.
-    s.log("stopping: the publisher, then the pipeline, then the recorder");
-    if s.procs[Role::Subscriber.index()].is_some() {
-        s.stop(Role::Subscriber, Duration::from_secs(10));
-        s.clear_subscriber_output(Role::Subscriber);
-    }
-    s.stop(Role::Publisher, Duration::from_secs(15));
-    let mut last = (u64::MAX, Instant::now());
-    let quiet_until = Instant::now() + Duration::from_secs(60);
-    while Instant::now() < quiet_until {
-        let n = s.live.lock().unwrap_or_else(|e| e.into_inner()).received;
-        if n != last.0 {
-            last = (n, Instant::now());
-        } else if last.1.elapsed() >= Duration::from_secs(2) {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    s.stop(Role::Pipeline, Duration::from_secs(30));
-    std::thread::sleep(Duration::from_millis(500));
-    s.stop(Role::Recorder, Duration::from_secs(30));
-    s.stop(Role::SlowSubscriber, Duration::from_secs(15));
-    s.clear_subscriber_output(Role::SlowSubscriber);
+    let ran_s = s.fault_schedule(first_result_s);
+    s.wind_down();
     stop_verifier.store(true, Ordering::SeqCst);
     let verified = verifier_handle
         .join()
@@ -1035,7 +952,154 @@ pub fn run(o: &SoakOptions) -> Result<SoakOutcome, BenchError> {
     Ok(outcome)
 }
 
-/// The report and the JSON document.
+impl Soak<'_> {
+    /// Says what the soak will do.
+    fn say_plan(&self) {
+        let o = self.o;
+        say(&format!(
+            "soak: {} channels x {} Hz for {} min, {} pipeline worker(s), resume {}, seed {}, in {}",
+            o.channels,
+            o.rate_hz,
+            o.minutes,
+            o.workers,
+            if o.resume { "on" } else { "OFF" },
+            self.seed,
+            self.dir.display()
+        ));
+        match o.fault_every_s {
+            Some(e) => say(&format!(
+                "faults: one {e} s after the previous recovered, in turn: pipeline, publisher, recorder, subscriber, slow subscriber"
+            )),
+            None => say(
+                "faults: one 45-105 s after the previous recovered, each round of five a random order of pipeline, publisher, recorder, subscriber, slow subscriber",
+            ),
+        }
+    }
+
+    /// Injects faults, one kind at a time, until the minutes are over, the run is
+    /// interrupted or a failure is seen; the seconds it ran since the first result.
+    fn fault_schedule(&mut self, first_result_s: f64) -> f64 {
+        let o = self.o;
+        let s = self;
+        let end_s = first_result_s + o.minutes * 60.0;
+        let mut round: Vec<Role> = Vec::new();
+        let mut next_s = first_result_s
+            + match o.fault_every_s {
+                Some(e) => e,
+                None => s.rng.uniform(20.0, 60.0),
+            };
+        let mut last_report = Instant::now();
+        while s.elapsed_s() < end_s && !s.interrupted() && s.failures.is_empty() {
+            if s.elapsed_s() >= next_s {
+                if round.is_empty() {
+                    round = vec![
+                        Role::SlowSubscriber,
+                        Role::Subscriber,
+                        Role::Recorder,
+                        Role::Publisher,
+                        Role::Pipeline,
+                    ];
+                    if o.fault_every_s.is_none() {
+                        // Fisher-Yates from the seeded generator.
+                        for i in (1..round.len()).rev() {
+                            let j = (s.rng.unit() * (i + 1) as f64) as usize % (i + 1);
+                            round.swap(i, j);
+                        }
+                    }
+                }
+                let role = round.pop().unwrap_or(Role::Pipeline);
+                // A fault the site did not recover from ends the schedule, not the report.
+                if let Err(e) = s.inject(role) {
+                    s.log(&format!("{} did not recover: {e}", role.what()));
+                    s.failures
+                        .push(format!("{} did not recover: {e}", role.what()));
+                    break;
+                }
+                next_s = s.elapsed_s()
+                    + match o.fault_every_s {
+                        Some(e) => e,
+                        None => s.rng.uniform(45.0, 105.0),
+                    };
+            }
+            if let Err(e) = s.watch(0.25) {
+                s.failures.push(e.to_string());
+                break;
+            }
+            if last_report.elapsed() >= Duration::from_secs(60) {
+                last_report = Instant::now();
+                let v = s.live.lock().unwrap_or_else(|e| e.into_inner()).received;
+                s.log(&format!("{v} results so far"));
+            }
+        }
+        s.elapsed_s() - first_result_s
+    }
+
+    /// The end: the source first, then the pipeline once it has drained, then the rest.
+    fn wind_down(&mut self) {
+        let s = self;
+        s.log("stopping: the publisher, then the pipeline, then the recorder");
+        if s.procs[Role::Subscriber.index()].is_some() {
+            s.stop(Role::Subscriber, Duration::from_secs(10));
+            s.clear_subscriber_output(Role::Subscriber);
+        }
+        s.stop(Role::Publisher, Duration::from_secs(15));
+        let mut last = (u64::MAX, Instant::now());
+        let quiet_until = Instant::now() + Duration::from_secs(60);
+        while Instant::now() < quiet_until {
+            let n = s.live.lock().unwrap_or_else(|e| e.into_inner()).received;
+            if n != last.0 {
+                last = (n, Instant::now());
+            } else if last.1.elapsed() >= Duration::from_secs(2) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        s.stop(Role::Pipeline, Duration::from_secs(30));
+        std::thread::sleep(Duration::from_millis(500));
+        s.stop(Role::Recorder, Duration::from_secs(30));
+        s.stop(Role::SlowSubscriber, Duration::from_secs(15));
+        s.clear_subscriber_output(Role::SlowSubscriber);
+    }
+}
+
+/// What the report's parts share: the comparison of the archive with the results, counted
+/// once.
+struct Tally {
+    step_s: f64,
+    /// Archived but not in the results (must be none).
+    missing: Vec<Lack>,
+    missing_n: u64,
+    /// In the results but not archived (the recorder down, or its last unflushed second).
+    not_archived: Vec<Lack>,
+    not_archived_n: u64,
+    /// `missing` per fault of the schedule, and outside every fault's window.
+    missing_by_fault: (Vec<u64>, u64),
+    unarchived_by_fault: (Vec<u64>, u64),
+    /// (holes, samples in them) inside each stream.
+    archive_holes: (u64, u64),
+    result_holes: (u64, u64),
+}
+
+impl Tally {
+    fn new(s: &Soak, v: &Verified, a: &ArchiveRead) -> Self {
+        let step_s = 1.0 / s.o.rate_hz;
+        let missing = coverage::lacking(&a.coverage, &v.coverage);
+        let not_archived = coverage::lacking(&v.coverage, &a.coverage);
+        Tally {
+            step_s,
+            missing_n: missing.iter().map(Lack::samples).sum(),
+            not_archived_n: not_archived.iter().map(Lack::samples).sum(),
+            missing_by_fault: attribute(&missing, &s.faults, step_s),
+            unarchived_by_fault: attribute(&not_archived, &s.faults, step_s),
+            missing,
+            not_archived,
+            archive_holes: a.coverage.holes(),
+            result_holes: v.coverage.holes(),
+        }
+    }
+}
+
+/// The report and the JSON document, part by part.
 fn report(
     s: &mut Soak,
     v: &Verified,
@@ -1043,25 +1107,51 @@ fn report(
     usage: &[Usage],
     ran_s: f64,
 ) -> Result<SoakOutcome, BenchError> {
-    let o = s.o;
-    let step_s = 1.0 / o.rate_hz;
-    let missing = coverage::lacking(&a.coverage, &v.coverage);
-    let not_archived = coverage::lacking(&v.coverage, &a.coverage);
-    let missing_n: u64 = missing.iter().map(Lack::samples).sum();
-    let not_archived_n: u64 = not_archived.iter().map(Lack::samples).sum();
-    let (missing_by_fault, missing_other) = attribute(&missing, &s.faults, step_s);
-    let (unarchived_by_fault, unarchived_other) = attribute(&not_archived, &s.faults, step_s);
-    let (a_holes, a_hole_samples) = a.coverage.holes();
-    let (r_holes, r_hole_samples) = v.coverage.holes();
+    let t = Tally::new(s, v, a);
+    let failures = failures(std::mem::take(&mut s.failures), v, a, &t);
+    let mut r = String::new();
+    write_header(&mut r, s, ran_s);
+    write_fault_table(&mut r, s, &t);
+    write_fault_schedule(&mut r, &s.faults);
+    write_streams(&mut r, s, v, a, &t);
+    let pipeline_counts = write_pipeline_instances(&mut r, s);
+    write_last_summaries(&mut r, s, v);
+    write_memory(&mut r, usage);
+    if failures.is_empty() {
+        let _ = writeln!(
+            r,
+            "PASS: every archived sample is in the results, and no process failed unexpectedly"
+        );
+    } else {
+        for f in &failures {
+            let _ = writeln!(r, "FAIL: {f}");
+        }
+    }
+    if let Some(path) = &s.o.json {
+        let mut doc = json_document(s, v, a, &t);
+        doc["ran_s"] = serde_json::json!(ran_s);
+        doc["usage"] = serde_json::json!(usage);
+        doc["pipelines"] = serde_json::Value::Array(pipeline_counts);
+        doc["failures"] = serde_json::json!(failures);
+        inclino::atomic::write_atomic(path, format!("{doc:#}\n").as_bytes())
+            .map_err(|e| io_error(path, e))?;
+    }
+    Ok(SoakOutcome {
+        report: r,
+        failures,
+    })
+}
 
-    let mut failures = std::mem::take(&mut s.failures);
-    if missing_n > 0 {
+/// The run's failures: those seen while it ran, then what the comparison finds.
+fn failures(mut failures: Vec<String>, v: &Verified, a: &ArchiveRead, t: &Tally) -> Vec<String> {
+    if t.missing_n > 0 {
         failures.push(format!(
-            "{missing_n} archived samples are missing from the results ({} runs; the first: channel {}, seq {}..={})",
-            missing.len(),
-            missing[0].channel,
-            missing[0].first_seq,
-            missing[0].last_seq
+            "{} archived samples are missing from the results ({} runs; the first: channel {}, seq {}..={})",
+            t.missing_n,
+            t.missing.len(),
+            t.missing[0].channel,
+            t.missing[0].first_seq,
+            t.missing[0].last_seq
         ));
     }
     if !a.damaged.is_empty() {
@@ -1073,8 +1163,11 @@ fn report(
     if v.coverage.samples == 0 {
         failures.push("no result arrived".into());
     }
+    failures
+}
 
-    let mut r = String::new();
+fn write_header(r: &mut String, s: &Soak, ran_s: f64) {
+    let o = s.o;
     let _ = writeln!(
         r,
         "inclino bench --soak {}: {} channels x {} Hz, {} pipeline worker(s), seed {}, {:.1} min run (faults {}), pipeline resume {}",
@@ -1095,6 +1188,10 @@ fn report(
         }
     );
     let _ = writeln!(r);
+}
+
+/// Per kind of process killed: how fast it came back and what was lost in its window.
+fn write_fault_table(r: &mut String, s: &Soak, t: &Tally) {
     let _ = writeln!(
         r,
         "process fault (SIGKILL, restart after 1-5 s)  injected  ready after restart (median, max)  first result (median, max)  caught up (median, max)  lost: archived, not in results  not archived"
@@ -1111,38 +1208,24 @@ fn report(
                 None => "-".into(),
             }
         };
-        let never = |f: &dyn Fn(&Fault) -> Option<f64>| {
-            idx.iter().filter(|&&i| f(&s.faults[i]).is_none()).count()
+        // The median and max, and how many never got there.
+        let stat_never = |f: &dyn Fn(&Fault) -> Option<f64>| {
+            let never = idx.iter().filter(|&&i| f(&s.faults[i]).is_none()).count();
+            if never > 0 {
+                format!("{} ({never} never)", stat(f))
+            } else {
+                stat(f)
+            }
         };
         let (first, caught) = match role {
-            Role::Pipeline | Role::Publisher => {
-                let n1 = never(&|f| f.first_result_s);
-                let n2 = never(&|f| f.caught_up_s);
-                (
-                    format!(
-                        "{}{}",
-                        stat(&|f| f.first_result_s),
-                        if n1 > 0 {
-                            format!(" ({n1} never)")
-                        } else {
-                            String::new()
-                        }
-                    ),
-                    format!(
-                        "{}{}",
-                        stat(&|f| f.caught_up_s),
-                        if n2 > 0 {
-                            format!(" ({n2} never)")
-                        } else {
-                            String::new()
-                        }
-                    ),
-                )
-            }
+            Role::Pipeline | Role::Publisher => (
+                stat_never(&|f| f.first_result_s),
+                stat_never(&|f| f.caught_up_s),
+            ),
             _ => ("-".into(), "-".into()),
         };
-        let lost: u64 = idx.iter().map(|&i| missing_by_fault[i]).sum();
-        let unarchived: u64 = idx.iter().map(|&i| unarchived_by_fault[i]).sum();
+        let lost: u64 = idx.iter().map(|&i| t.missing_by_fault.0[i]).sum();
+        let unarchived: u64 = idx.iter().map(|&i| t.unarchived_by_fault.0[i]).sum();
         let _ = writeln!(
             r,
             "{:<46} {:>8}  {:>33}  {:>26}  {:>23}  {:>31}  {:>12}",
@@ -1158,11 +1241,20 @@ fn report(
     let _ = writeln!(
         r,
         "{:<46} {:>8}  {:>33}  {:>26}  {:>23}  {:>31}  {:>12}",
-        "(outside any fault's window)", "", "", "", "", missing_other, unarchived_other
+        "(outside any fault's window)",
+        "",
+        "",
+        "",
+        "",
+        t.missing_by_fault.1,
+        t.unarchived_by_fault.1
     );
     let _ = writeln!(r);
+}
+
+fn write_fault_schedule(r: &mut String, faults: &[Fault]) {
     let _ = writeln!(r, "fault schedule (s since the start):");
-    for f in &s.faults {
+    for f in faults {
         let _ = writeln!(
             r,
             "  {:7.1}  {:<16} down {:.1} s, ready {}, first result {}, caught up {}",
@@ -1175,6 +1267,10 @@ fn report(
         );
     }
     let _ = writeln!(r);
+}
+
+/// The results and the archive compared: what each holds and what one lacks.
+fn write_streams(r: &mut String, s: &Soak, v: &Verified, a: &ArchiveRead, t: &Tally) {
     let rc = &v.coverage;
     let _ = writeln!(
         r,
@@ -1197,11 +1293,12 @@ fn report(
     );
     let _ = writeln!(
         r,
-        "archived but not in the results: {missing_n} samples in {} runs (must be 0)",
-        missing.len()
+        "archived but not in the results: {} samples in {} runs (must be 0)",
+        t.missing_n,
+        t.missing.len()
     );
-    for l in missing.iter().take(10) {
-        let (t0, t1) = l.t_s(step_s);
+    for l in t.missing.iter().take(10) {
+        let (t0, t1) = l.t_s(t.step_s);
         let _ = writeln!(
             r,
             "  channel {} seq {}..={} ({} samples, t_s {t0:.2}..{t1:.2}, {:.1} s after the start)",
@@ -1214,23 +1311,31 @@ fn report(
     }
     let _ = writeln!(
         r,
-        "in the results but not archived: {not_archived_n} samples in {} runs (published while the recorder was down or in its last unflushed second)",
-        not_archived.len()
+        "in the results but not archived: {} samples in {} runs (published while the recorder was down or in its last unflushed second)",
+        t.not_archived_n,
+        t.not_archived.len()
     );
+    let publisher_starts = s.spawned[Role::Publisher.index()];
     let _ = writeln!(
         r,
         "source streams (a publisher start each, per channel): archive {}, results {} ({} publisher starts x {} channels = {})",
         a.coverage.streams(),
         rc.streams(),
-        s.spawned[Role::Publisher.index()],
-        o.channels,
-        s.spawned[Role::Publisher.index()] as u64 * u64::from(o.channels)
+        publisher_starts,
+        s.o.channels,
+        publisher_starts as u64 * u64::from(s.o.channels)
     );
+    let ((a_holes, a_hole_samples), (r_holes, r_hole_samples)) = (t.archive_holes, t.result_holes);
     let _ = writeln!(
         r,
         "sequence holes inside streams (dropouts and vanishings the simulator injected): archive {a_holes} holes, {a_hole_samples} samples; results {r_holes} holes, {r_hole_samples} samples"
     );
     let _ = writeln!(r);
+}
+
+/// Each pipeline instance's counters from its status file, and their sum; the instances
+/// for the JSON document.
+fn write_pipeline_instances(r: &mut String, s: &Soak) -> Vec<serde_json::Value> {
     let _ = writeln!(
         r,
         "pipeline instances (counters from the last status line, every 10 s, of a killed one; the summary of the last):"
@@ -1291,6 +1396,12 @@ fn report(
         total.raw_batches_missed,
         total.fault_episodes
     );
+    pipeline_counts
+}
+
+/// The sensor-fault events the verifying subscriber saw, and the summaries the last
+/// pipeline, publisher and recorder printed.
+fn write_last_summaries(r: &mut String, s: &Soak, v: &Verified) {
     let last_of = |role: Role| {
         s.instances
             .iter()
@@ -1341,8 +1452,11 @@ fn report(
     let _ = writeln!(r, "the last recorder's summary (since its start):");
     r.push_str(&summary_of(&recorder_log));
     let _ = writeln!(r);
+}
 
-    // Memory: per process, at the start, 5 min, 15 min, the end, and the largest.
+/// Memory per process at the start, 5 min, 15 min, the end, and the largest; CPU at the
+/// end.
+fn write_memory(r: &mut String, usage: &[Usage]) {
     let _ = writeln!(
         r,
         "resident memory, MB (sampled every {} s; a restarted process starts again), and CPU s at the end:",
@@ -1387,79 +1501,63 @@ fn report(
         );
     }
     let _ = writeln!(r);
-    if failures.is_empty() {
-        let _ = writeln!(
-            r,
-            "PASS: every archived sample is in the results, and no process failed unexpectedly"
-        );
-    } else {
-        for f in &failures {
-            let _ = writeln!(r, "FAIL: {f}");
-        }
-    }
+}
 
-    if let Some(path) = &o.json {
-        let runs = |lacks: &[Lack]| {
-            lacks
-                .iter()
-                .take(1000)
-                .map(|l| {
-                    serde_json::json!({
-                        "channel": l.channel, "origin_t_s": l.origin_t_s,
-                        "first_seq": l.first_seq, "last_seq": l.last_seq,
-                    })
+/// `--json`: the run's options and the comparison of results and archive (the report
+/// adds the run time, usage, pipeline instances and failures).
+fn json_document(s: &Soak, v: &Verified, a: &ArchiveRead, t: &Tally) -> serde_json::Value {
+    let o = s.o;
+    let rc = &v.coverage;
+    let runs = |lacks: &[Lack]| {
+        lacks
+            .iter()
+            .take(1000)
+            .map(|l| {
+                serde_json::json!({
+                    "channel": l.channel, "origin_t_s": l.origin_t_s,
+                    "first_seq": l.first_seq, "last_seq": l.last_seq,
                 })
-                .collect::<Vec<_>>()
-        };
-        let doc = serde_json::json!({
-            "minutes": o.minutes,
-            "ran_s": ran_s,
-            "channels": o.channels,
-            "rate_hz": o.rate_hz,
-            "workers": o.workers,
-            "seed": s.seed,
-            "fault_every_s": o.fault_every_s,
-            "resume": o.resume,
-            "faults": s.faults,
-            "results": {
-                "received": v.received,
-                "unique": rc.samples,
-                "duplicates": rc.duplicates,
-                "out_of_order": rc.out_of_order,
-                "unknown_channel": rc.unknown,
-                "batches_missed": v.batches_missed,
-                "streams": rc.streams(),
-                "holes": r_holes,
-                "hole_samples": r_hole_samples,
-            },
-            "archive": {
-                "files": a.files,
-                "bytes": a.bytes,
-                "samples": a.coverage.samples,
-                "duplicates": a.coverage.duplicates,
-                "streams": a.coverage.streams(),
-                "holes": a_holes,
-                "hole_samples": a_hole_samples,
-                "damaged": a.damaged,
-                "read_s": a.seconds,
-            },
-            "archived_not_in_results": missing_n,
-            "archived_not_in_results_runs": runs(&missing),
-            "results_not_archived": not_archived_n,
-            "results_not_archived_runs": runs(&not_archived),
-            "publisher_starts": s.spawned[Role::Publisher.index()],
-            "pipelines": pipeline_counts,
-            "events": v.events,
-            "event_repeats": v.event_duplicates,
-            "usage": usage,
-            "failures": failures,
-        });
-        inclino::atomic::write_atomic(path, format!("{doc:#}\n").as_bytes())
-            .map_err(|e| io_error(path, e))?;
-    }
-    Ok(SoakOutcome {
-        report: r,
-        failures,
+            })
+            .collect::<Vec<_>>()
+    };
+    serde_json::json!({
+        "minutes": o.minutes,
+        "channels": o.channels,
+        "rate_hz": o.rate_hz,
+        "workers": o.workers,
+        "seed": s.seed,
+        "fault_every_s": o.fault_every_s,
+        "resume": o.resume,
+        "faults": s.faults,
+        "results": {
+            "received": v.received,
+            "unique": rc.samples,
+            "duplicates": rc.duplicates,
+            "out_of_order": rc.out_of_order,
+            "unknown_channel": rc.unknown,
+            "batches_missed": v.batches_missed,
+            "streams": rc.streams(),
+            "holes": t.result_holes.0,
+            "hole_samples": t.result_holes.1,
+        },
+        "archive": {
+            "files": a.files,
+            "bytes": a.bytes,
+            "samples": a.coverage.samples,
+            "duplicates": a.coverage.duplicates,
+            "streams": a.coverage.streams(),
+            "holes": t.archive_holes.0,
+            "hole_samples": t.archive_holes.1,
+            "damaged": a.damaged,
+            "read_s": a.seconds,
+        },
+        "archived_not_in_results": t.missing_n,
+        "archived_not_in_results_runs": runs(&t.missing),
+        "results_not_archived": t.not_archived_n,
+        "results_not_archived_runs": runs(&t.not_archived),
+        "publisher_starts": s.spawned[Role::Publisher.index()],
+        "events": v.events,
+        "event_repeats": v.event_duplicates,
     })
 }
 

@@ -250,6 +250,67 @@ fn thermal_coefficient(t_s: &[f64], temp_c: &[f64], tilt: &[f64]) -> Option<f64>
     inclino_sdk::lsq::solve(&a, &y).ok().map(|f| f.params[2])
 }
 
+/// `--thermal-start` and `--thermal-duration` as a window of t_s, when given.
+fn thermal_window(o: &BaselineOptions) -> Result<Option<(f64, f64)>, BaselineCommandError> {
+    let Some((s, d)) = &o.thermal else {
+        return Ok(None);
+    };
+    let ts =
+        parse_start(s).map_err(|e| BaselineCommandError::Usage(format!("--thermal-start: {e}")))?;
+    if !(d.is_finite() && *d > 0.0) {
+        return Err(BaselineCommandError::Usage(format!(
+            "--thermal-duration {d}: give a positive number of seconds"
+        )));
+    }
+    Ok(Some((ts, ts + d)))
+}
+
+/// Channel `id`'s thermal tilt over the thermal window, referred to `temp_c` (the
+/// baseline window's mean temperature).
+fn thermal_of(
+    id: u32,
+    t: &Collected,
+    temp_c: Option<f64>,
+    window: (f64, f64),
+) -> Result<Thermal, BaselineCommandError> {
+    let k1 = thermal_coefficient(&t.t_s, &t.temp_c, &t.tilt[0]);
+    let k2 = thermal_coefficient(&t.t_s, &t.temp_c, &t.tilt[1]);
+    match (k1, k2, temp_c) {
+        (Some(k1), Some(k2), Some(reference)) => Ok(Thermal {
+            tilt1_deg_per_c: k1,
+            tilt2_deg_per_c: k2,
+            reference_temp_c: reference,
+            fit_start_t_s: window.0,
+            fit_duration_s: window.1 - window.0,
+            samples: t.t_s.len() as u64,
+        }),
+        _ => Err(BaselineCommandError::Data(format!(
+            "channel {id}: the thermal period has too few samples with a \
+             temperature, or the temperature does not vary, to fit the \
+             structure's thermal tilt"
+        ))),
+    }
+}
+
+/// For the rebased channel: the old sensor's change it carries on, and the record of the
+/// rebase (with the old sensor's serial).
+fn rebased(id: u32, old: &[BaselineChannel], info: &Rebase) -> ([f64; 2], Option<Rebase>) {
+    let previous_serial = old
+        .iter()
+        .find(|b| b.id == id)
+        .and_then(|b| b.sensor_serial.clone());
+    (
+        [
+            info.previous_tilt1_change_deg,
+            info.previous_tilt2_change_deg,
+        ],
+        Some(Rebase {
+            previous_serial,
+            ..info.clone()
+        }),
+    )
+}
+
 /// Runs `inclino baseline`; returns a summary for the terminal.
 pub fn run(o: &BaselineOptions) -> Result<String, BaselineCommandError> {
     if !(o.duration_s.is_finite() && o.duration_s > 0.0) {
@@ -263,19 +324,7 @@ pub fn run(o: &BaselineOptions) -> Result<String, BaselineCommandError> {
     let site = Site::load_without_baseline(&o.config).map_err(ProcessError::from)?;
     let window = (start, start + o.duration_s);
     let got = collect(&site, &o.input, window, false)?;
-    let thermal_window = match &o.thermal {
-        Some((s, d)) => {
-            let ts = parse_start(s)
-                .map_err(|e| BaselineCommandError::Usage(format!("--thermal-start: {e}")))?;
-            if !(d.is_finite() && *d > 0.0) {
-                return Err(BaselineCommandError::Usage(format!(
-                    "--thermal-duration {d}: give a positive number of seconds"
-                )));
-            }
-            Some((ts, ts + d))
-        }
-        None => None,
-    };
+    let thermal_window = thermal_window(o)?;
     let thermal_got = match thermal_window {
         Some(w) if w != window => Some(collect(&site, &o.input, w, false)?),
         Some(_) => Some(got.clone()),
@@ -317,48 +366,12 @@ pub fn run(o: &BaselineOptions) -> Result<String, BaselineCommandError> {
             )));
         };
         let temp_c = mean_of_finite(&c.temp_c);
-        let thermal = match &thermal_got {
-            Some(tg) => {
-                let t = &tg[slot];
-                let k1 = thermal_coefficient(&t.t_s, &t.temp_c, &t.tilt[0]);
-                let k2 = thermal_coefficient(&t.t_s, &t.temp_c, &t.tilt[1]);
-                match (k1, k2, temp_c) {
-                    (Some(k1), Some(k2), Some(reference)) => Some(Thermal {
-                        tilt1_deg_per_c: k1,
-                        tilt2_deg_per_c: k2,
-                        reference_temp_c: reference,
-                        fit_start_t_s: thermal_window.map_or(f64::NAN, |w| w.0),
-                        fit_duration_s: thermal_window.map_or(f64::NAN, |w| w.1 - w.0),
-                        samples: t.t_s.len() as u64,
-                    }),
-                    _ => {
-                        return Err(BaselineCommandError::Data(format!(
-                            "channel {id}: the thermal period has too few samples with a \
-                             temperature, or the temperature does not vary, to fit the \
-                             structure's thermal tilt"
-                        )));
-                    }
-                }
-            }
-            None => None,
+        let thermal = match (&thermal_got, thermal_window) {
+            (Some(tg), Some(w)) => Some(thermal_of(id, &tg[slot], temp_c, w)?),
+            _ => None,
         };
         let (carried, rebase_info) = match &rebase {
-            Some((_, old, info)) => {
-                let previous_serial = old
-                    .iter()
-                    .find(|b| b.id == id)
-                    .and_then(|b| b.sensor_serial.clone());
-                (
-                    [
-                        info.previous_tilt1_change_deg,
-                        info.previous_tilt2_change_deg,
-                    ],
-                    Some(Rebase {
-                        previous_serial,
-                        ..info.clone()
-                    }),
-                )
-            }
+            Some((_, old, info)) => rebased(id, old, info),
             None => ([0.0, 0.0], None),
         };
         let _ = std::fmt::Write::write_fmt(

@@ -202,27 +202,16 @@ pub struct Inputs {
     pub seed: u64,
 }
 
-/// Checks the flags and resolves the site's dip.
-pub fn resolve(a: &BudgetArgs) -> Result<Inputs, BudgetError> {
-    let pct = 0.01;
-    let grade = Grade {
-        misalignment_rad: (magnitude("--misalignment-arcmin", a.misalignment_arcmin, None)? / 60.0)
-            .to_radians(),
-        zero_ratio: magnitude("--zero-ratio", a.zero_ratio_pct, Some(100.0))? * pct,
-        gain_mismatch: magnitude("--gain-mismatch", a.gain_mismatch_pct, Some(200.0))? * pct,
-        gimbal_rad: magnitude("--gimbal-deg", a.gimbal_deg, Some(90.0))?.to_radians(),
-        noise: magnitude("--noise", a.noise, Some(100.0))? * pct,
-        temp_zero_per_k: magnitude("--temp-zero-pct-per-k", a.temp_zero_pct_per_k, None)? * pct,
-        temp_gain_per_k: magnitude("--temp-gain-pct-per-k", a.temp_gain_pct_per_k, None)? * pct,
-    };
-
+/// The working temperature range: `--temp-min-c` and `--temp-max-c`, or the reference
+/// temperature alone where no coefficient needs a range.
+fn temperature_range(a: &BudgetArgs, grade: &Grade) -> Result<(f64, f64), BudgetError> {
     if !a.temp_ref_c.is_finite() {
         return Err(flag(
             "--temp-ref-c",
             format!("{} is not a temperature", a.temp_ref_c),
         ));
     }
-    let (temp_min_c, temp_max_c) = match (a.temp_min_c, a.temp_max_c) {
+    Ok(match (a.temp_min_c, a.temp_max_c) {
         (Some(lo), Some(hi)) => {
             if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
                 return Err(flag(
@@ -248,34 +237,12 @@ pub fn resolve(a: &BudgetArgs) -> Result<Inputs, BudgetError> {
                 "give --temp-min-c and --temp-max-c together",
             ));
         }
-    };
+    })
+}
 
-    let (zmin, zmax) = (a.zenith_min_deg, a.zenith_max_deg);
-    if !(zmin.is_finite() && zmax.is_finite() && 0.0 <= zmin && zmin <= zmax && zmax <= 180.0) {
-        return Err(flag(
-            "--zenith-min-deg",
-            format!("{zmin} .. {zmax} deg is not a zenith range: give 0 <= min <= max <= 180"),
-        ));
-    }
-
-    if a.samples == 0 || a.samples > MAX_SAMPLES {
-        return Err(flag(
-            "--samples",
-            format!("{}: give 1 to {MAX_SAMPLES}", a.samples),
-        ));
-    }
-    if let Some(p) = &a.plot
-        && p.extension().is_none_or(|e| !e.eq_ignore_ascii_case("svg"))
-    {
-        return Err(flag(
-            "--plot",
-            format!(
-                "{}: the plot is SVG; give a file name ending in .svg",
-                p.display()
-            ),
-        ));
-    }
-
+/// The site's dip: `--dip-deg`, or the World Magnetic Model's at `--lat`, `--lon`,
+/// `--date`.
+fn dip(a: &BudgetArgs) -> Result<(f64, DipSource), BudgetError> {
     let location = a.lat.is_some() || a.lon.is_some() || a.date.is_some();
     let (dip_deg, dip_source) = match (a.dip_deg, location) {
         (Some(_), true) => {
@@ -331,6 +298,52 @@ pub fn resolve(a: &BudgetArgs) -> Result<Inputs, BudgetError> {
             ),
         ));
     }
+    Ok((dip_deg, dip_source))
+}
+
+/// Checks the flags and resolves the site's dip.
+pub fn resolve(a: &BudgetArgs) -> Result<Inputs, BudgetError> {
+    let pct = 0.01;
+    let grade = Grade {
+        misalignment_rad: (magnitude("--misalignment-arcmin", a.misalignment_arcmin, None)? / 60.0)
+            .to_radians(),
+        zero_ratio: magnitude("--zero-ratio", a.zero_ratio_pct, Some(100.0))? * pct,
+        gain_mismatch: magnitude("--gain-mismatch", a.gain_mismatch_pct, Some(200.0))? * pct,
+        gimbal_rad: magnitude("--gimbal-deg", a.gimbal_deg, Some(90.0))?.to_radians(),
+        noise: magnitude("--noise", a.noise, Some(100.0))? * pct,
+        temp_zero_per_k: magnitude("--temp-zero-pct-per-k", a.temp_zero_pct_per_k, None)? * pct,
+        temp_gain_per_k: magnitude("--temp-gain-pct-per-k", a.temp_gain_pct_per_k, None)? * pct,
+    };
+
+    let (temp_min_c, temp_max_c) = temperature_range(a, &grade)?;
+
+    let (zmin, zmax) = (a.zenith_min_deg, a.zenith_max_deg);
+    if !(zmin.is_finite() && zmax.is_finite() && 0.0 <= zmin && zmin <= zmax && zmax <= 180.0) {
+        return Err(flag(
+            "--zenith-min-deg",
+            format!("{zmin} .. {zmax} deg is not a zenith range: give 0 <= min <= max <= 180"),
+        ));
+    }
+
+    if a.samples == 0 || a.samples > MAX_SAMPLES {
+        return Err(flag(
+            "--samples",
+            format!("{}: give 1 to {MAX_SAMPLES}", a.samples),
+        ));
+    }
+    if let Some(p) = &a.plot
+        && p.extension().is_none_or(|e| !e.eq_ignore_ascii_case("svg"))
+    {
+        return Err(flag(
+            "--plot",
+            format!(
+                "{}: the plot is SVG; give a file name ending in .svg",
+                p.display()
+            ),
+        ));
+    }
+
+    let (dip_deg, dip_source) = dip(a)?;
 
     Ok(Inputs {
         grade,

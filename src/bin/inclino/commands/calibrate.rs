@@ -458,38 +458,7 @@ fn hard_iron(
             section: "magnetometer",
         });
     }
-    let mut t = TableReader::open(input)?;
-    t.refuse_unknown_columns(&["m1", "m2", "m3", "turn_deg", "a1", "a2", "a3"])?;
-    let m = [
-        t.required_column("m1")?,
-        t.required_column("m2")?,
-        t.required_column("m3")?,
-    ];
-    let turn = t.column("turn_deg")?;
-    let a = [t.column("a1")?, t.column("a2")?, t.column("a3")?];
-    let accel = match a {
-        [Some(x), Some(y), Some(z)] => Some([x, y, z]),
-        [None, None, None] => None,
-        _ => {
-            return Err(t
-                .header_error("accelerometer columns a1, a2, a3: give all three or none".into())
-                .into());
-        }
-    };
-    let mut rows = Vec::new();
-    while t.next_row()? {
-        rows.push(TurnRow {
-            m: [t.number(m[0])?, t.number(m[1])?, t.number(m[2])?],
-            turn_deg: match turn {
-                Some(c) => Some(t.number(c)?),
-                None => None,
-            },
-            accel: match accel {
-                Some([x, y, z]) => Some([t.number(x)?, t.number(y)?, t.number(z)?]),
-                None => None,
-            },
-        });
-    }
+    let rows = read_turn(input)?;
     if let Some(f) = field
         && !(f.is_finite() && f > 0.0)
     {
@@ -541,53 +510,10 @@ fn hard_iron(
     let mut hard = fit.hard_iron;
     let mut written = None;
     if soft_iron && let Some(e) = &ellipse {
-        let (s, method) = soft_iron::scale(&base_calibration, &rows, e, field, dip, fit.radius_nt);
-        let w = e.soft_iron.map(|r| r.map(|x| s * x));
-        hard[0] = e.centre_nt[0];
-        hard[1] = e.centre_nt[1];
-        let how = match method {
-            soft_iron::ScaleMethod::DipAndField { t3_nt } => {
-                // Axis 3 again, with the corrected in-plane field (docs/soft-iron.md).
-                let mean_v3 = soft_iron::mean_axis3(&base_calibration, &rows).unwrap_or(hard[2]);
-                hard[2] = mean_v3 - t3_nt;
-                format!(
-                    "its scale {s:.6} and the hard iron's axis 3 ({:.1} nT) from the dip and the \
-                     total field",
-                    hard[2]
-                )
-            }
-            soft_iron::ScaleMethod::Field => format!(
-                "its scale {s:.6} keeps the circle's radius ({:.1} nT; no dip, or no accelerometer \
-                 in the turn file)",
-                fit.radius_nt
-            ),
-            soft_iron::ScaleMethod::None => {
-                "det W = 1 (no --field: the in-plane gain is the geometric mean of axes 1 and 2's)"
-                    .to_string()
-            }
-        };
-        report += &format!(
-            "  soft iron written: W = [[{:.6}, {:.6}], [{:.6}, {:.6}]] (axes 1 and 2), {how}; the \
-             hard iron's axes 1 and 2 from the ellipse's centre ({:.1}, {:.1} nT); the corrected \
-             turn is a circle to {:.3} nT RMS\n",
-            w[0][0],
-            w[0][1],
-            w[1][0],
-            w[1][1],
-            hard[0],
-            hard[1],
-            s * e.residual_rms_nt
-        );
-        if base_calibration
-            .magnetometer
-            .as_ref()
-            .is_some_and(|m| m.deviation.is_some())
-        {
-            report += "  note: the deviation curve in the base calibration was fitted before this \
-                       correction and is kept; fit it again (`calibrate deviation`) with the new \
-                       file\n";
-        }
-        written = Some((w, e.summary(fit.rows, fit.residual_rms_nt, s, method)));
+        let (w, summary, said) =
+            soft_iron_correction(&base_calibration, &rows, e, (field, dip), &fit, &mut hard);
+        report += &said;
+        written = Some((w, summary));
     }
     // The turn-shape report is recorded only with the correction it describes, so a file
     // calibrated without --soft-iron is written as before.
@@ -601,6 +527,104 @@ fn hard_iron(
         record_fit(&mut doc, "soft_iron", None, summary);
     }
     finish(&doc, output, report)
+}
+
+/// `--soft-iron`: the ellipse's 2x2 correction scaled (by the dip and field where known),
+/// the hard iron's axes moved to its centre (`hard`, in place); the correction, its fit
+/// report for the sensor file and the lines it adds to the report.
+fn soft_iron_correction(
+    base_calibration: &inclino_sdk::SensorCalibration,
+    rows: &[TurnRow],
+    e: &soft_iron::TurnEllipse,
+    (field, dip): (Option<f64>, Option<f64>),
+    fit: &inclino_deviation::HardIronFit,
+    hard: &mut [f64; 3],
+) -> ([[f64; 2]; 2], soft_iron::TurnEllipseSummary, String) {
+    let (s, method) = soft_iron::scale(base_calibration, rows, e, field, dip, fit.radius_nt);
+    let w = e.soft_iron.map(|r| r.map(|x| s * x));
+    hard[0] = e.centre_nt[0];
+    hard[1] = e.centre_nt[1];
+    let how = match method {
+        soft_iron::ScaleMethod::DipAndField { t3_nt } => {
+            // Axis 3 again, with the corrected in-plane field (docs/soft-iron.md).
+            let mean_v3 = soft_iron::mean_axis3(base_calibration, rows).unwrap_or(hard[2]);
+            hard[2] = mean_v3 - t3_nt;
+            format!(
+                "its scale {s:.6} and the hard iron's axis 3 ({:.1} nT) from the dip and the \
+                 total field",
+                hard[2]
+            )
+        }
+        soft_iron::ScaleMethod::Field => format!(
+            "its scale {s:.6} keeps the circle's radius ({:.1} nT; no dip, or no accelerometer \
+             in the turn file)",
+            fit.radius_nt
+        ),
+        soft_iron::ScaleMethod::None => {
+            "det W = 1 (no --field: the in-plane gain is the geometric mean of axes 1 and 2's)"
+                .to_string()
+        }
+    };
+    let mut report = format!(
+        "  soft iron written: W = [[{:.6}, {:.6}], [{:.6}, {:.6}]] (axes 1 and 2), {how}; the \
+         hard iron's axes 1 and 2 from the ellipse's centre ({:.1}, {:.1} nT); the corrected \
+         turn is a circle to {:.3} nT RMS\n",
+        w[0][0],
+        w[0][1],
+        w[1][0],
+        w[1][1],
+        hard[0],
+        hard[1],
+        s * e.residual_rms_nt
+    );
+    if base_calibration
+        .magnetometer
+        .as_ref()
+        .is_some_and(|m| m.deviation.is_some())
+    {
+        report += "  note: the deviation curve in the base calibration was fitted before this \
+                   correction and is kept; fit it again (`calibrate deviation`) with the new \
+                   file\n";
+    }
+    let summary = e.summary(fit.rows, fit.residual_rms_nt, s, method);
+    (w, summary, report)
+}
+
+/// The turn file: magnetometer readings, the turn angle and the accelerometer where given.
+fn read_turn(input: &Path) -> Result<Vec<TurnRow>, CalibrateError> {
+    let mut t = TableReader::open(input)?;
+    t.refuse_unknown_columns(&["m1", "m2", "m3", "turn_deg", "a1", "a2", "a3"])?;
+    let m = [
+        t.required_column("m1")?,
+        t.required_column("m2")?,
+        t.required_column("m3")?,
+    ];
+    let turn = t.column("turn_deg")?;
+    let a = [t.column("a1")?, t.column("a2")?, t.column("a3")?];
+    let accel = match a {
+        [Some(x), Some(y), Some(z)] => Some([x, y, z]),
+        [None, None, None] => None,
+        _ => {
+            return Err(t
+                .header_error("accelerometer columns a1, a2, a3: give all three or none".into())
+                .into());
+        }
+    };
+    let mut rows = Vec::new();
+    while t.next_row()? {
+        rows.push(TurnRow {
+            m: [t.number(m[0])?, t.number(m[1])?, t.number(m[2])?],
+            turn_deg: match turn {
+                Some(c) => Some(t.number(c)?),
+                None => None,
+            },
+            accel: match accel {
+                Some([x, y, z]) => Some([t.number(x)?, t.number(y)?, t.number(z)?]),
+                None => None,
+            },
+        });
+    }
+    Ok(rows)
 }
 
 fn deviation(input: &Path, base: &Path, output: &Path) -> Result<String, CalibrateError> {

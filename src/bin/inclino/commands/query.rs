@@ -66,40 +66,42 @@ pub fn parse_stats(text: &str) -> Result<Vec<Stat>, String> {
         .collect()
 }
 
-pub fn query(o: &QueryOptions) -> Result<String, String> {
-    let every = parse_every(&o.every)?;
-    let stats = parse_stats(&o.stats)?;
-    let channels = o.channels.as_deref().map(parse_channels).transpose()?;
-    let columns: Vec<(usize, &str)> = o
-        .columns
-        .split(',')
-        .map(str::trim)
-        .map(|c| {
-            RESULT_F64
-                .iter()
-                .position(|n| *n == c)
-                .map(|i| (i, RESULT_F64[i]))
-                .ok_or_else(|| {
-                    format!(
-                        "--columns `{c}`: not a results column; one of {}",
-                        RESULT_F64.join(", ")
-                    )
-                })
-        })
-        .collect::<Result<_, _>>()?;
+/// Why a query gave no answer.
+#[derive(Debug, thiserror::Error)]
+pub enum QueryError {
+    /// An option that does not say a query (`--every`, `--stat`, `--channels`, ...).
+    #[error("{0}")]
+    Usage(String),
+    #[error(transparent)]
+    Archive(#[from] inclino::results_archive::ReadError),
+    #[error("{path}: cannot write: {reason}")]
+    Write { path: PathBuf, reason: String },
+}
+
+pub fn query(o: &QueryOptions) -> Result<String, QueryError> {
+    let usage = QueryError::Usage;
+    let every = parse_every(&o.every).map_err(usage)?;
+    let stats = parse_stats(&o.stats).map_err(usage)?;
+    let channels = o
+        .channels
+        .as_deref()
+        .map(parse_channels)
+        .transpose()
+        .map_err(usage)?;
+    let columns = parse_columns(&o.columns).map_err(usage)?;
     if let (Some(a), Some(b)) = (o.from_s, o.to_s)
         && a >= b
     {
-        return Err(format!("--from {a} is not before --to {b}"));
+        return Err(usage(format!("--from {a} is not before --to {b}")));
     }
-    let format = match o.output.extension().and_then(|e| e.to_str()) {
-        Some("csv") => "csv",
-        Some("parquet") => "parquet",
+    let parquet = match o.output.extension().and_then(|e| e.to_str()) {
+        Some("csv") => false,
+        Some("parquet") => true,
         _ => {
-            return Err(format!(
+            return Err(usage(format!(
                 "--output {}: name a .csv or a .parquet file",
                 o.output.display()
-            ));
+            )));
         }
     };
     let started = std::time::Instant::now();
@@ -115,49 +117,116 @@ pub fn query(o: &QueryOptions) -> Result<String, String> {
             keep_values,
             flag_mask: u32::MAX,
         },
-    )
-    .map_err(|e| e.to_string())?;
-    // Long format: one row a (channel, interval, column) with values.
-    let mut out_channel = Vec::new();
-    let mut out_start = Vec::new();
-    let mut out_date = Vec::new();
-    let mut out_column = Vec::new();
-    let mut out_count = Vec::new();
-    let mut out_stats: Vec<Vec<f64>> = vec![Vec::new(); stats.len()];
-    for ((channel, k), b) in &agg.buckets {
-        for (ci, c) in b.cells.iter().enumerate() {
-            if c.n == 0 {
-                continue;
-            }
-            let start = *k as f64 * every;
-            out_channel.push(*channel);
-            out_start.push(start);
-            out_date.push(utc(start));
-            out_column.push(columns[ci].1.to_string());
-            out_count.push(c.n);
-            for (s, col) in stats.iter().zip(out_stats.iter_mut()) {
-                col.push(c.stat(*s));
+    )?;
+    let table = LongTable::of(&agg, every, &columns, &stats);
+    let out_error = |e: &dyn std::fmt::Display| QueryError::Write {
+        path: o.output.clone(),
+        reason: e.to_string(),
+    };
+    if parquet {
+        table.write_parquet(&o.output).map_err(|e| out_error(&e))?;
+    } else {
+        let text = table.csv();
+        inclino::atomic::write_atomic(&o.output, text.as_bytes()).map_err(|e| out_error(&e))?;
+    }
+    Ok(format!(
+        "{} rows into {} from {} results read in {} file(s) of {} day folder(s) in {:.3} s\n",
+        table.channel.len(),
+        o.output.display(),
+        agg.rows_read,
+        agg.files.len(),
+        agg.days,
+        started.elapsed().as_secs_f64()
+    ))
+}
+
+/// `--columns`: each a results column, with its index in `RESULT_F64`.
+fn parse_columns(text: &str) -> Result<Vec<(usize, &'static str)>, String> {
+    text.split(',')
+        .map(str::trim)
+        .map(|c| {
+            RESULT_F64
+                .iter()
+                .position(|n| *n == c)
+                .map(|i| (i, RESULT_F64[i]))
+                .ok_or_else(|| {
+                    format!(
+                        "--columns `{c}`: not a results column; one of {}",
+                        RESULT_F64.join(", ")
+                    )
+                })
+        })
+        .collect()
+}
+
+/// The answer in long format: one row a (channel, interval, column) with values.
+struct LongTable {
+    channel: Vec<u32>,
+    start_s: Vec<f64>,
+    start: Vec<String>,
+    column: Vec<String>,
+    count: Vec<u64>,
+    /// The names of the statistics, and a column of values each.
+    stat_names: Vec<String>,
+    stats: Vec<Vec<f64>>,
+}
+
+impl LongTable {
+    fn of(
+        agg: &inclino::results_archive::aggregate::Aggregates,
+        every: f64,
+        columns: &[(usize, &str)],
+        stats: &[Stat],
+    ) -> Self {
+        let mut t = LongTable {
+            channel: Vec::new(),
+            start_s: Vec::new(),
+            start: Vec::new(),
+            column: Vec::new(),
+            count: Vec::new(),
+            stat_names: stats.iter().map(Stat::name).collect(),
+            stats: vec![Vec::new(); stats.len()],
+        };
+        for ((channel, k), b) in &agg.buckets {
+            for (ci, c) in b.cells.iter().enumerate() {
+                if c.n == 0 {
+                    continue;
+                }
+                let start = *k as f64 * every;
+                t.channel.push(*channel);
+                t.start_s.push(start);
+                t.start.push(utc(start));
+                t.column.push(columns[ci].1.to_string());
+                t.count.push(c.n);
+                for (s, col) in stats.iter().zip(t.stats.iter_mut()) {
+                    col.push(c.stat(*s));
+                }
             }
         }
+        t
     }
-    let names: Vec<String> = stats.iter().map(Stat::name).collect();
-    let out_error =
-        |e: &dyn std::fmt::Display| format!("{}: cannot write: {e}", o.output.display());
-    if format == "csv" {
-        let mut text = format!("channel,start_s,start,column,count,{}\n", names.join(","));
-        for i in 0..out_channel.len() {
+
+    fn csv(&self) -> String {
+        let mut text = format!(
+            "channel,start_s,start,column,count,{}\n",
+            self.stat_names.join(",")
+        );
+        for i in 0..self.channel.len() {
             text.push_str(&format!(
                 "{},{},{},{},{}",
-                out_channel[i], out_start[i], out_date[i], out_column[i], out_count[i]
+                self.channel[i], self.start_s[i], self.start[i], self.column[i], self.count[i]
             ));
-            for col in &out_stats {
+            for col in &self.stats {
                 text.push(',');
                 text.push_str(&format!("{}", col[i]));
             }
             text.push('\n');
         }
-        inclino::atomic::write_atomic(&o.output, text.as_bytes()).map_err(|e| out_error(&e))?;
-    } else {
+        text
+    }
+
+    /// One Parquet file, written whole or not at all.
+    fn write_parquet(&self, path: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
         let mut fields = vec![
             Field::new("channel", DataType::UInt32, false),
             Field::new("start_s", DataType::Float64, false),
@@ -165,42 +234,33 @@ pub fn query(o: &QueryOptions) -> Result<String, String> {
             Field::new("column", DataType::Utf8, false),
             Field::new("count", DataType::UInt64, false),
         ];
-        for n in &names {
+        for n in &self.stat_names {
             fields.push(Field::new(n, DataType::Float64, false));
         }
         let schema = Arc::new(Schema::new(fields));
         let mut arrays: Vec<ArrayRef> = vec![
-            Arc::new(UInt32Array::from(out_channel.clone())),
-            Arc::new(Float64Array::from(out_start.clone())),
-            Arc::new(StringArray::from(out_date.clone())),
-            Arc::new(StringArray::from(out_column.clone())),
-            Arc::new(UInt64Array::from(out_count.clone())),
+            Arc::new(UInt32Array::from(self.channel.clone())),
+            Arc::new(Float64Array::from(self.start_s.clone())),
+            Arc::new(StringArray::from(self.start.clone())),
+            Arc::new(StringArray::from(self.column.clone())),
+            Arc::new(UInt64Array::from(self.count.clone())),
         ];
-        for col in &out_stats {
+        for col in &self.stats {
             arrays.push(Arc::new(Float64Array::from(col.clone())));
         }
-        let batch = RecordBatch::try_new(schema.clone(), arrays).map_err(|e| out_error(&e))?;
-        let mut file = inclino::atomic::AtomicFile::create(&o.output).map_err(|e| out_error(&e))?;
+        let batch = RecordBatch::try_new(schema.clone(), arrays)?;
+        let mut file = inclino::atomic::AtomicFile::create(path)?;
         let mut bytes = Vec::new();
         {
-            let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, schema, None)
-                .map_err(|e| out_error(&e))?;
-            w.write(&batch).map_err(|e| out_error(&e))?;
-            w.close().map_err(|e| out_error(&e))?;
+            let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, schema, None)?;
+            w.write(&batch)?;
+            w.close()?;
         }
-        file.write_all(&bytes).map_err(|e| out_error(&e))?;
-        file.flush().map_err(|e| out_error(&e))?;
-        file.commit().map_err(|e| out_error(&e))?;
+        file.write_all(&bytes)?;
+        file.flush()?;
+        file.commit()?;
+        Ok(())
     }
-    Ok(format!(
-        "{} rows into {} from {} results read in {} file(s) of {} day folder(s) in {:.3} s\n",
-        out_channel.len(),
-        o.output.display(),
-        agg.rows_read,
-        agg.files.len(),
-        agg.days,
-        started.elapsed().as_secs_f64()
-    ))
 }
 
 #[cfg(test)]

@@ -72,7 +72,12 @@ pub fn rotation(rotate_mb: f64, rotate_s: Option<f64>) -> Result<Rotation, Strin
 
 /// What a write error means for the operator.
 fn explain(e: &ArchiveError) -> String {
-    let full = e.io_error().is_some_and(|io| {
+    explain_write(e, e.io_error())
+}
+
+/// A write error, with what a full disk means said where it is one.
+fn explain_write(e: &dyn std::fmt::Display, io: Option<&std::io::Error>) -> String {
+    let full = io.is_some_and(|io| {
         matches!(
             io.kind(),
             std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded
@@ -236,26 +241,7 @@ pub fn record_results(o: &RecordOptions) -> Result<String, RecordError> {
     use inclino::results_archive::ResultsArchiveWriter;
     use inclino_ipc::{EventTopic, OrientationTopic};
 
-    if o.rotate_s.is_some() {
-        return Err(RecordError::Option(
-            "--rotate-s: not with --results (its files are a day's, or --rotate-mb's)".into(),
-        ));
-    }
-    let rotation = rotation(o.rotate_mb, None).map_err(RecordError::Option)?;
-    if !(o.flush_s.is_finite() && o.flush_s > 0.0) {
-        return Err(RecordError::Option(format!(
-            "--flush-s {}: give a time in seconds above 0",
-            o.flush_s
-        )));
-    }
-    if !(o.backlog_mb.is_finite() && o.backlog_mb >= 0.0) {
-        return Err(RecordError::Option(format!(
-            "--backlog-mb {}: give a size in MB, 0 or more",
-            o.backlog_mb
-        )));
-    }
-    let row_bytes = std::mem::size_of::<inclino_ipc::OrientationSample>() as f64;
-    let backlog_rows = (o.backlog_mb * 1024.0 * 1024.0 / row_bytes) as u64;
+    let (rotation, backlog_rows) = results_options(o)?;
     let mut archive = ResultsArchiveWriter::create(&o.output, rotation.max_bytes)
         .map_err(|e| RecordError::Option(e.to_string()))?
         .with_backlog_rows(backlog_rows);
@@ -273,13 +259,15 @@ pub fn record_results(o: &RecordOptions) -> Result<String, RecordError> {
         let _ = std::fs::write(p, b"ready\n");
     }
     let started = Instant::now();
-    let flush_every = Duration::from_secs_f64(o.flush_s);
-    let mut last_flush = Instant::now();
-    let mut last_status = Instant::now();
+    let mut flusher = Flusher {
+        every: Duration::from_secs_f64(o.flush_s),
+        last_flush: Instant::now(),
+        last_status: Instant::now(),
+        failing: false,
+    };
     let mut repeats = Repeats::default();
     let mut event_repeats = EventRepeats::default();
     let mut received = 0u64;
-    let mut failing = false;
     loop {
         wakeups.wait(Duration::from_millis(100));
         sub.receive_all(|_, samples| {
@@ -297,44 +285,7 @@ pub fn record_results(o: &RecordOptions) -> Result<String, RecordError> {
                 }
             }
         })?;
-        let due = if failing {
-            last_flush.elapsed() >= RETRY_EVERY
-        } else {
-            last_flush.elapsed() >= flush_every
-        };
-        if due {
-            last_flush = Instant::now();
-            match archive.flush() {
-                Ok(()) if failing => {
-                    failing = false;
-                    eprintln!(
-                        "inclino record: writing again; {} results and events were lost while it could not be written",
-                        archive.summary().lost
-                    );
-                }
-                Ok(()) => {}
-                Err(e) if !failing => {
-                    failing = true;
-                    last_status = Instant::now();
-                    eprintln!(
-                        "inclino record: error: {}; recording goes on: up to {} MB of results are held in memory (then counted lost) and the write is tried again every {} s",
-                        explain_results(&e),
-                        o.backlog_mb,
-                        RETRY_EVERY.as_secs()
-                    );
-                }
-                Err(e) if last_status.elapsed() >= STATUS_EVERY => {
-                    last_status = Instant::now();
-                    eprintln!(
-                        "inclino record: still cannot write ({}); {} rows held in memory, {} lost so far",
-                        explain_results(&e),
-                        archive.pending_rows(),
-                        archive.summary().lost
-                    );
-                }
-                Err(_) => {}
-            }
-        }
+        flusher.tick(&mut archive, o.backlog_mb);
         let kept = received - repeats.dropped;
         let done_count = o.count.is_some_and(|c| kept >= c);
         let out_of_time = o
@@ -387,16 +338,87 @@ pub fn record_results(o: &RecordOptions) -> Result<String, RecordError> {
     Ok(text)
 }
 
-fn explain_results(e: &inclino::results_archive::ResultsArchiveError) -> String {
-    let full = e.io_error().is_some_and(|io| {
-        matches!(
-            io.kind(),
-            std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded
-        )
-    });
-    if full {
-        format!("{e} [ENOSPC: the disk is full]")
-    } else {
-        e.to_string()
+/// `--results`' options checked: the rotation and the rows the backlog may hold.
+fn results_options(o: &RecordOptions) -> Result<(Rotation, u64), RecordError> {
+    if o.rotate_s.is_some() {
+        return Err(RecordError::Option(
+            "--rotate-s: not with --results (its files are a day's, or --rotate-mb's)".into(),
+        ));
     }
+    let rotation = rotation(o.rotate_mb, None).map_err(RecordError::Option)?;
+    if !(o.flush_s.is_finite() && o.flush_s > 0.0) {
+        return Err(RecordError::Option(format!(
+            "--flush-s {}: give a time in seconds above 0",
+            o.flush_s
+        )));
+    }
+    if !(o.backlog_mb.is_finite() && o.backlog_mb >= 0.0) {
+        return Err(RecordError::Option(format!(
+            "--backlog-mb {}: give a size in MB, 0 or more",
+            o.backlog_mb
+        )));
+    }
+    let row_bytes = std::mem::size_of::<inclino_ipc::OrientationSample>() as f64;
+    let backlog_rows = (o.backlog_mb * 1024.0 * 1024.0 / row_bytes) as u64;
+    Ok((rotation, backlog_rows))
+}
+
+/// When the results archive is flushed: every `--flush-s`, or every `RETRY_EVERY` while
+/// writes fail (said once, then every `STATUS_EVERY`, and when they work again).
+struct Flusher {
+    every: Duration,
+    last_flush: Instant,
+    last_status: Instant,
+    failing: bool,
+}
+
+impl Flusher {
+    fn tick(
+        &mut self,
+        archive: &mut inclino::results_archive::ResultsArchiveWriter,
+        backlog_mb: f64,
+    ) {
+        let due = if self.failing {
+            self.last_flush.elapsed() >= RETRY_EVERY
+        } else {
+            self.last_flush.elapsed() >= self.every
+        };
+        if due {
+            self.last_flush = Instant::now();
+            match archive.flush() {
+                Ok(()) if self.failing => {
+                    self.failing = false;
+                    eprintln!(
+                        "inclino record: writing again; {} results and events were lost while it could not be written",
+                        archive.summary().lost
+                    );
+                }
+                Ok(()) => {}
+                Err(e) if !self.failing => {
+                    self.failing = true;
+                    self.last_status = Instant::now();
+                    eprintln!(
+                        "inclino record: error: {}; recording goes on: up to {} MB of results are held in memory (then counted lost) and the write is tried again every {} s",
+                        explain_results(&e),
+                        backlog_mb,
+                        RETRY_EVERY.as_secs()
+                    );
+                }
+                Err(e) if self.last_status.elapsed() >= STATUS_EVERY => {
+                    self.last_status = Instant::now();
+                    eprintln!(
+                        "inclino record: still cannot write ({}); {} rows held in memory, {} lost so far",
+                        explain_results(&e),
+                        archive.pending_rows(),
+                        archive.summary().lost
+                    );
+                }
+                Err(_) => {}
+            }
+        }
+    }
+}
+
+fn explain_results(e: &inclino::results_archive::ResultsArchiveError) -> String {
+    explain_write(e, e.io_error())
 }

@@ -8,8 +8,10 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use inclino_ipc::RawSample;
 use inclino_sdk::{Batch, ChannelShare, InputColumns};
 
+use inclino::archive::FileName;
 use inclino::convert;
 use inclino::pipeline::BATCH_SAMPLES;
 use inclino::pipeline::{Admission, Intake, Pipeline};
@@ -32,6 +34,34 @@ pub struct ReprocessOptions {
     pub site_from: Vec<(f64, PathBuf)>,
 }
 
+/// Why a reprocessing stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ReprocessError {
+    /// An option out of range (`--from`, `--to`, `--rotate-mb`).
+    #[error("{0}")]
+    Usage(String),
+    #[error(transparent)]
+    Site(#[from] inclino::site::SiteError),
+    #[error("site file {path}: {source}")]
+    Stages {
+        path: PathBuf,
+        source: inclino::registry::StageBuildError,
+    },
+    #[error(transparent)]
+    Stage(#[from] inclino_sdk::StageError),
+    #[error("{dir}: cannot list: {source}")]
+    Listing {
+        dir: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{dir}: no raw archive files (raw-*.arrow)")]
+    NoRawFiles { dir: PathBuf },
+    #[error(transparent)]
+    Raw(#[from] inclino::archive::ArchiveError),
+    #[error(transparent)]
+    Results(#[from] inclino::results_archive::ResultsArchiveError),
+}
+
 /// `T=SITE.toml` of `--site-from`.
 pub fn parse_site_from(text: &str) -> Result<(f64, PathBuf), String> {
     let (t, path) = text
@@ -47,7 +77,7 @@ struct Stages {
     slot_of: std::collections::HashMap<u32, u32>,
 }
 
-fn stages(site: &Site, registry: &Registry) -> Result<Stages, String> {
+fn stages(site: &Site, registry: &Registry) -> Result<Stages, ReprocessError> {
     // As the live pipeline: any triad may come.
     let inputs = InputColumns {
         magnetometer: true,
@@ -56,7 +86,10 @@ fn stages(site: &Site, registry: &Registry) -> Result<Stages, String> {
     };
     let pipeline =
         Pipeline::build_for_share(site, inputs, ChannelShare { index: 0, of: 1 }, registry)
-            .map_err(|e| format!("site file {}: {e}", site.path.display()))?;
+            .map_err(|source| ReprocessError::Stages {
+                path: site.path.clone(),
+                source,
+            })?;
     Ok(Stages {
         pipeline,
         intake: Intake::new(&site.context, site.gap_factor, inputs),
@@ -104,211 +137,97 @@ pub fn parse_time(text: &str) -> Result<f64, String> {
     Ok(days as f64 * 86_400.0 + f64::from(hh * 3600 + mm * 60) + ss)
 }
 
-/// The raw archive's complete files, in name order (their order); `.partial` files are
-/// said and left out (a recorder writes them, or seals them when it next starts).
-pub fn raw_files(dir: &Path) -> Result<Vec<PathBuf>, String> {
-    let mut files = Vec::new();
-    let entries =
-        std::fs::read_dir(dir).map_err(|e| format!("{}: cannot list: {e}", dir.display()))?;
-    for e in entries {
-        let p = e
-            .map_err(|e| format!("{}: cannot list: {e}", dir.display()))?
-            .path();
-        let name = p
-            .file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned();
-        if !name.starts_with("raw-") {
-            continue;
-        }
-        if name.ends_with(".arrow") {
-            files.push(p);
-        } else if name.ends_with(".arrow.partial") {
+/// The raw archive's complete files, in index order (their order), with what their names
+/// say; `.partial` files are said and left out (a recorder writes them, or seals them
+/// when it next starts).
+pub fn raw_files(dir: &Path) -> Result<Vec<(FileName, PathBuf)>, ReprocessError> {
+    // A folder that is not there is a mistake here (a recorder's reader may wait for it).
+    if let Err(source) = std::fs::read_dir(dir) {
+        return Err(ReprocessError::Listing {
+            dir: dir.to_owned(),
+            source,
+        });
+    }
+    let mut files =
+        inclino::archive::list_files(dir).map_err(|source| ReprocessError::Listing {
+            dir: dir.to_owned(),
+            source,
+        })?;
+    files.retain(|(name, path)| {
+        if name.partial {
             eprintln!(
                 "inclino reprocess: warning: {} is not closed (a recorder writes it, or stopped without closing it): left out",
-                p.display()
+                path.display()
             );
         }
-    }
-    files.sort();
+        !name.partial
+    });
     if files.is_empty() {
-        return Err(format!(
-            "{}: no raw archive files (raw-*.arrow)",
-            dir.display()
-        ));
+        return Err(ReprocessError::NoRawFiles {
+            dir: dir.to_owned(),
+        });
     }
     Ok(files)
 }
 
-/// The first `t_s` in a raw archive file's name (`raw-<index>-<t_s>.arrow`).
-fn name_t_s(path: &Path) -> Option<f64> {
-    let name = path.file_name()?.to_string_lossy().into_owned();
-    let rest = name.strip_prefix("raw-")?.strip_suffix(".arrow")?;
-    rest.split_once('-')?.1.parse().ok()
-}
-
-pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
-    let site = Site::load(&o.config).map_err(|e| e.to_string())?;
+pub fn reprocess(o: &ReprocessOptions) -> Result<String, ReprocessError> {
+    let site = Site::load(&o.config)?;
     for w in site.warnings(&Registry::builtin().declarations()) {
         eprintln!("inclino: warning: {w}");
     }
     if let (Some(a), Some(b)) = (o.from_s, o.to_s)
         && a >= b
     {
-        return Err(format!("--from {a} is not before --to {b}"));
+        return Err(ReprocessError::Usage(format!(
+            "--from {a} is not before --to {b}"
+        )));
     }
-    let rotation = crate::commands::record::rotation(o.rotate_mb, None)?;
+    let rotation =
+        crate::commands::record::rotation(o.rotate_mb, None).map_err(ReprocessError::Usage)?;
     let files = raw_files(&o.archive)?;
-    let total_bytes: u64 = files
-        .iter()
-        .map(|f| std::fs::metadata(f).map_or(0, |m| m.len()))
-        .sum();
     let registry = Registry::builtin();
-    let mut current = stages(&site, &registry)?;
+    let current = stages(&site, &registry)?;
     // Later site files, loaded (and checked) before anything is read.
     let mut switches: Vec<(f64, Site)> = Vec::new();
     for (t, path) in &o.site_from {
-        let s = Site::load(path).map_err(|e| e.to_string())?;
+        let s = Site::load(path)?;
         stages(&s, &registry)?;
         switches.push((*t, s));
     }
     // Latest first: the next one is popped off the end.
     switches.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let mut archive =
-        ResultsArchiveWriter::create(&o.output, rotation.max_bytes).map_err(|e| e.to_string())?;
+    let archive = ResultsArchiveWriter::create(&o.output, rotation.max_bytes)?;
     for said in archive.recovered() {
         eprintln!("inclino reprocess: {said}");
     }
-    let mut batch = Batch::with_capacity(BATCH_SAMPLES);
-    let started = Instant::now();
-    let mut last_progress = Instant::now();
-    let tty = std::io::stderr().is_terminal();
-    let progress_every = if tty {
-        Duration::from_millis(500)
-    } else {
-        Duration::from_secs(5)
+    let mut run = Run {
+        o,
+        registry,
+        current,
+        switches,
+        archive,
+        batch: Batch::with_capacity(BATCH_SAMPLES),
+        since_flush: 0,
+        counts: Counts::default(),
+        progress: Progress::new(&files, o.quiet),
     };
-    let (mut samples, mut taken, mut duplicates, mut unknown, mut outside) =
-        (0u64, 0u64, 0u64, 0u64, 0u64);
-    let mut done_bytes = 0u64;
-    let mut since_flush = 0usize;
-    let process = |pipeline: &mut Pipeline,
-                   batch: &mut Batch,
-                   archive: &mut ResultsArchiveWriter,
-                   since_flush: &mut usize|
-     -> Result<(), String> {
-        if batch.is_empty() {
-            return Ok(());
-        }
-        pipeline.process(batch).map_err(|e| e.to_string())?;
-        for i in 0..batch.len() {
-            archive.push_result(&convert::orientation_sample(batch, i));
-        }
-        for e in &batch.events {
-            archive.push_event(&convert::event_sample(e));
-        }
-        *since_flush += batch.len();
-        batch.clear();
-        if *since_flush >= 1 << 16 {
-            *since_flush = 0;
-            archive.flush().map_err(|e| e.to_string())?;
-        }
-        Ok(())
-    };
-    for (k, f) in files.iter().enumerate() {
-        let bytes = std::fs::metadata(f).map_or(0, |m| m.len());
-        if let (Some(to), Some(first)) = (o.to_s, name_t_s(f))
-            && first >= to
-        {
-            done_bytes += bytes;
-            continue;
-        }
-        let raw = inclino::archive::read_all(f).map_err(|e| e.to_string())?;
-        for (i, s) in raw.iter().enumerate() {
-            samples += 1;
-            if !o.quiet && i % 65_536 == 0 && last_progress.elapsed() >= progress_every {
-                last_progress = Instant::now();
-                let part = bytes as f64 * i as f64 / raw.len() as f64;
-                say_progress(
-                    started,
-                    done_bytes as f64 + part,
-                    total_bytes,
-                    k,
-                    files.len(),
-                    samples,
-                    tty,
-                );
-            }
-            if !inside(s.t_s, o.from_s, o.to_s) {
-                outside += 1;
-                continue;
-            }
-            if switches.last().is_some_and(|(t, _)| s.t_s >= *t) {
-                // From here on the next site file: what came before goes through the
-                // stages it was read for, then the new ones start fresh.
-                process(
-                    &mut current.pipeline,
-                    &mut batch,
-                    &mut archive,
-                    &mut since_flush,
-                )?;
-                if let Some((_, next)) = switches.pop() {
-                    current = stages(&next, &registry)?;
-                }
-            }
-            let Some(&slot) = current.slot_of.get(&s.channel) else {
-                unknown += 1;
-                continue;
-            };
-            let mut input = convert::raw_input(s, slot);
-            match current.intake.admit(&mut input, &mut batch) {
-                Admission::Duplicate => {
-                    duplicates += 1;
-                    continue;
-                }
-                Admission::Take { .. } => {}
-            }
-            batch.push(&input);
-            taken += 1;
-            if batch.len() >= BATCH_SAMPLES || batch.events_half_full() {
-                process(
-                    &mut current.pipeline,
-                    &mut batch,
-                    &mut archive,
-                    &mut since_flush,
-                )?;
-            }
-        }
-        // As the live pipeline at the end of what it has received.
-        process(
-            &mut current.pipeline,
-            &mut batch,
-            &mut archive,
-            &mut since_flush,
-        )?;
-        done_bytes += bytes;
-        if !o.quiet && (last_progress.elapsed() >= progress_every || k + 1 == files.len()) {
-            last_progress = Instant::now();
-            say_progress(
-                started,
-                done_bytes as f64,
-                total_bytes,
-                k,
-                files.len(),
-                samples,
-                tty,
-            );
-        }
+    for (k, (name, f)) in files.iter().enumerate() {
+        run.file(k, name, f)?;
     }
-    if tty && !o.quiet {
-        eprintln!();
-    }
-    let (summary, error) = archive.finish();
+    run.progress.end();
+    let counts = run.counts;
+    let (summary, error) = run.archive.finish();
     if let Some(e) = error {
-        return Err(e.to_string());
+        return Err(e.into());
     }
-    let s = started.elapsed().as_secs_f64();
+    let s = run.progress.started.elapsed().as_secs_f64();
+    let Counts {
+        samples,
+        taken,
+        duplicates,
+        unknown,
+        outside,
+    } = counts;
     let mut text = format!(
         "reprocessed {samples} samples from {} file(s) in {s:.2} s ({:.0} samples/s): {} results and {} events into {} file(s) in {}; duplicates dropped {duplicates}, unknown channel {unknown}, outside --from/--to {outside}\n",
         files.len(),
@@ -323,6 +242,175 @@ pub fn reprocess(o: &ReprocessOptions) -> Result<String, String> {
         text.push_str(&format!("  {}\n", f.display()));
     }
     Ok(text)
+}
+
+/// What a reprocessing counts of the samples it reads.
+#[derive(Debug, Clone, Copy, Default)]
+struct Counts {
+    samples: u64,
+    taken: u64,
+    duplicates: u64,
+    unknown: u64,
+    outside: u64,
+}
+
+/// A reprocessing under way: the stages of the site file in force, the ones still to
+/// come, the batch being filled and the archive it goes into.
+struct Run<'a> {
+    o: &'a ReprocessOptions,
+    registry: Registry,
+    current: Stages,
+    switches: Vec<(f64, Site)>,
+    archive: ResultsArchiveWriter,
+    batch: Batch,
+    since_flush: usize,
+    counts: Counts,
+    progress: Progress,
+}
+
+impl Run<'_> {
+    /// Every sample of raw archive file `k` through the stages.
+    fn file(&mut self, k: usize, name: &FileName, f: &Path) -> Result<(), ReprocessError> {
+        let bytes = std::fs::metadata(f).map_or(0, |m| m.len());
+        if let Some(to) = self.o.to_s
+            && name.first_t_s >= to
+        {
+            self.progress.done_bytes += bytes;
+            return Ok(());
+        }
+        let raw = inclino::archive::read_all(f)?;
+        for (i, s) in raw.iter().enumerate() {
+            self.counts.samples += 1;
+            if i % 65_536 == 0 {
+                let part = bytes as f64 * i as f64 / raw.len() as f64;
+                self.progress.say(part, k, self.counts.samples, false);
+            }
+            self.take(s)?;
+        }
+        // As the live pipeline at the end of what it has received.
+        self.process_batch()?;
+        self.progress.done_bytes += bytes;
+        self.progress.say(0.0, k, self.counts.samples, true);
+        Ok(())
+    }
+
+    /// One archived sample into the batch (through the stages when the batch is full).
+    fn take(&mut self, s: &RawSample) -> Result<(), ReprocessError> {
+        if !inside(s.t_s, self.o.from_s, self.o.to_s) {
+            self.counts.outside += 1;
+            return Ok(());
+        }
+        if self.switches.last().is_some_and(|(t, _)| s.t_s >= *t) {
+            // From here on the next site file: what came before goes through the stages
+            // it was read for, then the new ones start fresh.
+            self.process_batch()?;
+            if let Some((_, next)) = self.switches.pop() {
+                self.current = stages(&next, &self.registry)?;
+            }
+        }
+        let Some(&slot) = self.current.slot_of.get(&s.channel) else {
+            self.counts.unknown += 1;
+            return Ok(());
+        };
+        let mut input = convert::raw_input(s, slot);
+        match self.current.intake.admit(&mut input, &mut self.batch) {
+            Admission::Duplicate => {
+                self.counts.duplicates += 1;
+                return Ok(());
+            }
+            Admission::Take { .. } => {}
+        }
+        self.batch.push(&input);
+        self.counts.taken += 1;
+        if self.batch.len() >= BATCH_SAMPLES || self.batch.events_half_full() {
+            self.process_batch()?;
+        }
+        Ok(())
+    }
+
+    /// The batch through the stages and into the archive (flushed every 65 536 results).
+    fn process_batch(&mut self) -> Result<(), ReprocessError> {
+        let batch = &mut self.batch;
+        if batch.is_empty() {
+            return Ok(());
+        }
+        self.current.pipeline.process(batch)?;
+        for i in 0..batch.len() {
+            self.archive
+                .push_result(&convert::orientation_sample(batch, i));
+        }
+        for e in &batch.events {
+            self.archive.push_event(&convert::event_sample(e));
+        }
+        self.since_flush += batch.len();
+        batch.clear();
+        if self.since_flush >= 1 << 16 {
+            self.since_flush = 0;
+            self.archive.flush()?;
+        }
+        Ok(())
+    }
+}
+
+/// The progress line: how much of the archive's bytes is done, at what rate.
+struct Progress {
+    started: Instant,
+    last: Instant,
+    every: Duration,
+    tty: bool,
+    quiet: bool,
+    total_bytes: u64,
+    done_bytes: u64,
+    files: usize,
+}
+
+impl Progress {
+    fn new(files: &[(FileName, PathBuf)], quiet: bool) -> Self {
+        let tty = std::io::stderr().is_terminal();
+        Progress {
+            started: Instant::now(),
+            last: Instant::now(),
+            every: if tty {
+                Duration::from_millis(500)
+            } else {
+                Duration::from_secs(5)
+            },
+            tty,
+            quiet,
+            total_bytes: files
+                .iter()
+                .map(|(_, f)| std::fs::metadata(f).map_or(0, |m| m.len()))
+                .sum(),
+            done_bytes: 0,
+            files: files.len(),
+        }
+    }
+
+    /// Says the progress when it is time (or at the end of the last file): `part` bytes
+    /// of file `file` done beyond `done_bytes`.
+    fn say(&mut self, part: f64, file: usize, samples: u64, file_done: bool) {
+        let due = self.last.elapsed() >= self.every || (file_done && file + 1 == self.files);
+        if self.quiet || !due {
+            return;
+        }
+        self.last = Instant::now();
+        say_progress(
+            self.started,
+            self.done_bytes as f64 + part,
+            self.total_bytes,
+            file,
+            self.files,
+            samples,
+            self.tty,
+        );
+    }
+
+    /// Ends the progress line on a terminal.
+    fn end(&self) {
+        if self.tty && !self.quiet {
+            eprintln!();
+        }
+    }
 }
 
 /// One progress line: a bar, the share of the archive's bytes done, samples, the rate and

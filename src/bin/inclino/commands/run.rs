@@ -261,6 +261,21 @@ pub fn announce(target: &Target) -> String {
     }
 }
 
+/// Says what runs: the site, its channels and stages, and its services.
+fn say_site(site: &Site) {
+    eprintln!(
+        "[inclino] site `{}`: {} channels, stages {}; services inclino/{}/raw, /orientation, /events",
+        site.context.name,
+        site.context.channels.len(),
+        site.stages
+            .iter()
+            .map(|s| s.type_name.as_str())
+            .collect::<Vec<_>>()
+            .join(" -> "),
+        site.context.name
+    );
+}
+
 /// Runs the live pipeline for `config` (or the default site), with the Rerun sink on its
 /// own thread when a target is given, or by default for the embedded site.
 pub fn run(
@@ -316,17 +331,7 @@ pub fn run(
         None => None,
     };
     if !opts.quiet {
-        eprintln!(
-            "[inclino] site `{}`: {} channels, stages {}; services inclino/{}/raw, /orientation, /events",
-            site.context.name,
-            site.context.channels.len(),
-            site.stages
-                .iter()
-                .map(|s| s.type_name.as_str())
-                .collect::<Vec<_>>()
-                .join(" -> "),
-            site.context.name
-        );
+        say_site(&site);
         #[cfg(feature = "rerun")]
         if let Some(t) = &target {
             eprintln!("{}", announce(t));

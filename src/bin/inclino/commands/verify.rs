@@ -4,20 +4,32 @@
 //! CRC-32, in files written since the batch checks). Exit status 1 when any file fails,
 //! naming it and why.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-pub fn verify(dir: &Path) -> Result<String, String> {
-    let results =
-        inclino::results_archive::list_files(dir, None, None).map_err(|e| e.to_string())?;
-    let raw = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: cannot list: {e}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .is_some_and(|n| n.to_string_lossy().starts_with("raw-"))
-        });
-    let mut raw: Vec<_> = raw.collect();
-    raw.sort();
+/// Why an archive did not verify.
+#[derive(Debug, thiserror::Error)]
+pub enum VerifyError {
+    #[error(transparent)]
+    Results(#[from] inclino::results_archive::ReadError),
+    #[error("{dir}: cannot list: {source}")]
+    Listing {
+        dir: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{dir}: no archive files (raw-*.arrow, or <day>/results-*.parquet)")]
+    Empty { dir: PathBuf },
+    /// Each failing file's reason, in the order read.
+    #[error("{} of {} file(s) fail: {}", .failed.len(), .failed.len() + .good, .failed.join("; "))]
+    Failed { failed: Vec<String>, good: usize },
+}
+
+pub fn verify(dir: &Path) -> Result<String, VerifyError> {
+    let results = inclino::results_archive::list_files(dir, None, None)?;
+    // Closed and partial raw files alike, in index order.
+    let raw = inclino::archive::list_files(dir).map_err(|source| VerifyError::Listing {
+        dir: dir.to_owned(),
+        source,
+    })?;
     let mut text = String::new();
     let (mut good, mut bad, mut rows) = (0usize, Vec::new(), 0u64);
     for f in results.results.iter().chain(&results.events) {
@@ -39,20 +51,12 @@ pub fn verify(dir: &Path) -> Result<String, String> {
             f.display()
         ));
     }
-    for f in &raw {
-        let name = f
-            .file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned();
-        if name.ends_with(".partial") {
+    for (name, f) in &raw {
+        if name.partial {
             text.push_str(&format!(
                 "  not closed {} (a recorder writes it, or the next one seals it)\n",
                 f.display()
             ));
-            continue;
-        }
-        if !name.ends_with(".arrow") {
             continue;
         }
         let read = || -> Result<(u64, bool), inclino::archive::ArchiveError> {
@@ -79,19 +83,13 @@ pub fn verify(dir: &Path) -> Result<String, String> {
         }
     }
     if good == 0 && bad.is_empty() {
-        return Err(format!(
-            "{}: no archive files (raw-*.arrow, or <day>/results-*.parquet)",
-            dir.display()
-        ));
+        return Err(VerifyError::Empty {
+            dir: dir.to_owned(),
+        });
     }
     if !bad.is_empty() {
         print!("{text}");
-        return Err(format!(
-            "{} of {} file(s) fail: {}",
-            bad.len(),
-            bad.len() + good,
-            bad.join("; ")
-        ));
+        return Err(VerifyError::Failed { failed: bad, good });
     }
     Ok(format!(
         "verified {good} file(s), {rows} rows, in {}\n{text}",
