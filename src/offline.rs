@@ -202,36 +202,7 @@ pub(crate) fn process_site(
             had[slot as usize] |= bits;
             had_samples[slot as usize] = true;
         }
-        rows.clear();
-        for e in &batch.events {
-            if let Some(k) = EventKind::ALL.iter().position(|k| *k == e.kind) {
-                event_counts[k] += 1;
-            }
-            crate::events_csv::push_row(
-                &mut rows,
-                e.t_s,
-                e.seq,
-                e.channel,
-                e.kind as u32,
-                e.level as u32,
-                &e.values,
-            );
-        }
-        if batch.events_dropped > 0 {
-            // Said in the events too, at the batch where the loss happened.
-            let mut values = [f64::NAN; 6];
-            values[0] = batch.events_dropped as f64;
-            crate::events_csv::push_row(
-                &mut rows,
-                batch.t_s[0],
-                batch.seq[0],
-                batch.channel[0],
-                EventKind::EventsDropped as u32,
-                EventLevel::Warning as u32,
-                &values,
-            );
-            summary.events_dropped += batch.events_dropped;
-        }
+        event_rows(batch, &mut rows, &mut event_counts, summary);
         if let Some(f) = events_file {
             f.write_all(rows.as_bytes()).map_err(events_error)?;
         }
@@ -261,18 +232,7 @@ pub(crate) fn process_site(
         f.commit().map_err(events_error)?;
     }
     summary.channels_seen = had_samples.iter().filter(|s| **s).count();
-    summary.unhealthy = HEALTH_FLAGS
-        .iter()
-        .map(|(flag, word)| {
-            let ids_with: Vec<u32> = had
-                .iter()
-                .zip(&ids)
-                .filter(|(bits, _)| flag.is_set(**bits))
-                .map(|(_, id)| *id)
-                .collect();
-            (*word, ids_with)
-        })
-        .collect();
+    summary.unhealthy = unhealthy(&had, &ids);
     summary.events = EventKind::ALL
         .iter()
         .zip(event_counts)
@@ -280,6 +240,62 @@ pub(crate) fn process_site(
         .map(|(k, n)| (k.name(), n))
         .collect();
     Ok(summary)
+}
+
+/// The batch's events as rows of the events CSV (in `rows`, emptied first), counted by
+/// kind; a loss of events said as an event of its own.
+fn event_rows(
+    batch: &Batch,
+    rows: &mut String,
+    event_counts: &mut [u64; EventKind::ALL.len()],
+    summary: &mut ProcessSummary,
+) {
+    rows.clear();
+    for e in &batch.events {
+        if let Some(k) = EventKind::ALL.iter().position(|k| *k == e.kind) {
+            event_counts[k] += 1;
+        }
+        crate::events_csv::push_row(
+            rows,
+            e.t_s,
+            e.seq,
+            e.channel,
+            e.kind as u32,
+            e.level as u32,
+            &e.values,
+        );
+    }
+    if batch.events_dropped > 0 {
+        // Said in the events too, at the batch where the loss happened.
+        let mut values = [f64::NAN; 6];
+        values[0] = batch.events_dropped as f64;
+        crate::events_csv::push_row(
+            rows,
+            batch.t_s[0],
+            batch.seq[0],
+            batch.channel[0],
+            EventKind::EventsDropped as u32,
+            EventLevel::Warning as u32,
+            &values,
+        );
+        summary.events_dropped += batch.events_dropped;
+    }
+}
+
+/// Per health flag, the channels that raised it at least once.
+fn unhealthy(had: &[u32], ids: &[u32]) -> Vec<(&'static str, Vec<u32>)> {
+    HEALTH_FLAGS
+        .iter()
+        .map(|(flag, word)| {
+            let ids_with: Vec<u32> = had
+                .iter()
+                .zip(ids)
+                .filter(|(bits, _)| flag.is_set(**bits))
+                .map(|(_, id)| *id)
+                .collect();
+            (*word, ids_with)
+        })
+        .collect()
 }
 
 /// Takes every sample of a raw CSV through the intake checks into `batch` and hands each

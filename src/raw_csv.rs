@@ -11,9 +11,11 @@ use inclino_sdk::{Flag, InputColumns, RawInput};
 
 use crate::table::{TableError, TableReader};
 
+/// The columns a raw samples CSV may have (`x_` ones aside): the time, then the columns a
+/// logger file's mapping may give (`SAMPLE_COLUMNS`).
 const KNOWN: &[&str] = &[
-    "channel",
     "t_s",
+    "channel",
     "a1",
     "a2",
     "a3",
@@ -27,6 +29,9 @@ const KNOWN: &[&str] = &[
     "tilt1_deg",
     "tilt2_deg",
 ];
+
+/// The columns of a sample besides its time: what a logger file's fields map to.
+pub(crate) const SAMPLE_COLUMNS: &[&str] = KNOWN.split_at(1).1;
 
 /// Column indices of one optional triad (all three or none).
 fn triad_columns(

@@ -37,21 +37,7 @@ pub use crate::table::parse_timestamp;
 use crate::table::{TableError, listed, shown, split_fields};
 
 /// Our column names a mapping may give.
-pub(crate) const OURS: &[&str] = &[
-    "channel",
-    "a1",
-    "a2",
-    "a3",
-    "m1",
-    "m2",
-    "m3",
-    "w1",
-    "w2",
-    "w3",
-    "temp_c",
-    "tilt1_deg",
-    "tilt2_deg",
-];
+pub(crate) const OURS: &[&str] = crate::raw_csv::SAMPLE_COLUMNS;
 
 /// Parses a mapping `ours=theirs,ours=theirs`.
 pub fn parse_mapping(text: &str) -> Result<HashMap<String, String>, String> {
@@ -135,49 +121,12 @@ impl Toa5Reader {
             temp_c: None,
             rows: HashMap::new(),
         };
-        let mut header = Vec::new();
-        for what in ["environment", "field names", "units", "processing"] {
-            if !r.read_line()? {
-                if r.line == 0 {
-                    return Err(TableError::Empty {
-                        path: path.to_owned(),
-                    });
-                }
-                return Err(r.error(format!(
-                    "ends before the {what} line: a TOA5 file has four header lines"
-                )));
-            }
-            header.push(std::mem::take(&mut r.fields));
-        }
-        match header[0].first() {
-            Some(tag) if tag.trim_start_matches('\u{feff}') == "TOA5" => {}
-            _ => {
-                r.line = 1;
-                return Err(r.error(format!(
-                    "the environment line starts with `{}`, not `TOA5` (TOB1 and other formats are not read)",
-                    shown(header[0].first().map(String::as_str).unwrap_or(""))
-                )));
-            }
-        }
-        r.names = std::mem::take(&mut header[1]);
+        r.read_header()?;
         let header_error = |message: String| TableError::Line {
             path: path.to_owned(),
             line: 2,
             message,
         };
-        for (k, other) in [(2, "units"), (3, "processing")] {
-            if header[k].len() != r.names.len() {
-                return Err(TableError::Line {
-                    path: path.to_owned(),
-                    line: k + 1,
-                    message: format!(
-                        "the {other} line has {} fields, the field names {}",
-                        header[k].len(),
-                        r.names.len()
-                    ),
-                });
-            }
-        }
         let find = |name: &str| -> Result<Option<usize>, TableError> {
             let mut hits = r.names.iter().enumerate().filter(|(_, n)| *n == name);
             let first = hits.next().map(|(i, _)| i);
@@ -253,6 +202,50 @@ impl Toa5Reader {
         r.temp_c = temp_c;
         r.channel = channel;
         Ok(r)
+    }
+
+    /// The four header lines: the environment line (a TOA5 file's), the field names (kept),
+    /// the units and the processing, each with a field per name.
+    fn read_header(&mut self) -> Result<(), TableError> {
+        let mut header = Vec::new();
+        for what in ["environment", "field names", "units", "processing"] {
+            if !self.read_line()? {
+                if self.line == 0 {
+                    return Err(TableError::Empty {
+                        path: self.path.clone(),
+                    });
+                }
+                return Err(self.error(format!(
+                    "ends before the {what} line: a TOA5 file has four header lines"
+                )));
+            }
+            header.push(std::mem::take(&mut self.fields));
+        }
+        match header[0].first() {
+            Some(tag) if tag.trim_start_matches('\u{feff}') == "TOA5" => {}
+            _ => {
+                self.line = 1;
+                return Err(self.error(format!(
+                    "the environment line starts with `{}`, not `TOA5` (TOB1 and other formats are not read)",
+                    shown(header[0].first().map(String::as_str).unwrap_or(""))
+                )));
+            }
+        }
+        self.names = std::mem::take(&mut header[1]);
+        for (k, other) in [(2, "units"), (3, "processing")] {
+            if header[k].len() != self.names.len() {
+                return Err(TableError::Line {
+                    path: self.path.clone(),
+                    line: k + 1,
+                    message: format!(
+                        "the {other} line has {} fields, the field names {}",
+                        header[k].len(),
+                        self.names.len()
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     fn error(&self, message: String) -> TableError {

@@ -150,45 +150,9 @@ pub fn open(site: &Site) -> Result<Toa5Tail, TailError> {
             format!("{poll_ms} is not a number of milliseconds in (0, 60000]"),
         ));
     }
-    let mut mapping = HashMap::new();
-    for (ours, theirs) in &s.map {
-        if !OURS.contains(&ours.as_str()) {
-            return Err(error(
-                theirs.span().start,
-                &format!("map.{ours}"),
-                format!("`{ours}` is not one of our columns ({})", OURS.join(", ")),
-            ));
-        }
-        mapping.insert(ours.clone(), theirs.get_ref().clone());
-    }
+    let mapping = mapping_of(&s, &error)?;
     let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
-    let channel = match &s.channel {
-        Some(c) => {
-            if !ids.contains(c.get_ref()) {
-                return Err(error(
-                    c.span().start,
-                    "channel",
-                    format!(
-                        "channel {} is not one of the site's channels ({})",
-                        c.get_ref(),
-                        listed(&ids.iter().map(|i| i.to_string()).collect::<Vec<_>>())
-                    ),
-                ));
-            }
-            *c.get_ref()
-        }
-        None if ids.len() == 1 || mapping.contains_key("channel") => ids[0],
-        None => {
-            return Err(error(
-                0,
-                "channel",
-                format!(
-                    "the site has {} channels: say which one the file's rows are (channel = ID), or map the file's channel field (map.channel = \"NAME\")",
-                    ids.len()
-                ),
-            ));
-        }
-    };
+    let channel = channel_of(&s, &ids, &mapping, &error)?;
     // The file must be there, readable and a TOA5 file with the mapped fields.
     let file = File::open(&path).map_err(|e| {
         error(
@@ -226,26 +190,7 @@ pub fn open(site: &Site) -> Result<Toa5Tail, TailError> {
             format!("the folder {} does not exist", state_dir.display()),
         ));
     }
-    let saved = match std::fs::read(&state_path) {
-        Ok(bytes) => Some(serde_json::from_slice::<TailState>(&bytes).map_err(|e| {
-            error(
-                s.state.span().start,
-                "state",
-                format!(
-                    "{} is not a toa5_tail state file: {e} (remove it to start at the beginning of the file)",
-                    state_path.display()
-                ),
-            )
-        })?),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-        Err(e) => {
-            return Err(error(
-                s.state.span().start,
-                "state",
-                format!("cannot read {}: {e}", state_path.display()),
-            ));
-        }
-    };
+    let saved = saved_state(&state_path, &s, &error)?;
     let slots = ids
         .iter()
         .enumerate()
@@ -290,6 +235,87 @@ pub fn open(site: &Site) -> Result<Toa5Tail, TailError> {
             .map_err(|e| error(s.state.span().start, "state", e))?;
     }
     Ok(tail)
+}
+
+/// `map`: our column names to the file's fields, each ours checked.
+fn mapping_of(s: &Section, error: &ErrorAt<'_>) -> Result<HashMap<String, String>, TailError> {
+    let mut mapping = HashMap::new();
+    for (ours, theirs) in &s.map {
+        if !OURS.contains(&ours.as_str()) {
+            return Err(error(
+                theirs.span().start,
+                &format!("map.{ours}"),
+                format!("`{ours}` is not one of our columns ({})", OURS.join(", ")),
+            ));
+        }
+        mapping.insert(ours.clone(), theirs.get_ref().clone());
+    }
+    Ok(mapping)
+}
+
+/// The channel of the file's rows: `channel`, the site's only one, or (with a mapped
+/// `channel` field) from the rows.
+fn channel_of(
+    s: &Section,
+    ids: &[u32],
+    mapping: &HashMap<String, String>,
+    error: &ErrorAt<'_>,
+) -> Result<u32, TailError> {
+    Ok(match &s.channel {
+        Some(c) => {
+            if !ids.contains(c.get_ref()) {
+                return Err(error(
+                    c.span().start,
+                    "channel",
+                    format!(
+                        "channel {} is not one of the site's channels ({})",
+                        c.get_ref(),
+                        listed(&ids.iter().map(|i| i.to_string()).collect::<Vec<_>>())
+                    ),
+                ));
+            }
+            *c.get_ref()
+        }
+        None if ids.len() == 1 || mapping.contains_key("channel") => ids[0],
+        None => {
+            return Err(error(
+                0,
+                "channel",
+                format!(
+                    "the site has {} channels: say which one the file's rows are (channel = ID), or map the file's channel field (map.channel = \"NAME\")",
+                    ids.len()
+                ),
+            ));
+        }
+    })
+}
+
+/// The position a previous run saved, if there is one.
+fn saved_state(
+    state_path: &Path,
+    s: &Section,
+    error: &ErrorAt<'_>,
+) -> Result<Option<TailState>, TailError> {
+    Ok(match std::fs::read(state_path) {
+        Ok(bytes) => Some(serde_json::from_slice::<TailState>(&bytes).map_err(|e| {
+            error(
+                s.state.span().start,
+                "state",
+                format!(
+                    "{} is not a toa5_tail state file: {e} (remove it to start at the beginning of the file)",
+                    state_path.display()
+                ),
+            )
+        })?),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => {
+            return Err(error(
+                s.state.span().start,
+                "state",
+                format!("cannot read {}: {e}", state_path.display()),
+            ));
+        }
+    })
 }
 
 /// A mapped field the file does not have is an error naming its key.
@@ -480,17 +506,7 @@ impl Toa5Tail {
                         message: format!("channel {} is not one of the site's channels", s.channel),
                     })?;
                     self.last_record = f.reader.record();
-                    out.push(RawInput {
-                        slot,
-                        channel: s.channel,
-                        seq: s.seq,
-                        t_s: s.t_s,
-                        temp_c: s.temp_c,
-                        accel: s.accel_raw,
-                        mag: s.mag_raw,
-                        gyro: s.gyro_raw,
-                        flags: s.flags,
-                    });
+                    out.push(crate::convert::raw_input(&s, slot));
                 }
             }
             f.offset += last as u64 + 1;

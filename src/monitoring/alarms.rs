@@ -80,49 +80,80 @@ fn at(text: &str, offset: usize) -> usize {
 
 /// Checks the alarm tables and channel keys and reads the baseline file.
 pub fn resolve(s: Sources<'_>) -> Result<Monitoring, MonitoringError> {
-    let site_error = |line: usize, message: String| {
-        MonitoringError::Site(format!(
-            "site file {}: line {line}: {message}",
-            s.site_path.display()
-        ))
-    };
+    let c = Checker { s: &s };
     let slot_of: HashMap<u32, u32> = s
         .channels
         .iter()
         .enumerate()
         .map(|(slot, c)| (c.id, slot as u32))
         .collect();
-    let mut channels: Vec<ChannelMonitoring> = s
-        .keys
-        .iter()
-        .map(|k| ChannelMonitoring {
-            group: k.group.clone(),
-            gauge_length_m: k.gauge_length_m,
-            baseline: None,
-        })
-        .collect();
-    for (k, c) in s.keys.iter().zip(s.channels) {
-        if let Some(g) = k.gauge_length_m
-            && !(g.is_finite() && g > 0.0)
-        {
-            return Err(site_error(
-                k.line,
-                format!(
-                    "channel {}: key `gauge_length_m` = {g} is not a positive length in m",
-                    c.id
-                ),
-            ));
-        }
-    }
-
+    let mut channels = c.channel_keys()?;
     let mut alarms = Vec::with_capacity(s.alarms.len());
     let mut rule_of: HashMap<(u32, AlarmQuantity), usize> = HashMap::new();
-    for (index, spanned) in s.alarms.into_iter().enumerate() {
-        let line = at(s.site_text, spanned.span().start);
-        let a = spanned.into_inner();
+    for (index, spanned) in s.alarms.iter().enumerate() {
+        let rule = c.rule(index, spanned, &slot_of)?;
+        c.one_rule_per_quantity(index, &rule, &channels, &mut rule_of)?;
+        alarms.push(rule);
+    }
+    if let Some(name) = s.baseline {
+        let path = s.site_path.parent().unwrap_or(Path::new(".")).join(name);
+        attach_baseline(&path, &s, &slot_of, &mut channels)?;
+    }
+    Ok(Monitoring { channels, alarms })
+}
+
+/// The checks of the site file's monitoring, each naming the file, line and key.
+struct Checker<'s, 'a> {
+    s: &'s Sources<'a>,
+}
+
+impl Checker<'_, '_> {
+    fn site_error(&self, line: usize, message: String) -> MonitoringError {
+        MonitoringError::Site(format!(
+            "site file {}: line {line}: {message}",
+            self.s.site_path.display()
+        ))
+    }
+
+    /// Each channel's group and gauge length (checked), without a baseline yet.
+    fn channel_keys(&self) -> Result<Vec<ChannelMonitoring>, MonitoringError> {
+        for (k, c) in self.s.keys.iter().zip(self.s.channels) {
+            if let Some(g) = k.gauge_length_m
+                && !(g.is_finite() && g > 0.0)
+            {
+                return Err(self.site_error(
+                    k.line,
+                    format!(
+                        "channel {}: key `gauge_length_m` = {g} is not a positive length in m",
+                        c.id
+                    ),
+                ));
+            }
+        }
+        Ok(self
+            .s
+            .keys
+            .iter()
+            .map(|k| ChannelMonitoring {
+                group: k.group.clone(),
+                gauge_length_m: k.gauge_length_m,
+                baseline: None,
+            })
+            .collect())
+    }
+
+    /// `[[alarms]]` table `index` (from 0) checked key by key.
+    fn rule(
+        &self,
+        index: usize,
+        spanned: &Spanned<AlarmSection>,
+        slot_of: &HashMap<u32, u32>,
+    ) -> Result<AlarmRule, MonitoringError> {
+        let line = at(self.s.site_text, spanned.span().start);
+        let a = spanned.get_ref();
         let key_error = |span: std::ops::Range<usize>, key: &str, what: String| {
-            site_error(
-                at(s.site_text, span.start),
+            self.site_error(
+                at(self.s.site_text, span.start),
                 format!("[[alarms]] {}: key `{key}`: {what}", index + 1),
             )
         };
@@ -153,44 +184,8 @@ pub fn resolve(s: Sources<'_>) -> Result<Monitoring, MonitoringError> {
                     ),
                 )
             })?;
-        let l = a.levels.get_ref();
-        let thresholds = [l.alert, l.alarm, l.action];
-        let given: Vec<(&str, f64)> = ["alert", "alarm", "action"]
-            .into_iter()
-            .zip(thresholds)
-            .filter_map(|(n, t)| t.map(|t| (n, t)))
-            .collect();
-        if given.is_empty() {
-            return Err(key_error(
-                a.levels.span(),
-                "levels",
-                "give at least one of alert, alarm, action".into(),
-            ));
-        }
-        for (name, t) in &given {
-            if !(t.is_finite() && *t > 0.0) {
-                return Err(key_error(
-                    a.levels.span(),
-                    "levels",
-                    format!(
-                        "{name} = {t} is not a positive threshold in {}",
-                        unit.name()
-                    ),
-                ));
-            }
-        }
-        for pair in given.windows(2) {
-            if pair[1].1 <= pair[0].1 {
-                return Err(key_error(
-                    a.levels.span(),
-                    "levels",
-                    format!(
-                        "{} = {} is not above {} = {}: levels must increase (alert < alarm < action)",
-                        pair[1].0, pair[1].1, pair[0].0, pair[0].1
-                    ),
-                ));
-            }
-        }
+        let thresholds =
+            levels(&a.levels, unit).map_err(|what| key_error(a.levels.span(), "levels", what))?;
         let persistence_s = match &a.persistence_s {
             Some(p) => {
                 let v = *p.get_ref();
@@ -220,7 +215,7 @@ pub fn resolve(s: Sources<'_>) -> Result<Monitoring, MonitoringError> {
             None => DEFAULT_HYSTERESIS,
         };
         let slots: Vec<u32> = match a.channels.get_ref() {
-            ChannelsSpec::Word(w) if w == "all" => (0..s.channels.len() as u32).collect(),
+            ChannelsSpec::Word(w) if w == "all" => (0..self.s.channels.len() as u32).collect(),
             ChannelsSpec::Word(w) => {
                 return Err(key_error(
                     a.channels.span(),
@@ -243,25 +238,45 @@ pub fn resolve(s: Sources<'_>) -> Result<Monitoring, MonitoringError> {
                 slots
             }
         };
-        for &slot in &slots {
-            let id = s.channels[slot as usize].id;
-            if let Some(other) = rule_of.insert((id, quantity), index) {
-                return Err(site_error(
-                    line,
+        Ok(AlarmRule {
+            line,
+            slots,
+            quantity,
+            unit,
+            thresholds,
+            persistence_s,
+            hysteresis,
+        })
+    }
+
+    /// One rule per quantity a channel, and a displacement rule only on a channel with a
+    /// gauge length.
+    fn one_rule_per_quantity(
+        &self,
+        index: usize,
+        rule: &AlarmRule,
+        channels: &[ChannelMonitoring],
+        rule_of: &mut HashMap<(u32, AlarmQuantity), usize>,
+    ) -> Result<(), MonitoringError> {
+        for &slot in &rule.slots {
+            let id = self.s.channels[slot as usize].id;
+            if let Some(other) = rule_of.insert((id, rule.quantity), index) {
+                return Err(self.site_error(
+                    rule.line,
                     format!(
                         "[[alarms]] {}: channel {id} already has a {} rule ([[alarms]] {}): one \
                          rule per quantity a channel",
                         index + 1,
-                        quantity.name(),
+                        rule.quantity.name(),
                         other + 1
                     ),
                 ));
             }
-            if quantity == AlarmQuantity::Displacement
+            if rule.quantity == AlarmQuantity::Displacement
                 && channels[slot as usize].gauge_length_m.is_none()
             {
-                return Err(site_error(
-                    line,
+                return Err(self.site_error(
+                    rule.line,
                     format!(
                         "[[alarms]] {}: a displacement rule watches channel {id}, which has no \
                          `gauge_length_m`",
@@ -270,62 +285,91 @@ pub fn resolve(s: Sources<'_>) -> Result<Monitoring, MonitoringError> {
                 ));
             }
         }
-        alarms.push(AlarmRule {
-            line,
-            slots,
-            quantity,
-            unit,
-            thresholds,
-            persistence_s,
-            hysteresis,
-        });
+        Ok(())
     }
+}
 
-    if let Some(name) = s.baseline {
-        let path = s.site_path.parent().unwrap_or(Path::new(".")).join(name);
-        let (header, loaded) = baseline::load(&path)?;
-        let invalid = |line: usize, message: String| baseline::BaselineError::Invalid {
-            path: path.clone(),
-            message: format!("line {line}: {message}"),
-        };
-        if header.site != s.site_name {
+/// The thresholds of alert, alarm and action: at least one, each positive, increasing.
+fn levels(levels: &Spanned<LevelsSection>, unit: AlarmUnit) -> Result<[Option<f64>; 3], String> {
+    let l = levels.get_ref();
+    let thresholds = [l.alert, l.alarm, l.action];
+    let given: Vec<(&str, f64)> = ["alert", "alarm", "action"]
+        .into_iter()
+        .zip(thresholds)
+        .filter_map(|(n, t)| t.map(|t| (n, t)))
+        .collect();
+    if given.is_empty() {
+        return Err("give at least one of alert, alarm, action".into());
+    }
+    for (name, t) in &given {
+        if !(t.is_finite() && *t > 0.0) {
+            return Err(format!(
+                "{name} = {t} is not a positive threshold in {}",
+                unit.name()
+            ));
+        }
+    }
+    for pair in given.windows(2) {
+        if pair[1].1 <= pair[0].1 {
+            return Err(format!(
+                "{} = {} is not above {} = {}: levels must increase (alert < alarm < action)",
+                pair[1].0, pair[1].1, pair[0].0, pair[0].1
+            ));
+        }
+    }
+    Ok(thresholds)
+}
+
+/// Reads the baseline file at `path` into the channels, refusing one made for another
+/// site, a channel the site lacks, or a sensor changed since (without a rebase).
+fn attach_baseline(
+    path: &Path,
+    s: &Sources<'_>,
+    slot_of: &HashMap<u32, u32>,
+    channels: &mut [ChannelMonitoring],
+) -> Result<(), MonitoringError> {
+    let (header, loaded) = baseline::load(path)?;
+    let invalid = |line: usize, message: String| baseline::BaselineError::Invalid {
+        path: path.to_owned(),
+        message: format!("line {line}: {message}"),
+    };
+    if header.site != s.site_name {
+        return Err(invalid(
+            1,
+            format!(
+                "[baseline] site = \"{}\" but the site file names \"{}\"",
+                header.site, s.site_name
+            ),
+        )
+        .into());
+    }
+    for l in loaded {
+        let c = &l.channel;
+        let Some(&slot) = slot_of.get(&c.id) else {
             return Err(invalid(
-                1,
+                l.line,
+                format!("channel {}: the site has no channel {}", c.id, c.id),
+            )
+            .into());
+        };
+        let now = s.channels[slot as usize].sensor.serial.as_deref();
+        if c.sensor_serial.as_deref() != now {
+            let show = |s: Option<&str>| s.map_or("(none)".to_string(), |s| format!("\"{s}\""));
+            return Err(invalid(
+                l.line,
                 format!(
-                    "[baseline] site = \"{}\" but the site file names \"{}\"",
-                    header.site, s.site_name
+                    "channel {}: key `sensor_serial` = {} but the channel's sensor file now \
+                     says serial {}: the sensor was changed without a rebase (make its \
+                     baseline with `inclino baseline --rebase {}`)",
+                    c.id,
+                    show(c.sensor_serial.as_deref()),
+                    show(now),
+                    c.id
                 ),
             )
             .into());
         }
-        for l in loaded {
-            let c = &l.channel;
-            let Some(&slot) = slot_of.get(&c.id) else {
-                return Err(invalid(
-                    l.line,
-                    format!("channel {}: the site has no channel {}", c.id, c.id),
-                )
-                .into());
-            };
-            let now = s.channels[slot as usize].sensor.serial.as_deref();
-            if c.sensor_serial.as_deref() != now {
-                let show = |s: Option<&str>| s.map_or("(none)".to_string(), |s| format!("\"{s}\""));
-                return Err(invalid(
-                    l.line,
-                    format!(
-                        "channel {}: key `sensor_serial` = {} but the channel's sensor file now \
-                         says serial {}: the sensor was changed without a rebase (make its \
-                         baseline with `inclino baseline --rebase {}`)",
-                        c.id,
-                        show(c.sensor_serial.as_deref()),
-                        show(now),
-                        c.id
-                    ),
-                )
-                .into());
-            }
-            channels[slot as usize].baseline = Some(c.to_context());
-        }
+        channels[slot as usize].baseline = Some(c.to_context());
     }
-    Ok(Monitoring { channels, alarms })
+    Ok(())
 }

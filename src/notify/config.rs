@@ -129,167 +129,30 @@ pub fn load(path: &Path) -> Result<NotifyConfig, NotifyConfigError> {
 
 /// Checks the file's text; `path` names it and anchors relative paths.
 pub fn parse(path: &Path, text: &str) -> Result<NotifyConfig, NotifyConfigError> {
-    let invalid = |message: String| NotifyConfigError::Invalid {
-        path: path.to_owned(),
-        message,
-    };
+    let k = Keys { path, text };
     let file: NotifyFile = toml::from_str(text)
-        .map_err(|e| invalid(crate::toml_text::describe_toml_error(text, &e)))?;
-    // "line L: `key` = value: what is wrong" for a value that parsed but is not allowed.
-    let at = |span: std::ops::Range<usize>, key: &str, what: String| {
-        invalid(format!(
-            "line {}: `{key}` {what}",
-            crate::toml_text::line_of(text, span.start)
-        ))
-    };
-    let seconds = |v: &Option<Spanned<f64>>,
-                   key: &str,
-                   default: f64,
-                   zero_ok: bool|
-     -> Result<f64, NotifyConfigError> {
-        let Some(v) = v else { return Ok(default) };
-        let x = *v.get_ref();
-        let ok = x.is_finite() && (x > 0.0 || (zero_ok && x == 0.0)) && x < 1e9;
-        if !ok {
-            let need = if zero_ok { "0 or more" } else { "more than 0" };
-            return Err(at(v.span(), key, format!("= {x}: give seconds, {need}")));
-        }
-        Ok(x)
-    };
+        .map_err(|e| k.invalid(crate::toml_text::describe_toml_error(text, &e)))?;
     let base = path.parent().unwrap_or(Path::new("."));
     let spool = file.spool.get_ref();
     if spool.trim().is_empty() {
-        return Err(at(
-            file.spool.span(),
-            "spool",
-            "is empty: name a folder".into(),
-        ));
+        return Err(k.at(file.spool.span(), "spool", "is empty: name a folder".into()));
     }
-    let repeat_s = seconds(&file.repeat_action_s, "repeat_action_s", 0.0, true)?;
-    let status_s = seconds(&file.status_interval_s, "status_interval_s", 10.0, false)?;
-
-    let kinds = match &file.kinds {
-        None => ALARM_KINDS.to_vec(),
-        Some(k) => {
-            let mut out = Vec::new();
-            for name in k.get_ref() {
-                match ALARM_KINDS.iter().find(|a| a.name() == name) {
-                    Some(kind) => out.push(*kind),
-                    None => {
-                        let names: Vec<&str> = ALARM_KINDS.iter().map(|a| a.name()).collect();
-                        return Err(at(
-                            k.span(),
-                            "kinds",
-                            format!(
-                                "names `{name}`, not an alarm event kind (one of {})",
-                                names.join(", ")
-                            ),
-                        ));
-                    }
-                }
-            }
-            out
-        }
-    };
-
+    let repeat_s = k.seconds(&file.repeat_action_s, "repeat_action_s", 0.0, true)?;
+    let status_s = k.seconds(&file.status_interval_s, "status_interval_s", 10.0, false)?;
+    let kinds = k.kinds(&file.kinds)?;
     let webhook = match &file.webhook {
         None => None,
-        Some(w) => {
-            let w = w.get_ref();
-            let url = w.url.get_ref();
-            check_url(url).map_err(|why| at(w.url.span(), "webhook.url", why))?;
-            let mut headers = Vec::new();
-            for (name, value) in &w.headers {
-                let bad_name = name.is_empty()
-                    || !name
-                        .bytes()
-                        .all(|b| b.is_ascii_alphanumeric() || b"-_".contains(&b));
-                let bad_value = value.get_ref().bytes().any(|b| b.is_ascii_control());
-                if bad_name || bad_value {
-                    return Err(at(
-                        value.span(),
-                        &format!("webhook.headers.{name}"),
-                        "is not a valid HTTP header (name: letters, digits, - and _; value: no control characters)".into(),
-                    ));
-                }
-                headers.push((name.clone(), value.get_ref().clone()));
-            }
-            Some(WebhookConfig {
-                url: url.clone(),
-                timeout: Duration::from_secs_f64(seconds(
-                    &w.timeout_s,
-                    "webhook.timeout_s",
-                    10.0,
-                    false,
-                )?),
-                headers,
-            })
-        }
+        Some(w) => Some(k.webhook(w.get_ref())?),
     };
     let command = match &file.command {
         None => None,
-        Some(c) => {
-            let c = c.get_ref();
-            if c.argv.get_ref().first().is_none_or(|p| p.is_empty()) {
-                return Err(at(
-                    c.argv.span(),
-                    "command.argv",
-                    "is empty: give the program and its arguments".into(),
-                ));
-            }
-            Some(CommandConfig {
-                argv: c.argv.get_ref().clone(),
-                timeout: Duration::from_secs_f64(seconds(
-                    &c.timeout_s,
-                    "command.timeout_s",
-                    30.0,
-                    false,
-                )?),
-            })
-        }
+        Some(c) => Some(k.command(c.get_ref())?),
     };
     if webhook.is_none() && command.is_none() {
-        return Err(invalid(
+        return Err(k.invalid(
             "nothing to deliver to: give a [webhook] table, a [command] table or both".into(),
         ));
     }
-
-    let r = &file.retry;
-    let initial_s = seconds(&r.initial_s, "retry.initial_s", 1.0, false)?;
-    let max_s = seconds(&r.max_s, "retry.max_s", 300.0, false)?;
-    if max_s < initial_s {
-        let span = r.max_s.as_ref().map_or(0..0, |s| s.span());
-        return Err(at(
-            span,
-            "retry.max_s",
-            format!("= {max_s} is less than retry.initial_s = {initial_s}"),
-        ));
-    }
-    let factor = match &r.factor {
-        None => 2.0,
-        Some(f) if f.get_ref().is_finite() && *f.get_ref() >= 1.0 && *f.get_ref() <= 100.0 => {
-            *f.get_ref()
-        }
-        Some(f) => {
-            return Err(at(
-                f.span(),
-                "retry.factor",
-                format!("= {}: give a number from 1 to 100", f.get_ref()),
-            ));
-        }
-    };
-    let jitter = match &r.jitter {
-        None => 0.5,
-        Some(j) if (0.0..=1.0).contains(j.get_ref()) => *j.get_ref(),
-        Some(j) => {
-            return Err(at(
-                j.span(),
-                "retry.jitter",
-                format!("= {}: give a fraction from 0 to 1", j.get_ref()),
-            ));
-        }
-    };
-
     Ok(NotifyConfig {
         path: path.to_owned(),
         spool: base.join(spool),
@@ -303,14 +166,171 @@ pub fn parse(path: &Path, text: &str) -> Result<NotifyConfig, NotifyConfigError>
         kinds,
         webhook,
         command,
-        retry: RetryPolicy {
+        retry: k.retry(&file.retry)?,
+    })
+}
+
+/// The checks of the file's keys, each error naming the file, the line and the key.
+struct Keys<'a> {
+    path: &'a Path,
+    text: &'a str,
+}
+
+impl Keys<'_> {
+    fn invalid(&self, message: String) -> NotifyConfigError {
+        NotifyConfigError::Invalid {
+            path: self.path.to_owned(),
+            message,
+        }
+    }
+
+    /// "line L: `key` = value: what is wrong" for a value that parsed but is not allowed.
+    fn at(&self, span: std::ops::Range<usize>, key: &str, what: String) -> NotifyConfigError {
+        self.invalid(format!(
+            "line {}: `{key}` {what}",
+            crate::toml_text::line_of(self.text, span.start)
+        ))
+    }
+
+    /// A number of seconds, `default` when absent.
+    fn seconds(
+        &self,
+        v: &Option<Spanned<f64>>,
+        key: &str,
+        default: f64,
+        zero_ok: bool,
+    ) -> Result<f64, NotifyConfigError> {
+        let Some(v) = v else { return Ok(default) };
+        let x = *v.get_ref();
+        let ok = x.is_finite() && (x > 0.0 || (zero_ok && x == 0.0)) && x < 1e9;
+        if !ok {
+            let need = if zero_ok { "0 or more" } else { "more than 0" };
+            return Err(self.at(v.span(), key, format!("= {x}: give seconds, {need}")));
+        }
+        Ok(x)
+    }
+
+    /// The event kinds to notify, every alarm kind when absent.
+    fn kinds(
+        &self,
+        kinds: &Option<Spanned<Vec<String>>>,
+    ) -> Result<Vec<EventKind>, NotifyConfigError> {
+        let Some(k) = kinds else {
+            return Ok(ALARM_KINDS.to_vec());
+        };
+        let mut out = Vec::new();
+        for name in k.get_ref() {
+            match ALARM_KINDS.iter().find(|a| a.name() == name) {
+                Some(kind) => out.push(*kind),
+                None => {
+                    let names: Vec<&str> = ALARM_KINDS.iter().map(|a| a.name()).collect();
+                    return Err(self.at(
+                        k.span(),
+                        "kinds",
+                        format!(
+                            "names `{name}`, not an alarm event kind (one of {})",
+                            names.join(", ")
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn webhook(&self, w: &WebhookSection) -> Result<WebhookConfig, NotifyConfigError> {
+        let url = w.url.get_ref();
+        check_url(url).map_err(|why| self.at(w.url.span(), "webhook.url", why))?;
+        let mut headers = Vec::new();
+        for (name, value) in &w.headers {
+            let bad_name = name.is_empty()
+                || !name
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b"-_".contains(&b));
+            let bad_value = value.get_ref().bytes().any(|b| b.is_ascii_control());
+            if bad_name || bad_value {
+                return Err(self.at(
+                    value.span(),
+                    &format!("webhook.headers.{name}"),
+                    "is not a valid HTTP header (name: letters, digits, - and _; value: no control characters)".into(),
+                ));
+            }
+            headers.push((name.clone(), value.get_ref().clone()));
+        }
+        Ok(WebhookConfig {
+            url: url.clone(),
+            timeout: Duration::from_secs_f64(self.seconds(
+                &w.timeout_s,
+                "webhook.timeout_s",
+                10.0,
+                false,
+            )?),
+            headers,
+        })
+    }
+
+    fn command(&self, c: &CommandSection) -> Result<CommandConfig, NotifyConfigError> {
+        if c.argv.get_ref().first().is_none_or(|p| p.is_empty()) {
+            return Err(self.at(
+                c.argv.span(),
+                "command.argv",
+                "is empty: give the program and its arguments".into(),
+            ));
+        }
+        Ok(CommandConfig {
+            argv: c.argv.get_ref().clone(),
+            timeout: Duration::from_secs_f64(self.seconds(
+                &c.timeout_s,
+                "command.timeout_s",
+                30.0,
+                false,
+            )?),
+        })
+    }
+
+    fn retry(&self, r: &RetrySection) -> Result<RetryPolicy, NotifyConfigError> {
+        let initial_s = self.seconds(&r.initial_s, "retry.initial_s", 1.0, false)?;
+        let max_s = self.seconds(&r.max_s, "retry.max_s", 300.0, false)?;
+        if max_s < initial_s {
+            let span = r.max_s.as_ref().map_or(0..0, |s| s.span());
+            return Err(self.at(
+                span,
+                "retry.max_s",
+                format!("= {max_s} is less than retry.initial_s = {initial_s}"),
+            ));
+        }
+        let factor = match &r.factor {
+            None => 2.0,
+            Some(f) if f.get_ref().is_finite() && *f.get_ref() >= 1.0 && *f.get_ref() <= 100.0 => {
+                *f.get_ref()
+            }
+            Some(f) => {
+                return Err(self.at(
+                    f.span(),
+                    "retry.factor",
+                    format!("= {}: give a number from 1 to 100", f.get_ref()),
+                ));
+            }
+        };
+        let jitter = match &r.jitter {
+            None => 0.5,
+            Some(j) if (0.0..=1.0).contains(j.get_ref()) => *j.get_ref(),
+            Some(j) => {
+                return Err(self.at(
+                    j.span(),
+                    "retry.jitter",
+                    format!("= {}: give a fraction from 0 to 1", j.get_ref()),
+                ));
+            }
+        };
+        Ok(RetryPolicy {
             initial_s,
             max_s,
             factor,
             jitter,
             max_attempts: r.max_attempts.as_ref().map_or(0, |m| *m.get_ref()),
-        },
-    })
+        })
+    }
 }
 
 /// An http:// or https:// URL with a host.

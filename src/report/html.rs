@@ -81,8 +81,19 @@ fn exact(v: f64) -> String {
 }
 
 pub fn page(r: &Report) -> Result<String, ReportError> {
-    let u = r.unit;
     let mut h = String::new();
+    head(&mut h, r);
+    summary_table(&mut h, r);
+    site_map(&mut h, r)?;
+    episodes(&mut h, r);
+    plots(&mut h, r)?;
+    h.push_str("</body>\n</html>\n");
+    Ok(h)
+}
+
+/// The document head, the title and the period and archive the report covers.
+fn head(h: &mut String, r: &Report) {
+    let u = r.unit;
     let title = format!(
         "{} — {} to {}",
         r.site.as_deref().unwrap_or("results archive"),
@@ -111,8 +122,11 @@ pub fn page(r: &Report) -> Result<String, ReportError> {
         r.days,
         env!("CARGO_PKG_VERSION"),
     );
+}
 
-    // Summary of every channel.
+/// Every channel in one table: its change, level, availability and health.
+fn summary_table(h: &mut String, r: &Report) {
+    let u = r.unit;
     let _ = write!(
         h,
         "<h2>Channels</h2>\n<p class=\"meta\">Change since baseline (<code>tilt_change_deg</code>) in {unit}; levels: {legend}. Plots: {rule}.</p>\n<table id=\"summary\">\n<tr><th>channel</th><th class=\"l\">group</th><th>last change, {unit}</th><th>max change, {unit} (interval mean)</th><th>alert, {unit}</th><th>highest level</th><th>availability</th><th>health flagged</th><th>results</th><th>mean temp, C</th></tr>\n",
@@ -155,8 +169,10 @@ pub fn page(r: &Report) -> Result<String, ReportError> {
         );
     }
     h.push_str("</table>\n");
+}
 
-    // The site map.
+/// The site map coloured by level, or how to get one.
+fn site_map(h: &mut String, r: &Report) -> Result<(), ReportError> {
     h.push_str("<h2>Site map</h2>\n");
     match svg::site_map(r)? {
         Some(map) => {
@@ -169,8 +185,11 @@ pub fn page(r: &Report) -> Result<String, ReportError> {
             "<p class=\"meta\">No channel has a position: give <code>[[channels]] position_m = [x, y, z]</code> (metres, x north, y east, z down) in the site file and <code>--config</code>.</p>\n",
         ),
     }
+    Ok(())
+}
 
-    // Alarm episodes.
+/// The alarm episodes of the period with their acknowledgements.
+fn episodes(h: &mut String, r: &Report) {
     let _ = writeln!(
         h,
         "<h2>Alarm episodes</h2>\n<table id=\"episodes\">\n<tr><th>channel</th><th class=\"l\">rule</th><th>raised</th><th>cleared</th><th>peak level</th><th>peak value</th><th class=\"l\">acknowledged</th></tr>"
@@ -220,8 +239,10 @@ pub fn page(r: &Report) -> Result<String, ReportError> {
         );
     }
     h.push_str("</table>\n");
+}
 
-    // Plots, by group.
+/// Each plotted channel's section, by group.
+fn plots(h: &mut String, r: &Report) -> Result<(), ReportError> {
     let mut groups: Vec<Option<&str>> = r
         .channels
         .iter()
@@ -241,12 +262,11 @@ pub fn page(r: &Report) -> Result<String, ReportError> {
             .iter()
             .filter(|c| c.plotted && c.group.as_deref() == g)
         {
-            channel(&mut h, r, c)?;
+            channel(h, r, c)?;
         }
         h.push_str("</section>\n");
     }
-    h.push_str("</body>\n</html>\n");
-    Ok(h)
+    Ok(())
 }
 
 fn channel(h: &mut String, r: &Report, c: &ChannelReport) -> Result<(), ReportError> {

@@ -239,42 +239,9 @@ pub fn gather(o: &ReportOptions) -> Result<Report, ReportError> {
         last + if dt.is_finite() { dt } else { 1.0 }
     });
 
-    // The site's unit and each channel's tilt thresholds.
-    let mut unit = AlarmUnit::Deg;
-    let mut thresholds: BTreeMap<u32, [Option<f64>; 3]> = BTreeMap::new();
-    let mut groups: BTreeMap<u32, String> = BTreeMap::new();
-    let mut positions: BTreeMap<u32, [f64; 3]> = BTreeMap::new();
-    if let Some(site) = &site {
-        let ctx = &site.context;
-        let mut unit_set = false;
-        for rule in &ctx.monitoring.alarms {
-            if rule.quantity != AlarmQuantity::Tilt {
-                continue;
-            }
-            if !unit_set {
-                unit = rule.unit;
-                unit_set = true;
-            }
-            for slot in &rule.slots {
-                if let Some(c) = ctx.channels.get(*slot as usize) {
-                    thresholds.insert(
-                        c.id,
-                        rule.thresholds.map(|t| t.map(|v| to_deg(rule.unit, v))),
-                    );
-                }
-            }
-        }
-        for (slot, c) in ctx.channels.iter().enumerate() {
-            if let Some(g) = ctx.monitoring.channel(slot).group {
-                groups.insert(c.id, g);
-            }
-            if let Some(Some(p)) = site.positions.get(slot) {
-                positions.insert(c.id, *p);
-            }
-        }
-    }
+    let mut keys = site.as_ref().map_or_else(SiteKeys::default, SiteKeys::of);
     if let Some(u) = &o.unit {
-        unit = parse_unit(u)?;
+        keys.unit = parse_unit(u)?;
     }
 
     let mut by_channel: BTreeMap<u32, Vec<(i64, Bucket)>> = BTreeMap::new();
@@ -286,34 +253,7 @@ pub fn gather(o: &ReportOptions) -> Result<Report, ReportError> {
     let mut channels: Vec<ChannelReport> = Vec::new();
     for (id, totals) in &agg.channels {
         let buckets = by_channel.remove(id).unwrap_or_default();
-        let last_change_deg = buckets
-            .iter()
-            .rev()
-            .find(|(_, b)| b.cells[0].n > 0)
-            .map_or(f64::NAN, |(_, b)| b.cells[0].sum / b.cells[0].n as f64);
-        let max_change_deg = buckets
-            .iter()
-            .filter(|(_, b)| b.cells[0].n > 0)
-            .map(|(_, b)| b.cells[0].sum / b.cells[0].n as f64)
-            .fold(f64::NAN, f64::max);
-        let max_level = buckets.iter().filter_map(|(_, b)| b.alarm_level).max();
-        let expected = totals
-            .sample_interval_s()
-            .map(|dt| ((to_s - from_s) / dt).max(1.0));
-        let availability = expected.map_or(1.0, |e| (totals.rows as f64 / e).min(1.0));
-        channels.push(ChannelReport {
-            id: *id,
-            group: groups.get(id).cloned(),
-            position_m: positions.get(id).copied(),
-            thresholds_deg: thresholds.get(id).copied().unwrap_or([None; 3]),
-            totals: totals.clone(),
-            buckets,
-            last_change_deg,
-            max_change_deg,
-            max_level,
-            availability,
-            plotted: false,
-        });
+        channels.push(channel_report(*id, totals, buckets, &keys, (from_s, to_s)));
     }
     let plot_rule = choose_plotted(&mut channels, o.plots);
     let episodes = episodes(&o.archive, o.from_s, o.to_s, o.acks.as_deref())?;
@@ -324,7 +264,7 @@ pub fn gather(o: &ReportOptions) -> Result<Report, ReportError> {
         to_s,
         every_s,
         every: o.every.clone(),
-        unit,
+        unit: keys.unit,
         channels,
         episodes,
         plot_rule,
@@ -332,6 +272,99 @@ pub fn gather(o: &ReportOptions) -> Result<Report, ReportError> {
         files,
         days,
     })
+}
+
+/// What the site file gives the report: the unit of its tilt rules (degrees without
+/// one), each channel's tilt thresholds (in degrees), group and position.
+struct SiteKeys {
+    unit: AlarmUnit,
+    thresholds: BTreeMap<u32, [Option<f64>; 3]>,
+    groups: BTreeMap<u32, String>,
+    positions: BTreeMap<u32, [f64; 3]>,
+}
+
+impl Default for SiteKeys {
+    fn default() -> Self {
+        SiteKeys {
+            unit: AlarmUnit::Deg,
+            thresholds: BTreeMap::new(),
+            groups: BTreeMap::new(),
+            positions: BTreeMap::new(),
+        }
+    }
+}
+
+impl SiteKeys {
+    fn of(site: &Site) -> Self {
+        let mut keys = SiteKeys::default();
+        let ctx = &site.context;
+        let mut unit_set = false;
+        for rule in &ctx.monitoring.alarms {
+            if rule.quantity != AlarmQuantity::Tilt {
+                continue;
+            }
+            if !unit_set {
+                keys.unit = rule.unit;
+                unit_set = true;
+            }
+            for slot in &rule.slots {
+                if let Some(c) = ctx.channels.get(*slot as usize) {
+                    keys.thresholds.insert(
+                        c.id,
+                        rule.thresholds.map(|t| t.map(|v| to_deg(rule.unit, v))),
+                    );
+                }
+            }
+        }
+        for (slot, c) in ctx.channels.iter().enumerate() {
+            if let Some(g) = ctx.monitoring.channel(slot).group {
+                keys.groups.insert(c.id, g);
+            }
+            if let Some(Some(p)) = site.positions.get(slot) {
+                keys.positions.insert(c.id, *p);
+            }
+        }
+        keys
+    }
+}
+
+/// A channel's numbers over the period: its last and largest change, highest level and
+/// availability.
+fn channel_report(
+    id: u32,
+    totals: &ChannelTotals,
+    buckets: Vec<(i64, Bucket)>,
+    keys: &SiteKeys,
+    (from_s, to_s): (f64, f64),
+) -> ChannelReport {
+    let last_change_deg = buckets
+        .iter()
+        .rev()
+        .find(|(_, b)| b.cells[0].n > 0)
+        .map_or(f64::NAN, |(_, b)| b.cells[0].sum / b.cells[0].n as f64);
+    let max_change_deg = buckets
+        .iter()
+        .filter(|(_, b)| b.cells[0].n > 0)
+        .map(|(_, b)| b.cells[0].sum / b.cells[0].n as f64)
+        .fold(f64::NAN, f64::max);
+    let max_level = buckets.iter().filter_map(|(_, b)| b.alarm_level).max();
+    let expected = totals
+        .sample_interval_s()
+        .map(|dt| ((to_s - from_s) / dt).max(1.0));
+    let availability = expected.map_or(1.0, |e| (totals.rows as f64 / e).min(1.0));
+    ChannelReport {
+        id,
+        group: keys.groups.get(&id).cloned(),
+        position_m: keys.positions.get(&id).copied(),
+        thresholds_deg: keys.thresholds.get(&id).copied().unwrap_or([None; 3]),
+        totals: totals.clone(),
+        buckets,
+        last_change_deg,
+        max_change_deg,
+        max_level,
+        availability,
+        plotted: false,
+    }
 }
 
 /// Every channel's plots when there are at most `n` channels; otherwise each channel that

@@ -72,165 +72,204 @@ pub fn channel(r: &Report, c: &ChannelReport) -> Result<String, ReportError> {
         let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();
         root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
         let panels = root.split_by_breakpoints::<i32, i32, _, _>([], [190, 310]);
-        let unit = r.unit;
-        let mid = |k: i64| (k as f64 + 0.5) * r.every_s;
-        let conv = |v: f64| unit.from_deg(v);
-        let change = |f: &dyn Fn(&crate::results_archive::aggregate::Cell) -> f64| {
-            runs(
-                c.buckets
-                    .iter()
-                    .filter(|(_, b)| b.cells[0].n > 0)
-                    .map(|(k, b)| (*k, mid(*k), conv(f(&b.cells[0]))))
-                    .collect(),
-            )
-        };
-        let thresholds: Vec<(usize, f64)> = c
-            .thresholds_deg
-            .iter()
-            .enumerate()
-            .filter_map(|(i, t)| t.map(|t| (i, conv(t))))
-            .collect();
-        let (mut lo, mut hi) = span(
-            c.buckets
-                .iter()
-                .filter(|(_, b)| b.cells[0].n > 0)
-                .flat_map(|(_, b)| [conv(b.cells[0].min), conv(b.cells[0].max)]),
-        );
-        // The alert line always shows; higher ones when the change comes near them.
-        for (i, t) in &thresholds {
-            if *i == 0 || *t < hi * 1.5 {
-                lo = lo.min(*t - (hi - lo) * 0.05);
-                hi = hi.max(*t + (hi - lo) * 0.05);
-            }
-        }
-        let x0 = r.from_s;
-        let x1 = r.to_s;
-        let label = |x: &f64| time_label(r, *x);
-        {
-            let mut ch = ChartBuilder::on(&panels[0])
-                .margin(6)
-                .caption(
-                    format!("change since baseline, {}", unit.symbol()),
-                    ("sans-serif", 15),
-                )
-                .x_label_area_size(18)
-                .y_label_area_size(70)
-                .build_cartesian_2d(x0..x1, lo..hi)
-                .map_err(|x| e(x.to_string()))?;
-            ch.configure_mesh()
-                .x_labels(6)
-                .y_labels(5)
-                .x_label_formatter(&label)
-                .light_line_style(WHITE)
-                .draw()
-                .map_err(|x| e(x.to_string()))?;
-            for (i, t) in &thresholds {
-                if *t >= lo && *t <= hi {
-                    ch.draw_series(std::iter::once(PathElement::new(
-                        vec![(x0, *t), (x1, *t)],
-                        LEVEL_COLOURS[*i].stroke_width(2),
-                    )))
-                    .map_err(|x| e(x.to_string()))?;
-                }
-            }
-            let grey = RGBColor(150, 170, 200);
-            type CellFn = dyn Fn(&crate::results_archive::aggregate::Cell) -> f64;
-            let min: &CellFn = &|c| c.min;
-            let max: &CellFn = &|c| c.max;
-            for f in [min, max] {
-                for run in change(f) {
-                    ch.draw_series(LineSeries::new(run, grey.stroke_width(1)))
-                        .map_err(|x| e(x.to_string()))?;
-                }
-            }
-            for run in change(&|c| c.sum / c.n as f64) {
-                ch.draw_series(LineSeries::new(run, BLUE.stroke_width(2)))
-                    .map_err(|x| e(x.to_string()))?;
-            }
-        }
-        {
-            let temps: Vec<(i64, f64, f64)> = c
-                .buckets
-                .iter()
-                .filter(|(_, b)| b.cells[1].n > 0)
-                .map(|(k, b)| (*k, mid(*k), b.cells[1].sum / b.cells[1].n as f64))
-                .collect();
-            let (lo, hi) = span(temps.iter().map(|p| p.2));
-            let mut ch = ChartBuilder::on(&panels[1])
-                .margin(6)
-                .caption("temperature, C", ("sans-serif", 13))
-                .x_label_area_size(18)
-                .y_label_area_size(70)
-                .build_cartesian_2d(x0..x1, lo..hi)
-                .map_err(|x| e(x.to_string()))?;
-            ch.configure_mesh()
-                .x_labels(6)
-                .y_labels(3)
-                .x_label_formatter(&label)
-                .light_line_style(WHITE)
-                .draw()
-                .map_err(|x| e(x.to_string()))?;
-            for run in runs(temps) {
-                ch.draw_series(LineSeries::new(run, RGBColor(200, 90, 20).stroke_width(2)))
-                    .map_err(|x| e(x.to_string()))?;
-            }
-        }
-        {
-            let mut ch = ChartBuilder::on(&panels[2])
-                .margin(6)
-                .caption(
-                    "availability (bars: share of expected results, red: none) and health (red line: share with a sensor-health flag)",
-                    ("sans-serif", 13),
-                )
-                .x_label_area_size(18)
-                .y_label_area_size(70)
-                .build_cartesian_2d(x0..x1, 0.0..1.05)
-                .map_err(|x| e(x.to_string()))?;
-            ch.configure_mesh()
-                .x_labels(6)
-                .y_labels(3)
-                .x_label_formatter(&label)
-                .light_line_style(WHITE)
-                .draw()
-                .map_err(|x| e(x.to_string()))?;
-            // Intervals of the period without a result are gaps: drawn red at the bottom.
-            let first = (r.from_s / r.every_s).floor() as i64;
-            let last = ((r.to_s / r.every_s).ceil() as i64 - 1).max(first);
-            let mut have = c.buckets.iter().peekable();
-            let mut bars = Vec::new();
-            for k in first..=last {
-                let a = (k as f64 * r.every_s).max(x0);
-                let b = ((k + 1) as f64 * r.every_s).min(x1);
-                while have.peek().is_some_and(|(kk, _)| *kk < k) {
-                    have.next();
-                }
-                match have.peek() {
-                    Some((kk, bucket)) if *kk == k => {
-                        let share = c.bucket_availability(r, k, bucket);
-                        let colour = if share >= 0.99 {
-                            RGBColor(120, 170, 120)
-                        } else {
-                            RGBColor(230, 160, 0)
-                        };
-                        bars.push(Rectangle::new([(a, 0.0), (b, share)], colour.filled()));
-                    }
-                    _ => bars.push(Rectangle::new([(a, 0.0), (b, 0.04)], RED.filled())),
-                }
-            }
-            ch.draw_series(bars).map_err(|x| e(x.to_string()))?;
-            let flagged: Vec<(i64, f64, f64)> = c
-                .buckets
-                .iter()
-                .map(|(k, b)| (*k, mid(*k), b.flagged as f64 / b.rows.max(1) as f64))
-                .collect();
-            for run in runs(flagged) {
-                ch.draw_series(LineSeries::new(run, RED.stroke_width(1)))
-                    .map_err(|x| e(x.to_string()))?;
-            }
-        }
+        change_panel(&panels[0], r, c, &what)?;
+        temperature_panel(&panels[1], r, c, &what)?;
+        availability_panel(&panels[2], r, c, &what)?;
         root.present().map_err(|x| e(x.to_string()))?;
     }
     Ok(svg)
+}
+
+/// One panel of a channel's plot.
+type Panel<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
+
+/// The change since baseline: each interval's mean, min and max, with the alarm
+/// thresholds near it.
+fn change_panel(
+    area: &Panel<'_>,
+    r: &Report,
+    c: &ChannelReport,
+    what: &str,
+) -> Result<(), ReportError> {
+    let e = plot_err(what);
+    let unit = r.unit;
+    let mid = |k: i64| (k as f64 + 0.5) * r.every_s;
+    let (x0, x1) = (r.from_s, r.to_s);
+    let label = |x: &f64| time_label(r, *x);
+    let conv = |v: f64| unit.from_deg(v);
+    let change = |f: &dyn Fn(&crate::results_archive::aggregate::Cell) -> f64| {
+        runs(
+            c.buckets
+                .iter()
+                .filter(|(_, b)| b.cells[0].n > 0)
+                .map(|(k, b)| (*k, mid(*k), conv(f(&b.cells[0]))))
+                .collect(),
+        )
+    };
+    let thresholds: Vec<(usize, f64)> = c
+        .thresholds_deg
+        .iter()
+        .enumerate()
+        .filter_map(|(i, t)| t.map(|t| (i, conv(t))))
+        .collect();
+    let (mut lo, mut hi) = span(
+        c.buckets
+            .iter()
+            .filter(|(_, b)| b.cells[0].n > 0)
+            .flat_map(|(_, b)| [conv(b.cells[0].min), conv(b.cells[0].max)]),
+    );
+    // The alert line always shows; higher ones when the change comes near them.
+    for (i, t) in &thresholds {
+        if *i == 0 || *t < hi * 1.5 {
+            lo = lo.min(*t - (hi - lo) * 0.05);
+            hi = hi.max(*t + (hi - lo) * 0.05);
+        }
+    }
+    let mut ch = ChartBuilder::on(area)
+        .margin(6)
+        .caption(
+            format!("change since baseline, {}", unit.symbol()),
+            ("sans-serif", 15),
+        )
+        .x_label_area_size(18)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, lo..hi)
+        .map_err(|x| e(x.to_string()))?;
+    ch.configure_mesh()
+        .x_labels(6)
+        .y_labels(5)
+        .x_label_formatter(&label)
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    for (i, t) in &thresholds {
+        if *t >= lo && *t <= hi {
+            ch.draw_series(std::iter::once(PathElement::new(
+                vec![(x0, *t), (x1, *t)],
+                LEVEL_COLOURS[*i].stroke_width(2),
+            )))
+            .map_err(|x| e(x.to_string()))?;
+        }
+    }
+    let grey = RGBColor(150, 170, 200);
+    type CellFn = dyn Fn(&crate::results_archive::aggregate::Cell) -> f64;
+    let min: &CellFn = &|c| c.min;
+    let max: &CellFn = &|c| c.max;
+    for f in [min, max] {
+        for run in change(f) {
+            ch.draw_series(LineSeries::new(run, grey.stroke_width(1)))
+                .map_err(|x| e(x.to_string()))?;
+        }
+    }
+    for run in change(&|c| c.sum / c.n as f64) {
+        ch.draw_series(LineSeries::new(run, BLUE.stroke_width(2)))
+            .map_err(|x| e(x.to_string()))?;
+    }
+    Ok(())
+}
+
+/// Each interval's mean temperature.
+fn temperature_panel(
+    area: &Panel<'_>,
+    r: &Report,
+    c: &ChannelReport,
+    what: &str,
+) -> Result<(), ReportError> {
+    let e = plot_err(what);
+    let mid = |k: i64| (k as f64 + 0.5) * r.every_s;
+    let (x0, x1) = (r.from_s, r.to_s);
+    let label = |x: &f64| time_label(r, *x);
+    let temps: Vec<(i64, f64, f64)> = c
+        .buckets
+        .iter()
+        .filter(|(_, b)| b.cells[1].n > 0)
+        .map(|(k, b)| (*k, mid(*k), b.cells[1].sum / b.cells[1].n as f64))
+        .collect();
+    let (lo, hi) = span(temps.iter().map(|p| p.2));
+    let mut ch = ChartBuilder::on(area)
+        .margin(6)
+        .caption("temperature, C", ("sans-serif", 13))
+        .x_label_area_size(18)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, lo..hi)
+        .map_err(|x| e(x.to_string()))?;
+    ch.configure_mesh()
+        .x_labels(6)
+        .y_labels(3)
+        .x_label_formatter(&label)
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    for run in runs(temps) {
+        ch.draw_series(LineSeries::new(run, RGBColor(200, 90, 20).stroke_width(2)))
+            .map_err(|x| e(x.to_string()))?;
+    }
+    Ok(())
+}
+
+/// Availability (bars: share of expected results, red: none) and the flagged share.
+fn availability_panel(
+    area: &Panel<'_>,
+    r: &Report,
+    c: &ChannelReport,
+    what: &str,
+) -> Result<(), ReportError> {
+    let e = plot_err(what);
+    let mid = |k: i64| (k as f64 + 0.5) * r.every_s;
+    let (x0, x1) = (r.from_s, r.to_s);
+    let label = |x: &f64| time_label(r, *x);
+    let mut ch = ChartBuilder::on(area)
+        .margin(6)
+        .caption(
+            "availability (bars: share of expected results, red: none) and health (red line: share with a sensor-health flag)",
+            ("sans-serif", 13),
+        )
+        .x_label_area_size(18)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, 0.0..1.05)
+        .map_err(|x| e(x.to_string()))?;
+    ch.configure_mesh()
+        .x_labels(6)
+        .y_labels(3)
+        .x_label_formatter(&label)
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    // Intervals of the period without a result are gaps: drawn red at the bottom.
+    let first = (r.from_s / r.every_s).floor() as i64;
+    let last = ((r.to_s / r.every_s).ceil() as i64 - 1).max(first);
+    let mut have = c.buckets.iter().peekable();
+    let mut bars = Vec::new();
+    for k in first..=last {
+        let a = (k as f64 * r.every_s).max(x0);
+        let b = ((k + 1) as f64 * r.every_s).min(x1);
+        while have.peek().is_some_and(|(kk, _)| *kk < k) {
+            have.next();
+        }
+        match have.peek() {
+            Some((kk, bucket)) if *kk == k => {
+                let share = c.bucket_availability(r, k, bucket);
+                let colour = if share >= 0.99 {
+                    RGBColor(120, 170, 120)
+                } else {
+                    RGBColor(230, 160, 0)
+                };
+                bars.push(Rectangle::new([(a, 0.0), (b, share)], colour.filled()));
+            }
+            _ => bars.push(Rectangle::new([(a, 0.0), (b, 0.04)], RED.filled())),
+        }
+    }
+    ch.draw_series(bars).map_err(|x| e(x.to_string()))?;
+    let flagged: Vec<(i64, f64, f64)> = c
+        .buckets
+        .iter()
+        .map(|(k, b)| (*k, mid(*k), b.flagged as f64 / b.rows.max(1) as f64))
+        .collect();
+    for run in runs(flagged) {
+        ch.draw_series(LineSeries::new(run, RED.stroke_width(1)))
+            .map_err(|x| e(x.to_string()))?;
+    }
+    Ok(())
 }
 
 /// The level colour of a channel on the map: its highest level in the period, else by

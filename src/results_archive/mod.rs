@@ -41,88 +41,52 @@ pub(crate) const CRC_KEY: &str = "inclino.row_group_crc32";
 /// Rows a row group holds at most.
 pub(crate) const ROW_GROUP_ROWS: usize = 131_072;
 
-/// The f64 columns of a result after `flags`, in order: the payload's fields, named as
-/// in `OrientationSample`.
-pub const RESULT_F64: [&str; 21] = [
-    "zenith_deg",
-    "azimuth_deg",
-    "sighting_deg",
-    "heading_deg",
-    "tilt1_deg",
-    "tilt2_deg",
-    "gravity_g",
-    "field_nt",
-    "dip_deg",
-    "true_azimuth_deg",
-    "gyro_azimuth_deg",
-    "temp_c",
-    "zenith_sd_deg",
-    "azimuth_sd_deg",
-    "sighting_sd_deg",
-    "tilt1_change_deg",
-    "tilt2_change_deg",
-    "tilt_change_deg",
-    "tilt_change_direction_deg",
-    "tilt_change_rate_deg_per_day",
-    "displacement_mm",
-];
-
 /// A result's f64 fields in `RESULT_F64` order.
 pub fn result_values(o: &OrientationSample) -> [f64; 21] {
     f64_values(o)
 }
 
-fn f64_values(o: &OrientationSample) -> [f64; 21] {
-    [
-        o.zenith_deg,
-        o.azimuth_deg,
-        o.sighting_deg,
-        o.heading_deg,
-        o.tilt1_deg,
-        o.tilt2_deg,
-        o.gravity_g,
-        o.field_nt,
-        o.dip_deg,
-        o.true_azimuth_deg,
-        o.gyro_azimuth_deg,
-        o.temp_c,
-        o.zenith_sd_deg,
-        o.azimuth_sd_deg,
-        o.sighting_sd_deg,
-        o.tilt1_change_deg,
-        o.tilt2_change_deg,
-        o.tilt_change_deg,
-        o.tilt_change_direction_deg,
-        o.tilt_change_rate_deg_per_day,
-        o.displacement_mm,
-    ]
+/// The column names of a result's f64 fields and the reading and writing of them, all
+/// from the one list below.
+macro_rules! f64_fields {
+    ($($field:ident),* $(,)?) => {
+        /// The f64 columns of a result after `flags`, in order: the payload's fields,
+        /// named as in `OrientationSample`.
+        pub const RESULT_F64: [&str; 21] = [$(stringify!($field)),*];
+
+        fn f64_values(o: &OrientationSample) -> [f64; 21] {
+            [$(o.$field),*]
+        }
+
+        fn set_f64_values(o: &mut OrientationSample, v: &[f64; 21]) {
+            [$(o.$field),*] = *v;
+        }
+    };
 }
 
-fn set_f64_values(o: &mut OrientationSample, v: &[f64; 21]) {
-    [
-        o.zenith_deg,
-        o.azimuth_deg,
-        o.sighting_deg,
-        o.heading_deg,
-        o.tilt1_deg,
-        o.tilt2_deg,
-        o.gravity_g,
-        o.field_nt,
-        o.dip_deg,
-        o.true_azimuth_deg,
-        o.gyro_azimuth_deg,
-        o.temp_c,
-        o.zenith_sd_deg,
-        o.azimuth_sd_deg,
-        o.sighting_sd_deg,
-        o.tilt1_change_deg,
-        o.tilt2_change_deg,
-        o.tilt_change_deg,
-        o.tilt_change_direction_deg,
-        o.tilt_change_rate_deg_per_day,
-        o.displacement_mm,
-    ] = *v;
-}
+f64_fields!(
+    zenith_deg,
+    azimuth_deg,
+    sighting_deg,
+    heading_deg,
+    tilt1_deg,
+    tilt2_deg,
+    gravity_g,
+    field_nt,
+    dip_deg,
+    true_azimuth_deg,
+    gyro_azimuth_deg,
+    temp_c,
+    zenith_sd_deg,
+    azimuth_sd_deg,
+    sighting_sd_deg,
+    tilt1_change_deg,
+    tilt2_change_deg,
+    tilt_change_deg,
+    tilt_change_direction_deg,
+    tilt_change_rate_deg_per_day,
+    displacement_mm,
+);
 
 /// A result of zeros (filled in field by field).
 const ZERO_RESULT: OrientationSample = OrientationSample {

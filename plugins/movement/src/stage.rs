@@ -16,13 +16,7 @@ use crate::smoothing::MedianWindow;
 /// Samples that never move the smoothing (their change is still computed and shown):
 /// failed, saturated, stuck or spiking readings, a time going back, a |g| that is wrong,
 /// a magnetic anomaly (docs/monitoring.md, "What is left out").
-pub const EXCLUDED_FLAGS: u32 = Flag::INVALID_INPUT.0
-    | Flag::SATURATED.0
-    | Flag::STUCK.0
-    | Flag::SPIKE.0
-    | Flag::TIME_BACKWARDS.0
-    | Flag::GRAVITY.0
-    | Flag::ANOMALY.0;
+pub const EXCLUDED_FLAGS: u32 = Flag::MONITORING_EXCLUDED_BITS;
 
 /// The largest moving-median window: a few minutes at 10 Hz.
 pub const MAX_SMOOTHING_SAMPLES: u32 = 4001;

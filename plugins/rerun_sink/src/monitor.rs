@@ -10,13 +10,7 @@ use inclino_sdk::{AlarmLevel, AlarmQuantity, AlarmRule, AlarmUnit, EventKind, Fl
 
 /// Samples that do not move the sink's smoothing: the same the `movement` stage leaves
 /// out of its decisions (docs/monitoring.md, "What is left out").
-pub const EXCLUDED_FLAGS: u32 = Flag::INVALID_INPUT.0
-    | Flag::SATURATED.0
-    | Flag::STUCK.0
-    | Flag::SPIKE.0
-    | Flag::TIME_BACKWARDS.0
-    | Flag::GRAVITY.0
-    | Flag::ANOMALY.0;
+pub const EXCLUDED_FLAGS: u32 = Flag::MONITORING_EXCLUDED_BITS;
 
 /// A channel whose smoothed value reaches this fraction of its lowest threshold gets its
 /// own line in the overview's plot (and keeps it from then on).

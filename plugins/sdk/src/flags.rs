@@ -105,6 +105,18 @@ impl Flag {
     pub const SUSPECT_BITS: u32 =
         Flag::SATURATED.0 | Flag::STUCK.0 | Flag::SPIKE.0 | Flag::TIME_BACKWARDS.0;
 
+    /// Samples that move no structural-monitoring decision (the `movement` stage's, and
+    /// the Rerun sink's smoothing of them): failed, saturated, stuck or spiking readings,
+    /// a time going back, a |g| that is wrong, a magnetic anomaly (docs/monitoring.md,
+    /// "What is left out").
+    pub const MONITORING_EXCLUDED_BITS: u32 = Flag::INVALID_INPUT.0
+        | Flag::SATURATED.0
+        | Flag::STUCK.0
+        | Flag::SPIKE.0
+        | Flag::TIME_BACKWARDS.0
+        | Flag::GRAVITY.0
+        | Flag::ANOMALY.0;
+
     /// Whether `bits` holds this flag.
     pub fn is_set(self, bits: u32) -> bool {
         bits & self.0 != 0

@@ -342,6 +342,103 @@ fn rtu_link(s: &ModbusSection, error: &ErrorAt<'_>) -> Result<Link, ModbusError>
     })
 }
 
+/// A device's `registers`, each checked (a finite non-zero scale, inside the register
+/// space): (column, register, offset in the text).
+fn register_fields(
+    d: &DeviceSection,
+    key: &dyn Fn(&str) -> String,
+    error: &ErrorAt<'_>,
+) -> Result<Vec<(Column, RegisterSpec, usize)>, ModbusError> {
+    let mut fields = Vec::new();
+    for (column, spec) in d.registers.get_ref().by_column() {
+        let Some(spec) = spec else { continue };
+        let r = spec.get_ref();
+        let k = key(&format!("registers.{}", column.name()));
+        if !(r.scale.is_finite() && r.scale != 0.0 && r.offset.is_finite()) {
+            return Err(error(
+                spec.span().start,
+                &k,
+                format!(
+                    "scale = {} and offset = {}: give a finite, non-zero scale and a finite offset",
+                    r.scale, r.offset
+                ),
+            ));
+        }
+        if u32::from(r.address) + u32::from(r.ty.words()) > 65_536 {
+            return Err(error(
+                spec.span().start,
+                &k,
+                format!(
+                    "a {} at address {} runs past the last register (65535)",
+                    r.ty.name(),
+                    r.address
+                ),
+            ));
+        }
+        fields.push((column, *r, spec.span().start));
+    }
+    Ok(fields)
+}
+
+/// The mapped columns against the channel's sensor file: the two tilts of a tilt-only
+/// sensor and nothing else; otherwise whole triads, and every triad the file calibrates.
+fn check_columns(
+    spec: &ChannelSpec,
+    fields: &[(Column, RegisterSpec, usize)],
+    registers_error: &dyn Fn(String) -> ModbusError,
+) -> Result<(), ModbusError> {
+    let ChannelSpec {
+        id: channel,
+        tilt,
+        has_mag,
+        has_gyro,
+    } = *spec;
+    let mapped = |c: &[Column]| {
+        c.iter()
+            .filter(|c| fields.iter().any(|f| f.0 == **c))
+            .count()
+    };
+    let refuse = |what: String| Err(registers_error(what));
+    let triads = [
+        ("a1, a2, a3", [Column::A1, Column::A2, Column::A3], !tilt),
+        ("m1, m2, m3", [Column::M1, Column::M2, Column::M3], has_mag),
+        ("w1, w2, w3", [Column::W1, Column::W2, Column::W3], has_gyro),
+    ];
+    let tilts = mapped(&[Column::Tilt1, Column::Tilt2]);
+    if tilt {
+        // A tilt-only sensor (docs/math.md, "Tilt-only sensors"): its two angles
+        // become the gravity vector; it has no triads to map.
+        if tilts != 2 {
+            return refuse(format!(
+                "channel {channel}'s sensor file is kind = \"tilt\": map tilt1_deg and tilt2_deg"
+            ));
+        }
+        if let Some((names, _, _)) = triads.iter().find(|(_, cols, _)| mapped(cols) != 0) {
+            return refuse(format!(
+                "channel {channel}'s sensor file is kind = \"tilt\" (no triads): map tilt1_deg, tilt2_deg and temp_c only, not {names}"
+            ));
+        }
+    } else if tilts != 0 {
+        return refuse(format!(
+            "tilt1_deg, tilt2_deg are for a tilt-only sensor: channel {channel}'s sensor file is not kind = \"tilt\" (map a1, a2, a3)"
+        ));
+    }
+    for (names, cols, needed) in triads {
+        let n = mapped(&cols);
+        if (n != 0 || needed) && n != 3 {
+            return refuse(format!(
+                "map all of {names} or none{}",
+                if needed {
+                    format!(" (channel {channel}'s sensor file calibrates them: map them)")
+                } else {
+                    String::new()
+                }
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn devices(
     text: &str,
     s: &ModbusSection,
@@ -405,83 +502,11 @@ fn devices(
                 format!("{poll_hz} is not a poll rate in (0, 1000] Hz"),
             ));
         }
-        let mut fields = Vec::new();
-        for (column, spec) in d.registers.get_ref().by_column() {
-            let Some(spec) = spec else { continue };
-            let r = spec.get_ref();
-            let k = key(&format!("registers.{}", column.name()));
-            if !(r.scale.is_finite() && r.scale != 0.0 && r.offset.is_finite()) {
-                return Err(error(
-                    spec.span().start,
-                    &k,
-                    format!(
-                        "scale = {} and offset = {}: give a finite, non-zero scale and a finite offset",
-                        r.scale, r.offset
-                    ),
-                ));
-            }
-            if u32::from(r.address) + u32::from(r.ty.words()) > 65_536 {
-                return Err(error(
-                    spec.span().start,
-                    &k,
-                    format!(
-                        "a {} at address {} runs past the last register (65535)",
-                        r.ty.name(),
-                        r.address
-                    ),
-                ));
-            }
-            fields.push((column, *r, spec.span().start));
-        }
-        let ChannelSpec {
-            tilt,
-            has_mag,
-            has_gyro,
-            ..
-        } = channels[slot];
-        let mapped = |c: &[Column]| {
-            c.iter()
-                .filter(|c| fields.iter().any(|f| f.0 == **c))
-                .count()
-        };
-        let refuse = |what: String| Err(error(d.registers.span().start, &key("registers"), what));
-        let triads = [
-            ("a1, a2, a3", [Column::A1, Column::A2, Column::A3], !tilt),
-            ("m1, m2, m3", [Column::M1, Column::M2, Column::M3], has_mag),
-            ("w1, w2, w3", [Column::W1, Column::W2, Column::W3], has_gyro),
-        ];
-        let tilts = mapped(&[Column::Tilt1, Column::Tilt2]);
-        if tilt {
-            // A tilt-only sensor (docs/math.md, "Tilt-only sensors"): its two angles
-            // become the gravity vector; it has no triads to map.
-            if tilts != 2 {
-                return refuse(format!(
-                    "channel {channel}'s sensor file is kind = \"tilt\": map tilt1_deg and tilt2_deg"
-                ));
-            }
-            if let Some((names, _, _)) = triads.iter().find(|(_, cols, _)| mapped(cols) != 0) {
-                return refuse(format!(
-                    "channel {channel}'s sensor file is kind = \"tilt\" (no triads): map tilt1_deg, tilt2_deg and temp_c only, not {names}"
-                ));
-            }
-        } else if tilts != 0 {
-            return refuse(format!(
-                "tilt1_deg, tilt2_deg are for a tilt-only sensor: channel {channel}'s sensor file is not kind = \"tilt\" (map a1, a2, a3)"
-            ));
-        }
-        for (names, cols, needed) in triads {
-            let n = mapped(&cols);
-            if (n != 0 || needed) && n != 3 {
-                return refuse(format!(
-                    "map all of {names} or none{}",
-                    if needed {
-                        format!(" (channel {channel}'s sensor file calibrates them: map them)")
-                    } else {
-                        String::new()
-                    }
-                ));
-            }
-        }
+        let fields = register_fields(d, &key, error)?;
+        let tilt = channels[slot].tilt;
+        check_columns(&channels[slot], &fields, &|what| {
+            error(d.registers.span().start, &key("registers"), what)
+        })?;
         let requests = plan::group(&fields).map_err(|o| {
             error(
                 o.offset,

@@ -73,6 +73,38 @@ struct Device {
     stats: DeviceStats,
 }
 
+impl Device {
+    /// A fault episode begins at `t_s`: its event (`poll_failed`: the unit, why, the
+    /// exception code, the failed polls so far).
+    fn begin_episode(
+        &mut self,
+        t_s: f64,
+        silent: bool,
+        (channel, seq): (u32, u64),
+        why: Failure,
+        code: Option<u8>,
+    ) -> Event {
+        self.episode = Some(Episode {
+            start_t_s: t_s,
+            polls: 1,
+            silent,
+        });
+        Event::new(
+            EventKind::PollFailed,
+            EventLevel::Warning,
+            channel,
+            seq,
+            t_s,
+        )
+        .with_values(&[
+            f64::from(self.plan.unit),
+            why as u32 as f64,
+            code.map_or(f64::NAN, f64::from),
+            self.stats.failed() as f64,
+        ])
+    }
+}
+
 /// The link's connection and its reopening.
 struct Connection {
     ctx: Option<Context>,
@@ -369,26 +401,8 @@ impl Poller {
                         e.silent = silent;
                     }
                     None => {
-                        d.episode = Some(Episode {
-                            start_t_s: t_s,
-                            polls: 1,
-                            silent,
-                        });
-                        self.events.push(
-                            Event::new(
-                                EventKind::PollFailed,
-                                EventLevel::Warning,
-                                channel,
-                                seq,
-                                t_s,
-                            )
-                            .with_values(&[
-                                unit,
-                                why as u32 as f64,
-                                code.map_or(f64::NAN, f64::from),
-                                d.stats.failed() as f64,
-                            ]),
-                        );
+                        let event = d.begin_episode(t_s, silent, (channel, seq), why, code);
+                        self.events.push(event);
                     }
                 }
             }
@@ -405,27 +419,14 @@ impl Poller {
                 match &mut d.episode {
                     Some(e) => e.polls += 1,
                     None => {
-                        let t_s = now_s();
-                        d.episode = Some(Episode {
-                            start_t_s: t_s,
-                            polls: 1,
-                            silent: false,
-                        });
-                        self.events.push(
-                            Event::new(
-                                EventKind::PollFailed,
-                                EventLevel::Warning,
-                                channel,
-                                seq,
-                                t_s,
-                            )
-                            .with_values(&[
-                                unit,
-                                Failure::Connection as u32 as f64,
-                                f64::NAN,
-                                d.stats.failed() as f64,
-                            ]),
+                        let event = d.begin_episode(
+                            now_s(),
+                            false,
+                            (channel, seq),
+                            Failure::Connection,
+                            None,
                         );
+                        self.events.push(event);
                     }
                 }
             }
