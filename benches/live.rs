@@ -55,6 +55,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
+// Long: the benchmark's whole program, its cases and its report in the order they run.
 fn main() {
     let seconds: f64 = std::env::var("INCLINO_BENCH_SECONDS")
         .ok()

@@ -548,6 +548,7 @@ fn file_breakdown(fixture: &Fixture, pipeline: &mut Pipeline, file_s: f64, stage
     );
 }
 
+// Long: the benchmark's whole program, its cases and its report in the order they run.
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let has = |flag: &str| args.iter().any(|a| a == flag);

@@ -81,6 +81,7 @@ struct Outcome {
     data_s: f64,
 }
 
+// Long: the benchmark's whole program, its cases and its report in the order they run.
 fn run_once(channels: u32, rate_hz: f64, display_hz: f64, seconds: f64, sink: bool) -> Outcome {
     let dir = tempfile::tempdir().unwrap();
     let name = format!("bench-rerun-{}-{}", std::process::id(), u8::from(sink));

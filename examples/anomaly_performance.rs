@@ -429,6 +429,8 @@ impl AzimuthErrors {
 }
 
 /// Runs `episodes` (one per channel slot, `CHANNELS` at a time) and returns their results.
+///
+/// Long: the example's whole program, read top to bottom as a worked example.
 fn run_episodes(
     site: &Site,
     sensors: &[SensorCalibration],
@@ -747,6 +749,7 @@ fn arg(name: &str, default: usize) -> usize {
         .unwrap_or(default)
 }
 
+// Long: the example's whole program, read top to bottom as a worked example.
 fn main() {
     let started = std::time::Instant::now();
     let quiet_days = arg("--quiet-channel-days", 300);
@@ -996,6 +999,7 @@ fn main() {
     println!("elapsed {:.1} s", started.elapsed().as_secs_f64());
 }
 
+// Long: the example's whole program, read top to bottom as a worked example.
 fn report(name: &str, family: Family, results: &[EpisodeResult], az: &AzimuthErrors) {
     println!("== episodes: {name} ({} episodes) ==", results.len());
     let bins = family.bins();

@@ -238,6 +238,7 @@ fn default_site(config: &Path) {
     write(&config.join("default.toml"), &s);
 }
 
+// Long: the example's whole program, read top to bottom as a worked example.
 fn main() {
     default_site(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config"));
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/example");

@@ -5,6 +5,8 @@
 
 use crate::common::{inclino, scratch};
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn bench_quick_measures_everything_and_loses_nothing() {
     let _one = crate::live::serial();

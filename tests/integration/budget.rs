@@ -386,6 +386,8 @@ fn figure(v: &serde_json::Value, angle: &str, key: &str) -> f64 {
         .unwrap_or_else(|| panic!("{angle}.{key} in {v}"))
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn budget_json_is_the_documented_shape_and_reproducible() {
     let dir = scratch();

@@ -36,6 +36,8 @@ fn angle_diff(a: f64, b: f64) -> f64 {
     (a - b + 540.0).rem_euclid(360.0) - 180.0
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn field_calibration_is_used_by_process_with_its_uncertainty() {
     let dir = scratch();

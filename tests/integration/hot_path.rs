@@ -35,6 +35,8 @@ fn angle_diff_deg(a: f64, b: f64) -> f64 {
     d.min(360.0 - d)
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn every_angle_of_the_fast_path_is_within_1e_9_deg_of_plain_libm() {
     let dir = tempfile::tempdir().unwrap();

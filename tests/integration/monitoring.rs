@@ -187,6 +187,8 @@ fn assert_near(what: &str, got: f64, want: f64) {
     );
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn levels_are_raised_and_cleared_where_the_rule_and_the_physics_say() {
     let dir = scratch();
@@ -435,6 +437,8 @@ fn a_rebase_keeps_the_change_continuous_across_a_sensor_swap() {
     );
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn bad_monitoring_configuration_is_refused_naming_file_line_and_key() {
     let dir = scratch();

@@ -84,6 +84,8 @@ fn predicted_t_s(rate_deg_per_h: f64, threshold_mm_per_m: f64) -> f64 {
         + PERSISTENCE_S
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn the_worked_monitoring_example_raises_alert_then_alarm_and_the_webhook_gets_each_once() {
     let _serial = serial();

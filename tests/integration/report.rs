@@ -95,6 +95,8 @@ fn make_archive(d: &Path) -> std::path::PathBuf {
     d.join("results")
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn a_reports_numbers_equal_querys_and_duckdbs() {
     let dir = scratch();

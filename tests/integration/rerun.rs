@@ -205,6 +205,8 @@ const QUANTITIES: [(&str, &str); 7] = [
 /// Channels whose every value is compared (the corners and the middle of the 8 x 8 grid).
 const SAMPLED: [u32; 5] = [1, 8, 29, 57, 64];
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn a_recording_holds_what_the_pipeline_published_and_the_rerun_tools_read_it_back() {
     let _serial = serial();

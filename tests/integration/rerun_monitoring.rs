@@ -35,6 +35,8 @@ fn mm_per_m(deg: f64) -> f64 {
     1000.0 * deg.to_radians().tan()
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn a_monitoring_recording_leads_with_the_state_the_pipeline_reports() {
     let _serial = serial();

@@ -35,6 +35,8 @@ fn ipc_site(dir: &Path, name: &str) -> PathBuf {
     path
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn reprocess_of_a_recorded_run_equals_the_live_results_bit_for_bit() {
     let _serial = serial();
@@ -267,6 +269,9 @@ fn query_aggregates_equal_duckdbs() {
 }
 
 /// Bad options and a changed file: one message naming the option, the file, the row group.
+///
+/// Long: one scenario with real processes and files, run once, each check beside the step it
+/// checks (split, the steps would pass their state through arguments).
 #[test]
 fn bad_options_and_a_changed_value_are_refused_naming_what() {
     use crate::common::assert_refused;

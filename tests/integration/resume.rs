@@ -152,6 +152,8 @@ fn site_for(dir: &Path, name: &str, case: Case) -> std::path::PathBuf {
     site
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 fn killed_and_resumed(case: Case) {
     let _serial = serial();
     let dir = crate::common::scratch();
@@ -434,6 +436,9 @@ fn killed_and_resumed(case: Case) {
 
 /// A checkpoint that cannot be read, or options that cannot work, stop the pipeline
 /// before it starts, in one line naming the file and line or the option.
+///
+/// Long: one scenario with real processes and files, run once, each check beside the step it
+/// checks (split, the steps would pass their state through arguments).
 #[test]
 fn bad_checkpoints_and_resume_options_are_refused_in_one_line() {
     use crate::common::{assert_refused, inclino, put};

@@ -122,6 +122,9 @@ fn angle_error_deg(got: f64, want_rad: f64) -> f64 {
 }
 
 /// The whole chain, noise-free; returns the worst angle error in degrees.
+///
+/// Long: one scenario with real processes and files, run once, each check beside the step it
+/// checks (split, the steps would pass their state through arguments).
 fn calibrate_then_process(seed: u64, dip_deg: f64) -> f64 {
     let mut rng = Rng::new(seed);
     let truth = sim::random_sensor(&mut rng, F_NT, &ErrorRanges::default());

@@ -119,6 +119,8 @@ fn process(dir: &Path, sensor: &Path, raw: &Path, sightings: &[f64]) -> Outcome 
     }
 }
 
+// Long: one scenario with real processes and files, run once, each check beside the step it
+// checks (split, the steps would pass their state through arguments).
 #[test]
 fn soft_iron_of_a_12_percent_gain_mismatch() {
     let dir = scratch();

@@ -324,6 +324,9 @@ const ACTION_RGBA: u64 = (214 << 24) | (32 << 16) | (32 << 8) | 0xff;
 /// and the recording, accepted by `rerun rrd verify` and read back with rerun-sdk, holds
 /// the channel's tilts and change since baseline as the subscriber got them, its alarm
 /// log and its colour on the structure.
+///
+/// Long: one scenario with real processes and files, run once, each check beside the step it
+/// checks (split, the steps would pass their state through arguments).
 #[cfg(feature = "rerun")] // the recording
 #[test]
 fn a_live_run_with_a_tilt_only_channel_publishes_alarms_and_records_it_in_rerun() {
