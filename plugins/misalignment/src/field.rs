@@ -933,23 +933,79 @@ pub fn fit_field(
     }
     let still = find_still_poses(samples, rule)?;
     let has_mag = still.mag_floor.is_some();
-    let field = match (has_mag, reference.field_nt) {
-        (true, Some(f)) if f.is_finite() && f > 0.0 => f,
-        (true, Some(f)) => {
-            return Err(FieldError::BadReference(format!(
-                "field {f} nT: give a positive number"
-            )));
-        }
-        (true, None) => {
-            return Err(FieldError::BadReference(
-                "the log holds magnetometer readings: give the total field F, nT (`inclino \
-                 field` gives it from WMM)"
-                    .into(),
-            ));
-        }
-        (false, _) => 1.0,
+    let field = reference_field(has_mag, reference.field_nt)?;
+    let poses = &still.poses;
+    let (accel_points, distinct) = spread_poses(poses, rule)?;
+    let tumble = if has_mag {
+        covering_tumble(samples)?
+    } else {
+        Vec::new()
     };
-    let poses = still.poses;
+    let full = distinct >= MIN_POSES_FULL;
+    let (accel_problem, mut p) =
+        accelerometer_alone(poses, &accel_points, full, reference.gravity, field)?;
+    let problem = if has_mag {
+        with_magnetometer(accel_problem, &mut p, tumble, field)?
+    } else {
+        accel_problem
+    };
+    let solved = joint_fit(&problem, p)?;
+    let (accelerometer, magnetometer, dip_rad, dip_se_rad) = triads(&problem, &solved, &still);
+    Ok(FieldFit {
+        accelerometer,
+        magnetometer,
+        dip_rad,
+        dip_se_rad,
+        dip_residual_rms: problem.layout.mag.then(|| group_rms(&solved.lin, 2)),
+        misalignments_fitted: full,
+        distinct_poses: distinct,
+        poses: poses.clone(),
+        samples: samples.len(),
+        rule: *rule,
+        reference: FieldReference {
+            gravity: reference.gravity,
+            field_nt: has_mag.then_some(field),
+        },
+        accel_floor: still.accel_floor,
+        mag_floor: still.mag_floor,
+        condition_number: solved.sol.condition_number,
+        dof: solved.sol.dof,
+        redundancy: [0, 1, 2].map(|g| {
+            if solved.lin.groups.contains(&g) {
+                solved.redundancy[g]
+            } else {
+                0.0
+            }
+        }),
+        names: solved.names,
+        params: solved.p,
+        covariance: solved.sol.covariance,
+    })
+}
+
+/// The total field the magnetometer's ellipsoid is scaled to, nT: required and positive when
+/// the log holds magnetometer readings, 1 (unused) when it does not.
+fn reference_field(has_mag: bool, field_nt: Option<f64>) -> Result<f64, FieldError> {
+    match (has_mag, field_nt) {
+        (true, Some(f)) if f.is_finite() && f > 0.0 => Ok(f),
+        (true, Some(f)) => Err(FieldError::BadReference(format!(
+            "field {f} nT: give a positive number"
+        ))),
+        (true, None) => Err(FieldError::BadReference(
+            "the log holds magnetometer readings: give the total field F, nT (`inclino \
+             field` gives it from WMM)"
+                .into(),
+        )),
+        (false, _) => Ok(1.0),
+    }
+}
+
+/// The poses' accelerometer readings and how many distinct orientations they hold: refused
+/// with fewer than [`MIN_POSES`], or when some axis is never seen up or never down.
+fn spread_poses(
+    poses: &[StillPose],
+    rule: &StillRule,
+) -> Result<(Vec<[f64; 3]>, usize), FieldError> {
     let accel_points: Vec<[f64; 3]> = poses.iter().map(|p| p.a).collect();
     // Directions of the raw pose readings: an accelerometer's zero signals are a small
     // part of its range.
@@ -969,63 +1025,71 @@ pub fn fit_field(
         });
     }
     // Gravity along +axis i in the body means axis i points down.
-    match Some(missing_directions(&accel_dirs)) {
-        None => {}
+    let missing = missing_directions(&accel_dirs);
+    if !missing.is_empty() {
+        let words: Vec<String> = missing
+            .iter()
+            .map(|(i, s)| format!("axis {} {}", i + 1, if *s > 0.0 { "down" } else { "up" }))
+            .collect();
+        return Err(FieldError::PosesNotSpread {
+            missing: format!("no pose has {}", words.join(", ")),
+        });
+    }
+    Ok((accel_points, distinct))
+}
+
+/// The magnetometer's tumble ([`tumble_of`]): refused with fewer than
+/// [`MIN_TUMBLE_SAMPLES`], when not on an ellipsoid, or when the field never points along
+/// some axis one way or the other.
+fn covering_tumble(samples: &[LogSample]) -> Result<Vec<Vec3>, FieldError> {
+    let tumble = tumble_of(samples);
+    if tumble.len() < MIN_TUMBLE_SAMPLES {
+        return Err(FieldError::TooFewTumbleSamples {
+            given: tumble.len(),
+        });
+    }
+    // Directions through a first ellipsoid (a hard iron can be a large part of the
+    // field, so raw directions would mislead).
+    let pts: Vec<[f64; 3]> = tumble.iter().map(|v| [v[0], v[1], v[2]]).collect();
+    let dirs: Option<Vec<Vec3>> = ellipsoid(&pts, 1.0, false).and_then(|(c, l)| {
+        let l_inv = l.try_inverse()?;
+        Some(
+            tumble
+                .iter()
+                .map(|u| (l_inv * (u - c)).normalize())
+                .collect(),
+        )
+    });
+    match dirs.as_deref().map(missing_directions) {
+        None => return Err(MAG_NOT_AN_ELLIPSOID),
         Some(m) if !m.is_empty() => {
             let words: Vec<String> = m
                 .iter()
-                .map(|(i, s)| format!("axis {} {}", i + 1, if *s > 0.0 { "down" } else { "up" }))
+                .map(|(i, s)| format!("{}axis {}", if *s > 0.0 { "+" } else { "-" }, i + 1))
                 .collect();
-            return Err(FieldError::PosesNotSpread {
-                missing: format!("no pose has {}", words.join(", ")),
+            return Err(FieldError::TumbleNotCovering {
+                missing: format!("the field never points along {}", words.join(", ")),
             });
         }
         Some(_) => {}
     }
-    let tumble = if has_mag {
-        tumble_of(samples)
-    } else {
-        Vec::new()
-    };
-    if has_mag {
-        if tumble.len() < MIN_TUMBLE_SAMPLES {
-            return Err(FieldError::TooFewTumbleSamples {
-                given: tumble.len(),
-            });
-        }
-        // Directions through a first ellipsoid (a hard iron can be a large part of the
-        // field, so raw directions would mislead).
-        let pts: Vec<[f64; 3]> = tumble.iter().map(|v| [v[0], v[1], v[2]]).collect();
-        let dirs: Option<Vec<Vec3>> = ellipsoid(&pts, 1.0, false).and_then(|(c, l)| {
-            let l_inv = l.try_inverse()?;
-            Some(
-                tumble
-                    .iter()
-                    .map(|u| (l_inv * (u - c)).normalize())
-                    .collect(),
-            )
-        });
-        match dirs.as_deref().map(missing_directions) {
-            None => return Err(MAG_NOT_AN_ELLIPSOID),
-            Some(m) if !m.is_empty() => {
-                let words: Vec<String> = m
-                    .iter()
-                    .map(|(i, s)| format!("{}axis {}", if *s > 0.0 { "+" } else { "-" }, i + 1))
-                    .collect();
-                return Err(FieldError::TumbleNotCovering {
-                    missing: format!("the field never points along {}", words.join(", ")),
-                });
-            }
-            Some(_) => {}
-        }
-    }
-    let full = distinct >= MIN_POSES_FULL;
-    let (o0, l0) =
-        ellipsoid(&accel_points, reference.gravity, true).ok_or(FieldError::NotAnEllipsoid {
-            what: "accelerometer",
-            hint: "the still poses are not of one sensor in a constant gravity",
-        })?;
-    // Accelerometer alone first.
+    Ok(tumble)
+}
+
+/// The accelerometer fitted alone first, the joint fit's start: from the ellipsoid through
+/// the poses, three rounds of group weights and Gauss-Newton. Returns its problem and
+/// parameters.
+fn accelerometer_alone<'a>(
+    poses: &'a [StillPose],
+    accel_points: &[[f64; 3]],
+    full: bool,
+    gravity: f64,
+    field: f64,
+) -> Result<(Problem<'a>, Vec<f64>), FieldError> {
+    let (o0, l0) = ellipsoid(accel_points, gravity, true).ok_or(FieldError::NotAnEllipsoid {
+        what: "accelerometer",
+        hint: "the still poses are not of one sensor in a constant gravity",
+    })?;
     let accel_layout = Layout {
         l_free: if full { &L_FULL } else { &L_DIAG },
         mag: false,
@@ -1036,89 +1100,121 @@ pub fn fit_field(
     }
     let accel_problem = Problem {
         layout: accel_layout,
-        poses: &poses,
+        poses,
         tumble: Vec::new(),
-        gravity: reference.gravity,
+        gravity,
         field,
     };
     let names = accel_problem.layout.names();
-    let mut sigma;
     for _ in 0..3 {
         let lin = accel_problem
             .linearise(&p)
             .ok_or(FieldError::NoConvergence)?;
-        sigma = group_sigma(&lin, accel_problem.group_params()).0;
+        let sigma = group_sigma(&lin, accel_problem.group_params()).0;
         p = gauss_newton(&accel_problem, p, &sigma, &names)?;
     }
-    let problem = if has_mag {
-        let (c0, lm) = ellipsoid(
-            &tumble
-                .iter()
-                .map(|v| [v[0], v[1], v[2]])
-                .collect::<Vec<_>>(),
-            field,
-            false,
-        )
-        .ok_or(MAG_NOT_AN_ELLIPSOID)?;
-        // The alignment: g . R w = sin(dip), w = Lm^-1 (m - c) normalised.
-        let (o, l) = accel_problem.layout.accel(&p);
-        let l_inv = l.try_inverse().ok_or(FieldError::NoConvergence)?;
-        let lm_inv = lm.try_inverse().ok_or(FieldError::NoConvergence)?;
-        let pairs: Vec<(Vec3, Vec3)> = poses
+    Ok((accel_problem, p))
+}
+
+/// The joint problem of both triads: the magnetometer's start is the ellipsoid through the
+/// tumble turned into the accelerometer frame by [`dip_alignment`]; its 13 unknowns (`c`,
+/// `M` row-major, dip) are appended to `p`, the accelerometer's fitted alone.
+fn with_magnetometer<'a>(
+    accel_problem: Problem<'a>,
+    p: &mut Vec<f64>,
+    tumble: Vec<Vec3>,
+    field: f64,
+) -> Result<Problem<'a>, FieldError> {
+    let (c0, lm) = ellipsoid(
+        &tumble
             .iter()
-            .filter_map(|pose| {
-                let g = (l_inv * (Vec3::from(pose.a) - o)).normalize();
-                let w = (lm_inv * (Vec3::from(pose.m?) - c0)).normalize();
-                Some((g, w))
-            })
-            .collect();
-        let score = |r: &Mat3| -> (f64, f64) {
-            let dots: Vec<f64> = pairs.iter().map(|(g, w)| g.dot(&(r * w))).collect();
-            let mean = dots.iter().sum::<f64>() / dots.len() as f64;
-            let var = dots.iter().map(|d| (d - mean).powi(2)).sum::<f64>();
-            (var, mean)
-        };
-        let mut candidates = vec![Mat3::identity()];
-        if pairs.len() >= 10 {
-            let a = DMatrix::from_fn(pairs.len(), 9, |k, c| pairs[k].0[c / 3] * pairs[k].1[c % 3]);
-            if let Ok(x) = lsq::solve(&a, &DVector::from_element(pairs.len(), 1.0)) {
-                let x = Mat3::from_row_slice(x.params.as_slice());
-                candidates.push(nearest_rotation(&x));
-                candidates.push(nearest_rotation(&(-x)));
-            }
-        }
-        let r = candidates
-            .into_iter()
-            .min_by(|a, b| score(a).0.total_cmp(&score(b).0))
-            .unwrap_or_else(Mat3::identity);
-        let sin_dip = score(&r).1.clamp(-1.0, 1.0);
-        let m0 = lm * r.transpose();
-        let layout = Layout {
-            l_free: if full { &L_FULL } else { &L_DIAG },
-            mag: true,
-        };
-        p.extend(c0.iter());
-        p.extend(m0.transpose().iter()); // row-major
-        p.push(sin_dip.asin());
-        Problem {
-            layout,
-            poses: &poses,
-            tumble,
-            gravity: reference.gravity,
-            field,
-        }
-    } else {
-        accel_problem
+            .map(|v| [v[0], v[1], v[2]])
+            .collect::<Vec<_>>(),
+        field,
+        false,
+    )
+    .ok_or(MAG_NOT_AN_ELLIPSOID)?;
+    // The alignment: g . R w = sin(dip), w = Lm^-1 (m - c) normalised.
+    let (o, l) = accel_problem.layout.accel(p);
+    let l_inv = l.try_inverse().ok_or(FieldError::NoConvergence)?;
+    let lm_inv = lm.try_inverse().ok_or(FieldError::NoConvergence)?;
+    let pairs: Vec<(Vec3, Vec3)> = accel_problem
+        .poses
+        .iter()
+        .filter_map(|pose| {
+            let g = (l_inv * (Vec3::from(pose.a) - o)).normalize();
+            let w = (lm_inv * (Vec3::from(pose.m?) - c0)).normalize();
+            Some((g, w))
+        })
+        .collect();
+    let (r, sin_dip) = dip_alignment(&pairs);
+    let m0 = lm * r.transpose();
+    let layout = Layout {
+        l_free: accel_problem.layout.l_free,
+        mag: true,
     };
+    p.extend(c0.iter());
+    p.extend(m0.transpose().iter()); // row-major
+    p.push(sin_dip.asin());
+    Ok(Problem {
+        layout,
+        poses: accel_problem.poses,
+        tumble,
+        gravity: accel_problem.gravity,
+        field,
+    })
+}
+
+/// The rotation `R` of the magnetometer's directions `w` into the accelerometer frame that
+/// keeps `g . R w`, the sine of the dip, most nearly the same over the poses, and that sine:
+/// the best of the identity and, from 10 pairs, the rotations nearest the least-squares
+/// `X` of `g . X w = 1` and of its negative.
+fn dip_alignment(pairs: &[(Vec3, Vec3)]) -> (Mat3, f64) {
+    let score = |r: &Mat3| -> (f64, f64) {
+        let dots: Vec<f64> = pairs.iter().map(|(g, w)| g.dot(&(r * w))).collect();
+        let mean = dots.iter().sum::<f64>() / dots.len() as f64;
+        let var = dots.iter().map(|d| (d - mean).powi(2)).sum::<f64>();
+        (var, mean)
+    };
+    let mut candidates = vec![Mat3::identity()];
+    if pairs.len() >= 10 {
+        let a = DMatrix::from_fn(pairs.len(), 9, |k, c| pairs[k].0[c / 3] * pairs[k].1[c % 3]);
+        if let Ok(x) = lsq::solve(&a, &DVector::from_element(pairs.len(), 1.0)) {
+            let x = Mat3::from_row_slice(x.params.as_slice());
+            candidates.push(nearest_rotation(&x));
+            candidates.push(nearest_rotation(&(-x)));
+        }
+    }
+    let r = candidates
+        .into_iter()
+        .min_by(|a, b| score(a).0.total_cmp(&score(b).0))
+        .unwrap_or_else(Mat3::identity);
+    let sin_dip = score(&r).1.clamp(-1.0, 1.0);
+    (r, sin_dip)
+}
+
+/// The joint fit at its minimum: the parameters and their names, the last linearisation,
+/// the groups' redundancies and the weighted solve there (covariance, condition, dof).
+struct Solved {
+    names: Vec<String>,
+    p: Vec<f64>,
+    lin: Linearised,
+    redundancy: [f64; 3],
+    sol: lsq::LeastSquares,
+}
+
+/// The joint fit from `p`: three rounds of group weights and Gauss-Newton, then the
+/// weighted solve at the minimum for the covariance; refused, naming the combination left
+/// undetermined, when degenerate or conditioned worse than [`MAX_CONDITION`].
+fn joint_fit(problem: &Problem, mut p: Vec<f64>) -> Result<Solved, FieldError> {
     let names = problem.layout.names();
     for _ in 0..3 {
         let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
-        sigma = group_sigma(&lin, problem.group_params()).0;
-        p = gauss_newton(&problem, p, &sigma, &names)?;
+        let sigma = group_sigma(&lin, problem.group_params()).0;
+        p = gauss_newton(problem, p, &sigma, &names)?;
     }
     let lin = problem.linearise(&p).ok_or(FieldError::NoConvergence)?;
-    let redundancy;
-    (sigma, redundancy) = group_sigma(&lin, problem.group_params());
+    let (sigma, redundancy) = group_sigma(&lin, problem.group_params());
     let (a, y, _) = weighted(&lin, &sigma);
     let sol = lsq::solve(&a, &y).map_err(|e| match e {
         LsqError::Degenerate {
@@ -1128,35 +1224,60 @@ pub fn fit_field(
         _ => FieldError::NoConvergence,
     })?;
     if sol.condition_number > MAX_CONDITION {
-        let svd = {
-            let mut s = a.clone();
-            for j in 0..s.ncols() {
-                let n = s.column(j).norm();
-                if n > 0.0 {
-                    s.column_mut(j).unscale_mut(n);
-                }
-            }
-            s.svd(false, true)
-        };
-        let (imin, _) = svd.singular_values.argmin();
-        let null: Vec<f64> = svd
-            .v_t
-            .map(|v| v.row(imin).iter().copied().collect())
-            .unwrap_or_default();
+        let null = weakest_combination(&a);
         return Err(degenerate(&names, sol.condition_number, &null));
     }
-    let covariance = sol.covariance.clone();
-    let rms = |g: usize| {
-        let xs: Vec<f64> = lin
-            .r
-            .iter()
-            .zip(&lin.groups)
-            .filter(|(_, gg)| **gg == g)
-            .map(|(r, _)| *r)
-            .collect();
-        (xs.iter().map(|x| x * x).sum::<f64>() / xs.len().max(1) as f64).sqrt()
+    Ok(Solved {
+        names,
+        p,
+        lin,
+        redundancy,
+        sol,
+    })
+}
+
+/// The right singular vector of the smallest singular value of the design, its columns
+/// equilibrated: the combination of unknowns the poses determine worst.
+fn weakest_combination(a: &DMatrix<f64>) -> Vec<f64> {
+    let svd = {
+        let mut s = a.clone();
+        for j in 0..s.ncols() {
+            let n = s.column(j).norm();
+            if n > 0.0 {
+                s.column_mut(j).unscale_mut(n);
+            }
+        }
+        s.svd(false, true)
     };
-    let (o, l) = problem.layout.accel(&p);
+    let (imin, _) = svd.singular_values.argmin();
+    svd.v_t
+        .map(|v| v.row(imin).iter().copied().collect())
+        .unwrap_or_default()
+}
+
+/// RMS of one residual group of the linearisation (0 the poses' `|g|`, 1 the tumble's
+/// `|t|`, 2 the poses' dip).
+fn group_rms(lin: &Linearised, g: usize) -> f64 {
+    let xs: Vec<f64> = lin
+        .r
+        .iter()
+        .zip(&lin.groups)
+        .filter(|(_, gg)| **gg == g)
+        .map(|(r, _)| *r)
+        .collect();
+    (xs.iter().map(|x| x * x).sum::<f64>() / xs.len().max(1) as f64).sqrt()
+}
+
+/// The fitted triads with their standard errors from the joint covariance, and the dip with
+/// its 1-sigma, radians, when the magnetometer was fitted.
+fn triads(
+    problem: &Problem,
+    solved: &Solved,
+    still: &StillPoses,
+) -> (FieldTriad, Option<FieldTriad>, Option<f64>, Option<f64>) {
+    let covariance = solved.sol.covariance.as_ref();
+    let p = &solved.p;
+    let (o, l) = problem.layout.accel(p);
     let mut l_index = [[None; 3]; 3];
     for (k, &(i, j)) in problem.layout.l_free.iter().enumerate() {
         l_index[i][j] = Some(3 + k);
@@ -1166,59 +1287,28 @@ pub fn fit_field(
         &l,
         Some,
         |i, j| l_index[i][j],
-        covariance.as_ref(),
-        rms(0),
+        covariance,
+        group_rms(&solved.lin, 0),
         still.accel_noise,
     );
     let (magnetometer, dip_rad, dip_se_rad) = if problem.layout.mag {
-        let (c, m, dip) = problem.layout.mag(&p);
+        let (c, m, dip) = problem.layout.mag(p);
         let b = problem.layout.n_accel();
         let t = triad_of(
             &c,
             &m,
             |i| Some(b + i),
             |i, j| Some(b + 3 + 3 * i + j),
-            covariance.as_ref(),
-            rms(1),
+            covariance,
+            group_rms(&solved.lin, 1),
             still.mag_noise.unwrap_or([0.0; 3]),
         );
-        let se = covariance
-            .as_ref()
-            .map(|cv| cv[(b + 12, b + 12)].max(0.0).sqrt());
+        let se = covariance.map(|cv| cv[(b + 12, b + 12)].max(0.0).sqrt());
         (Some(t), Some(dip), se)
     } else {
         (None, None, None)
     };
-    Ok(FieldFit {
-        accelerometer,
-        magnetometer,
-        dip_rad,
-        dip_se_rad,
-        dip_residual_rms: problem.layout.mag.then(|| rms(2)),
-        misalignments_fitted: full,
-        distinct_poses: distinct,
-        poses: poses.clone(),
-        samples: samples.len(),
-        rule: *rule,
-        reference: FieldReference {
-            gravity: reference.gravity,
-            field_nt: has_mag.then_some(field),
-        },
-        accel_floor: still.accel_floor,
-        mag_floor: still.mag_floor,
-        condition_number: sol.condition_number,
-        dof: sol.dof,
-        redundancy: [0, 1, 2].map(|g| {
-            if lin.groups.contains(&g) {
-                redundancy[g]
-            } else {
-                0.0
-            }
-        }),
-        names,
-        params: p,
-        covariance,
-    })
+    (accelerometer, magnetometer, dip_rad, dip_se_rad)
 }
 
 fn triad_of(
