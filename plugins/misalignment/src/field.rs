@@ -284,6 +284,29 @@ fn finite3(x: &[f64; 3]) -> bool {
 
 /// Finds the still poses of a log by the rule (module documentation).
 pub fn find_still_poses(samples: &[LogSample], rule: &StillRule) -> Result<StillPoses, FieldError> {
+    let has_mag = checked_log(samples, rule)?;
+    let w = rule.window;
+    let n = samples.len();
+    let channels = if has_mag { 6 } else { 3 };
+    let sd = window_sds(samples, w, channels);
+    let floors = noise_floors(&sd, w);
+    let still: Vec<bool> = (0..=n - w)
+        .map(|s| (0..channels).all(|c| sd[c][s] <= rule.threshold * floors[c]))
+        .collect();
+    let (poses, noise) = still_runs(samples, &still, w, channels, has_mag);
+    Ok(StillPoses {
+        poses,
+        accel_floor: [floors[0], floors[1], floors[2]],
+        mag_floor: has_mag.then(|| [floors[3], floors[4], floors[5]]),
+        accel_noise: [noise[0], noise[1], noise[2]],
+        mag_noise: has_mag.then(|| [noise[3], noise[4], noise[5]]),
+    })
+}
+
+/// The checks before any arithmetic: the rule, every reading finite, the magnetometer in
+/// every sample or none, and at least two windows of samples. Returns whether the log
+/// holds the magnetometer.
+fn checked_log(samples: &[LogSample], rule: &StillRule) -> Result<bool, FieldError> {
     if rule.window < 3 {
         return Err(FieldError::BadRule(format!(
             "window {} samples: give at least 3",
@@ -326,15 +349,23 @@ pub fn find_still_poses(samples: &[LogSample], rule: &StillRule) -> Result<Still
             min: 2 * w,
         });
     }
-    let channels = if has_mag { 6 } else { 3 };
-    let value = |k: usize, c: usize| -> f64 {
-        if c < 3 {
-            samples[k].a[c]
-        } else {
-            samples[k].m.map_or(0.0, |m| m[c - 3])
-        }
-    };
-    // Window standard deviations by prefix sums about each channel's mean.
+    Ok(has_mag)
+}
+
+/// Channel `c` of a sample: 0..3 the accelerometer's axes, 3..6 the magnetometer's.
+fn channel_value(s: &LogSample, c: usize) -> f64 {
+    if c < 3 {
+        s.a[c]
+    } else {
+        s.m.map_or(0.0, |m| m[c - 3])
+    }
+}
+
+/// The standard deviation of every window of `w` samples, per channel, by prefix sums
+/// about each channel's mean.
+fn window_sds(samples: &[LogSample], w: usize, channels: usize) -> Vec<Vec<f64>> {
+    let n = samples.len();
+    let value = |k: usize, c: usize| channel_value(&samples[k], c);
     let mut sd = vec![vec![0.0; n - w + 1]; channels];
     for (c, sd_c) in sd.iter_mut().enumerate() {
         let mean = (0..n).map(|k| value(k, c)).sum::<f64>() / n as f64;
@@ -350,8 +381,13 @@ pub fn find_still_poses(samples: &[LogSample], rule: &StillRule) -> Result<Still
             *v = ((b - a * a / w as f64) / (w - 1) as f64).max(0.0).sqrt();
         }
     }
-    let floors: Vec<f64> = sd
-        .iter()
+    sd
+}
+
+/// Each channel's noise floor: the [`NOISE_QUANTILE`] of its window standard deviations
+/// (or, when that is 0, the smallest step seen).
+fn noise_floors(sd: &[Vec<f64>], w: usize) -> Vec<f64> {
+    sd.iter()
         .map(|v| {
             // Non-overlapping windows, so the quantile is over independent estimates.
             let mut xs: Vec<f64> = v.iter().step_by(w).copied().collect();
@@ -367,10 +403,21 @@ pub fn find_still_poses(samples: &[LogSample], rule: &StillRule) -> Result<Still
                     .unwrap_or(f64::MIN_POSITIVE)
             }
         })
-        .collect();
-    let still: Vec<bool> = (0..=n - w)
-        .map(|s| (0..channels).all(|c| sd[c][s] <= rule.threshold * floors[c]))
-        .collect();
+        .collect()
+}
+
+/// The poses: the runs of samples covered by still windows, trimmed by half a window at
+/// each end and kept when a window long, with their mean readings; and the pooled
+/// within-pose standard deviation of one reading per channel.
+fn still_runs(
+    samples: &[LogSample],
+    still: &[bool],
+    w: usize,
+    channels: usize,
+    has_mag: bool,
+) -> (Vec<StillPose>, Vec<f64>) {
+    let n = samples.len();
+    let value = |k: usize, c: usize| channel_value(&samples[k], c);
     // Samples covered by still windows, in runs.
     let mut covered = vec![false; n];
     for (s, ok) in still.iter().enumerate() {
@@ -416,13 +463,7 @@ pub fn find_still_poses(samples: &[LogSample], rule: &StillRule) -> Result<Still
         .iter()
         .map(|s| (s / pooled_dof.max(1) as f64).sqrt())
         .collect();
-    Ok(StillPoses {
-        poses,
-        accel_floor: [floors[0], floors[1], floors[2]],
-        mag_floor: has_mag.then(|| [floors[3], floors[4], floors[5]]),
-        accel_noise: [noise[0], noise[1], noise[2]],
-        mag_noise: has_mag.then(|| [noise[3], noise[4], noise[5]]),
-    })
+    (poses, noise)
 }
 
 /// The axis directions no unit direction comes within `COVERAGE_DEG` of, as
