@@ -239,28 +239,8 @@ pub fn fit_rotary(
     positions: &[RotaryPosition],
     reference_fixed: Vec3,
 ) -> Result<RotaryFit, RotaryError> {
-    let magnitude = reference_fixed.norm();
-    if !(magnitude.is_finite() && magnitude > 0.0) {
-        return Err(RotaryError::BadReference);
-    }
-    for (k, p) in positions.iter().enumerate() {
-        let position = k + 1;
-        let checks = [
-            (p.sighting_deg, "sighting_deg"),
-            (p.zenith_deg, "zenith_deg"),
-            (p.azimuth_deg, "azimuth_deg"),
-            (p.u[0], "u1"),
-            (p.u[1], "u2"),
-            (p.u[2], "u3"),
-        ];
-        if let Some((_, what)) = checks.iter().find(|(v, _)| !v.is_finite()) {
-            return Err(RotaryError::NotFinite { position, what });
-        }
-    }
+    let magnitude = checked_positions(positions, &reference_fixed)?;
     let n = positions.len();
-    if n < 4 {
-        return Err(RotaryError::TooFewPositions { given: n });
-    }
 
     let b: Vec<Vec3> = positions
         .iter()
@@ -269,61 +249,8 @@ pub fn fit_rotary(
                 .to_body(&reference_fixed)
         })
         .collect();
-
-    // Physical check first: the design over unit directions, not equilibrated (equilibration
-    // would blow a column of rounding noise, e.g. sin(180 deg), up to a full column).
-    let mut unit = DMatrix::<f64>::zeros(n, 4);
-    for (k, bk) in b.iter().enumerate() {
-        unit[(k, 0)] = 1.0;
-        for j in 0..3 {
-            unit[(k, j + 1)] = bk[j] / magnitude;
-        }
-    }
-    let scaled = &unit / (n as f64).sqrt();
-    let svd = scaled.svd(false, true);
-    let (imin, smin) = svd.singular_values.argmin();
-    if smin.is_nan() || smin <= EXCITATION_TOL {
-        let null = svd
-            .v_t
-            .as_ref()
-            .map(|v| v.row(imin).iter().copied().collect::<Vec<_>>())
-            .unwrap_or_default();
-        let smax = svd.singular_values.max();
-        let condition = if smin > 0.0 {
-            smax / smin
-        } else {
-            f64::INFINITY
-        };
-        return Err(diagnose(positions, &b, magnitude, condition, &null));
-    }
-
-    let mut design = DMatrix::<f64>::zeros(n, 4);
-    for (k, bk) in b.iter().enumerate() {
-        design[(k, 0)] = 1.0;
-        for j in 0..3 {
-            design[(k, j + 1)] = bk[j];
-        }
-    }
-    let fit_axis = |i: usize| -> Result<lsq::LeastSquares, RotaryError> {
-        let y = DVector::from_iterator(n, positions.iter().map(|p| p.u[i]));
-        lsq::solve(&design, &y)
-            .map_err(|e| match e {
-                LsqError::Degenerate {
-                    condition_number,
-                    null_vector,
-                } => diagnose(positions, &b, magnitude, condition_number, &null_vector),
-                LsqError::TooFewRows { .. } => RotaryError::TooFewPositions { given: n },
-                LsqError::NotFinite => RotaryError::Overflow,
-            })
-            .and_then(|fit| {
-                if fit.is_finite() {
-                    Ok(fit)
-                } else {
-                    Err(RotaryError::Overflow)
-                }
-            })
-    };
-    let fits = [fit_axis(0)?, fit_axis(1)?, fit_axis(2)?];
+    check_excitation(positions, &b, magnitude)?;
+    let fits = axis_fits(positions, &b, magnitude)?;
     let mut offset = [0.0; 3];
     let mut matrix = [[0.0; 3]; 3];
     let mut residuals = vec![[0.0; 3]; n];
@@ -349,8 +276,129 @@ pub fn fit_rotary(
         }),
         dof: fit.dof,
     });
+    check_axes(&matrix)?;
 
-    // A usable S has each axis most sensitive along its own direction.
+    Ok(RotaryFit {
+        kind,
+        offset,
+        matrix,
+        axes,
+        positions: n,
+        reference_magnitude: magnitude,
+        zeniths_deg: distinct(positions.iter().map(|p| p.zenith_deg), false),
+        sightings_deg: distinct(positions.iter().map(|p| p.sighting_deg), true),
+        azimuths_deg: distinct(positions.iter().map(|p| p.azimuth_deg), true),
+        residuals,
+    })
+}
+
+/// The checks before any arithmetic: the reference, every angle and reading finite, at
+/// least 4 positions. Returns `|reference_fixed|`.
+fn checked_positions(
+    positions: &[RotaryPosition],
+    reference_fixed: &Vec3,
+) -> Result<f64, RotaryError> {
+    let magnitude = reference_fixed.norm();
+    if !(magnitude.is_finite() && magnitude > 0.0) {
+        return Err(RotaryError::BadReference);
+    }
+    for (k, p) in positions.iter().enumerate() {
+        let position = k + 1;
+        let checks = [
+            (p.sighting_deg, "sighting_deg"),
+            (p.zenith_deg, "zenith_deg"),
+            (p.azimuth_deg, "azimuth_deg"),
+            (p.u[0], "u1"),
+            (p.u[1], "u2"),
+            (p.u[2], "u3"),
+        ];
+        if let Some((_, what)) = checks.iter().find(|(v, _)| !v.is_finite()) {
+            return Err(RotaryError::NotFinite { position, what });
+        }
+    }
+    let n = positions.len();
+    if n < 4 {
+        return Err(RotaryError::TooFewPositions { given: n });
+    }
+    Ok(magnitude)
+}
+
+/// The physical check before the fit: the positions must excite every term, judged on the
+/// design over unit directions `b / |reference|`; else refused naming the missing angles.
+fn check_excitation(
+    positions: &[RotaryPosition],
+    b: &[Vec3],
+    magnitude: f64,
+) -> Result<(), RotaryError> {
+    let n = positions.len();
+    // Not equilibrated: equilibration would blow a column of rounding noise, e.g.
+    // sin(180 deg), up to a full column.
+    let mut unit = DMatrix::<f64>::zeros(n, 4);
+    for (k, bk) in b.iter().enumerate() {
+        unit[(k, 0)] = 1.0;
+        for j in 0..3 {
+            unit[(k, j + 1)] = bk[j] / magnitude;
+        }
+    }
+    let scaled = &unit / (n as f64).sqrt();
+    let svd = scaled.svd(false, true);
+    let (imin, smin) = svd.singular_values.argmin();
+    if smin.is_nan() || smin <= EXCITATION_TOL {
+        let null = svd
+            .v_t
+            .as_ref()
+            .map(|v| v.row(imin).iter().copied().collect::<Vec<_>>())
+            .unwrap_or_default();
+        let smax = svd.singular_values.max();
+        let condition = if smin > 0.0 {
+            smax / smin
+        } else {
+            f64::INFINITY
+        };
+        return Err(diagnose(positions, b, magnitude, condition, &null));
+    }
+    Ok(())
+}
+
+/// The least-squares fit of `u_i = o_i + S_i . b` for each sensing axis i.
+fn axis_fits(
+    positions: &[RotaryPosition],
+    b: &[Vec3],
+    magnitude: f64,
+) -> Result<[lsq::LeastSquares; 3], RotaryError> {
+    let n = positions.len();
+    let mut design = DMatrix::<f64>::zeros(n, 4);
+    for (k, bk) in b.iter().enumerate() {
+        design[(k, 0)] = 1.0;
+        for j in 0..3 {
+            design[(k, j + 1)] = bk[j];
+        }
+    }
+    let fit_axis = |i: usize| -> Result<lsq::LeastSquares, RotaryError> {
+        let y = DVector::from_iterator(n, positions.iter().map(|p| p.u[i]));
+        lsq::solve(&design, &y)
+            .map_err(|e| match e {
+                LsqError::Degenerate {
+                    condition_number,
+                    null_vector,
+                } => diagnose(positions, b, magnitude, condition_number, &null_vector),
+                LsqError::TooFewRows { .. } => RotaryError::TooFewPositions { given: n },
+                LsqError::NotFinite => RotaryError::Overflow,
+            })
+            .and_then(|fit| {
+                if fit.is_finite() {
+                    Ok(fit)
+                } else {
+                    Err(RotaryError::Overflow)
+                }
+            })
+    };
+    Ok([fit_axis(0)?, fit_axis(1)?, fit_axis(2)?])
+}
+
+/// A usable S has each axis most sensitive along its own direction: refused when an axis
+/// barely responds or responds more along another axis (swapped channels, a turned mount).
+fn check_axes(matrix: &[[f64; 3]; 3]) -> Result<(), RotaryError> {
     let norms: Vec<f64> = matrix
         .iter()
         .map(|r| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt())
@@ -376,19 +424,7 @@ pub fn fit_rotary(
             });
         }
     }
-
-    Ok(RotaryFit {
-        kind,
-        offset,
-        matrix,
-        axes,
-        positions: n,
-        reference_magnitude: magnitude,
-        zeniths_deg: distinct(positions.iter().map(|p| p.zenith_deg), false),
-        sightings_deg: distinct(positions.iter().map(|p| p.sighting_deg), true),
-        azimuths_deg: distinct(positions.iter().map(|p| p.azimuth_deg), true),
-        residuals,
-    })
+    Ok(())
 }
 
 /// Distinct values (within `ANGLE_TOL_DEG`), ascending; `circular` wraps into [0, 360) first
