@@ -153,6 +153,67 @@ pub fn fit_thermal(
     reference_fixed: Vec3,
     reference_c: f64,
 ) -> Result<ThermalFit, ThermalError> {
+    let (magnitude, temps) = checked_run(kind, base, rows, &reference_fixed, reference_c)?;
+    let n = rows.len();
+
+    let s = base.sensitivity();
+    let o = base.offset_vector();
+    let h = Vec3::from(base.hard_iron.unwrap_or([0.0; 3]));
+    let fields: Vec<Vec3> = rows
+        .iter()
+        .map(|r| {
+            Orientation::from_deg(r.azimuth_deg, r.zenith_deg, r.sighting_deg)
+                .to_body(&reference_fixed)
+                + h
+        })
+        .collect();
+    let p: Vec<Vec3> = fields.iter().map(|v| s * v).collect();
+    let largest_field = fields.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    let dts: Vec<f64> = rows.iter().map(|r| r.temp_c - reference_c).collect();
+
+    let fit = |i: usize| {
+        let range = s.row(i).norm() * largest_field;
+        fit_axis(i, rows, &p, &dts, o[i], range)
+    };
+    let fits = [fit(0)?, fit(1)?, fit(2)?];
+    let mut coefficients = TemperatureCoefficients {
+        reference_c,
+        offset: [[0.0; 2]; 3],
+        scale: [[0.0; 2]; 3],
+    };
+    for (i, (params, _)) in fits.iter().enumerate() {
+        coefficients.offset[i] = [params[0], params[1]];
+        coefficients.scale[i] = [params[2], params[3]];
+    }
+    let axes = fits.map(|(_, stats)| stats);
+    let (temp_min_c, temp_max_c) = rows
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+            (lo.min(r.temp_c), hi.max(r.temp_c))
+        });
+    Ok(ThermalFit {
+        kind,
+        coefficients,
+        offset_only: axes.iter().any(|a| a.offset_only),
+        axes,
+        temperatures: temps.len(),
+        orientations: distinct_vectors(&fields, 1e-6 * magnitude),
+        rows: n,
+        temp_min_c,
+        temp_max_c,
+    })
+}
+
+/// The checks before any arithmetic: the base calibration, the reference temperature and
+/// vector, every cell of every row, at least 3 rows at 3 distinct temperatures. Returns
+/// `|reference_fixed|` and the distinct temperatures.
+fn checked_run(
+    kind: TriadKind,
+    base: &TriadCalibration,
+    rows: &[ThermalRow],
+    reference_fixed: &Vec3,
+    reference_c: f64,
+) -> Result<(f64, Vec<f64>), ThermalError> {
     base.validate(kind == TriadKind::Magnetometer)
         .map_err(|source| ThermalError::Base {
             kind: kind.name(),
@@ -194,105 +255,74 @@ pub fn fit_thermal(
                 .join(", "),
         });
     }
+    Ok((magnitude, temps))
+}
 
-    let s = base.sensitivity();
-    let o = base.offset_vector();
-    let h = Vec3::from(base.hard_iron.unwrap_or([0.0; 3]));
-    let fields: Vec<Vec3> = rows
+/// The drift of sensing axis `i` on its own: `[o1, o2, s1, s2]` by least squares (offset
+/// terms only when the axis' field `p_i` spreads less than [`MIN_FIELD_SPREAD`] of its
+/// `range`), with the axis' statistics.
+fn fit_axis(
+    i: usize,
+    rows: &[ThermalRow],
+    p: &[Vec3],
+    dts: &[f64],
+    offset: f64,
+    range: f64,
+) -> Result<([f64; 4], ThermalAxisStats), ThermalError> {
+    let n = rows.len();
+    let (lo, hi) = p
         .iter()
-        .map(|r| {
-            Orientation::from_deg(r.azimuth_deg, r.zenith_deg, r.sighting_deg)
-                .to_body(&reference_fixed)
-                + h
-        })
-        .collect();
-    let p: Vec<Vec3> = fields.iter().map(|v| s * v).collect();
-    let largest_field = fields.iter().map(|v| v.norm()).fold(0.0, f64::max);
-    let dts: Vec<f64> = rows.iter().map(|r| r.temp_c - reference_c).collect();
-
-    let fit_axis = |i: usize| -> Result<([f64; 4], ThermalAxisStats), ThermalError> {
-        let range = s.row(i).norm() * largest_field;
-        let (lo, hi) = p
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-                (lo.min(v[i]), hi.max(v[i]))
-            });
-        let field_spread = if range > 0.0 { (hi - lo) / range } else { 0.0 };
-        let offset_only = field_spread.is_nan() || field_spread < MIN_FIELD_SPREAD;
-        let cols = if offset_only { 2 } else { 4 };
-        let mut a = DMatrix::<f64>::zeros(n, cols);
-        for k in 0..n {
-            let dt = dts[k];
-            a[(k, 0)] = dt;
-            a[(k, 1)] = dt * dt;
-            if !offset_only {
-                a[(k, 2)] = dt * p[k][i];
-                a[(k, 3)] = dt * dt * p[k][i];
-            }
-        }
-        let y = DVector::from_iterator(n, rows.iter().zip(&p).map(|(r, pk)| r.u[i] - o[i] - pk[i]));
-        let fit = lsq::solve(&a, &y).map_err(|e| match e {
-            LsqError::TooFewRows { rows, params } => ThermalError::Degenerate {
-                axis: i + 1,
-                detail: format!("{rows} readings for {params} coefficients"),
-            },
-            LsqError::Degenerate {
-                condition_number, ..
-            } => ThermalError::Degenerate {
-                axis: i + 1,
-                detail: format!("condition number {condition_number:.3e}"),
-            },
-            LsqError::NotFinite => ThermalError::Overflow,
-        })?;
-        if !fit.is_finite() {
-            return Err(ThermalError::Overflow);
-        }
-        let mut params = [0.0; 4];
-        params[..cols].copy_from_slice(fit.params.as_slice());
-        let std_errors = fit.std_errors().map(|se| {
-            let mut out = [0.0; 4];
-            out[..cols].copy_from_slice(&se);
-            out
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v[i]), hi.max(v[i]))
         });
-        Ok((
-            params,
-            ThermalAxisStats {
-                offset_only,
-                field_spread,
-                residual_rms: fit.residual_rms,
-                condition_number: fit.condition_number,
-                dof: fit.dof,
-                std_errors,
-            },
-        ))
-    };
-    let fits = [fit_axis(0)?, fit_axis(1)?, fit_axis(2)?];
-    let mut coefficients = TemperatureCoefficients {
-        reference_c,
-        offset: [[0.0; 2]; 3],
-        scale: [[0.0; 2]; 3],
-    };
-    for (i, (params, _)) in fits.iter().enumerate() {
-        coefficients.offset[i] = [params[0], params[1]];
-        coefficients.scale[i] = [params[2], params[3]];
+    let field_spread = if range > 0.0 { (hi - lo) / range } else { 0.0 };
+    let offset_only = field_spread.is_nan() || field_spread < MIN_FIELD_SPREAD;
+    let cols = if offset_only { 2 } else { 4 };
+    let mut a = DMatrix::<f64>::zeros(n, cols);
+    for k in 0..n {
+        let dt = dts[k];
+        a[(k, 0)] = dt;
+        a[(k, 1)] = dt * dt;
+        if !offset_only {
+            a[(k, 2)] = dt * p[k][i];
+            a[(k, 3)] = dt * dt * p[k][i];
+        }
     }
-    let axes = fits.map(|(_, stats)| stats);
-    let (temp_min_c, temp_max_c) = rows
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
-            (lo.min(r.temp_c), hi.max(r.temp_c))
-        });
-    Ok(ThermalFit {
-        kind,
-        coefficients,
-        offset_only: axes.iter().any(|a| a.offset_only),
-        axes,
-        temperatures: temps.len(),
-        orientations: distinct_vectors(&fields, 1e-6 * magnitude),
-        rows: n,
-        temp_min_c,
-        temp_max_c,
-    })
+    let y = DVector::from_iterator(n, rows.iter().zip(p).map(|(r, pk)| r.u[i] - offset - pk[i]));
+    let fit = lsq::solve(&a, &y).map_err(|e| match e {
+        LsqError::TooFewRows { rows, params } => ThermalError::Degenerate {
+            axis: i + 1,
+            detail: format!("{rows} readings for {params} coefficients"),
+        },
+        LsqError::Degenerate {
+            condition_number, ..
+        } => ThermalError::Degenerate {
+            axis: i + 1,
+            detail: format!("condition number {condition_number:.3e}"),
+        },
+        LsqError::NotFinite => ThermalError::Overflow,
+    })?;
+    if !fit.is_finite() {
+        return Err(ThermalError::Overflow);
+    }
+    let mut params = [0.0; 4];
+    params[..cols].copy_from_slice(fit.params.as_slice());
+    let std_errors = fit.std_errors().map(|se| {
+        let mut out = [0.0; 4];
+        out[..cols].copy_from_slice(&se);
+        out
+    });
+    Ok((
+        params,
+        ThermalAxisStats {
+            offset_only,
+            field_spread,
+            residual_rms: fit.residual_rms,
+            condition_number: fit.condition_number,
+            dof: fit.dof,
+            std_errors,
+        },
+    ))
 }
 
 /// Groups of temperatures: sorted, a new group starts more than `TEMPERATURE_TOL_C` above
