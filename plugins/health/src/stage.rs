@@ -314,7 +314,11 @@ impl Stage for HealthStage {
             window,
             presence,
         } = self;
-        let window = *window;
+        let checks = Checks {
+            stuck_samples: *stuck_samples,
+            spike: spike.as_ref(),
+            window: *window,
+        };
         // Events already in the batch (the intake's): a restarted source's sample has one.
         let events_in = batch.events.len();
         let restarts = batch
@@ -329,170 +333,240 @@ impl Stage for HealthStage {
                     slot: slot as u32,
                 });
             }
-            let (t_s, seq, channel) = (batch.t_s[i], batch.seq[i], batch.channel[i]);
-            let mut flags = batch.flags[i];
-            let mut details: [Option<Detail>; FAULTS.len()] = [None; FAULTS.len()];
-
-            // Presence, from samples whose time is right.
-            if Flag::TIME_BACKWARDS.is_set(flags) {
-                let previous = presence.last_t_s(slot);
-                details[4] = Some(detail(&[previous, previous - t_s]));
-            } else {
-                let periods = *vanish_periods;
-                let appeared = {
-                    let events = &mut *batch;
-                    let ids_of = &*channels;
-                    presence.observe(slot, t_s, seq, &mut |v| {
-                        let id = ids_of[v.slot].id;
-                        events.push_event(
-                            Event::new(
-                                EventKind::ChannelVanished,
-                                EventLevel::Warning,
-                                id,
-                                v.last_seq,
-                                v.t_s,
-                            )
-                            .with_values(&[
-                                v.last_t_s,
-                                v.nominal_s,
-                                periods,
-                            ]),
-                        );
-                    })
-                };
-                if let Some(a) = appeared {
-                    flags |= Flag::CHANNEL_APPEARED.0;
-                    batch.push_event(
-                        Event::new(
-                            EventKind::ChannelAppeared,
-                            EventLevel::Info,
-                            channel,
-                            seq,
-                            t_s,
-                        )
-                        .with_values(&[a.previous_t_s, a.silent_s]),
-                    );
-                    // What it read before its silence says nothing about now.
-                    channels[slot].restart_references();
-                }
-            }
+            let at = At {
+                i,
+                slot,
+                t_s: batch.t_s[i],
+                seq: batch.seq[i],
+                channel: batch.channel[i],
+            };
+            let mut found = Found {
+                flags: batch.flags[i],
+                details: [None; FAULTS.len()],
+            };
+            observe_presence(presence, channels, batch, &at, *vanish_periods, &mut found);
             // Nor what it read before a gap or its source's restart (docs/health-on-real-signals.md).
-            if Flag::GAP.is_set(flags)
+            if Flag::GAP.is_set(found.flags)
                 || (restarts
                     && batch.events[..events_in].iter().any(|e| {
-                        e.kind == EventKind::SourceRestart && e.channel == channel && e.seq == seq
+                        e.kind == EventKind::SourceRestart
+                            && e.channel == at.channel
+                            && e.seq == at.seq
                     }))
             {
                 channels[slot].restart_references();
             }
-
-            // The readings, raw.
             let ch = &mut channels[slot];
-            for r in 0..READINGS {
-                if !ch.expected[r] {
-                    continue;
-                }
-                let triad: [f64; 3] = std::array::from_fn(|a| {
-                    let x = column(batch, r)[a][i];
-                    if x.is_finite() { x } else { f64::NAN }
-                });
-                for a in 0..3 {
-                    let x = column(batch, r)[a][i];
-                    let (rf, af) = (r as f64, (a + 1) as f64);
-                    if !x.is_finite() {
-                        // Infinite is a failed reading as NaN is: never passed on.
-                        column(batch, r)[a][i] = f64::NAN;
-                        flags |= Flag::INVALID_INPUT.0;
-                        details[0].get_or_insert(detail(&[rf, af]));
-                        continue;
-                    }
-                    if let Some(limit) = ch.limits[r].map(|l| l[a])
-                        && limit.saturated(x)
-                    {
-                        column(batch, r)[a][i] = f64::NAN;
-                        flags |= Flag::SATURATED.0 | Flag::INVALID_INPUT.0;
-                        details[1].get_or_insert(detail(&[
-                            rf,
-                            af,
-                            x,
-                            limit.reading(x),
-                            limit.full_scale,
-                        ]));
-                        continue;
-                    }
-                    let at = ((slot * READINGS + r) * 3 + a) * window;
-                    let judged = Judge {
-                        stuck_samples: *stuck_samples,
-                        spike: spike.as_ref(),
-                        geometry: ch.geometry[r].as_ref(),
-                        triad: &triad,
-                    };
-                    match judge(&mut ch.axes[r], a, x, &mut rings[at..at + window], &judged) {
-                        Verdict::Fine => {}
-                        Verdict::Stuck(run) => {
-                            flags |= Flag::STUCK.0;
-                            details[2].get_or_insert(detail(&[rf, af, x, run as f64]));
-                        }
-                        Verdict::Spike(s) => {
-                            flags |= Flag::SPIKE.0;
-                            let t = spike.map_or(f64::NAN, |p| p.sigmas);
-                            details[3].get_or_insert(detail(&[rf, af, x, s.median, s.sigmas, t]));
-                        }
-                    }
-                }
-            }
-            if Flag::INVALID_INPUT.is_set(batch.flags[i]) && details[0].is_none() {
-                // Flagged upstream (the reader, the runtime) for a reading not checked here.
-                let reading = if batch.temp_c[i].is_finite() {
-                    f64::NAN
-                } else {
-                    TEMPERATURE
-                };
-                details[0] = Some(detail(&[reading, f64::NAN]));
-            }
-            batch.flags[i] = flags;
+            check_readings(ch, batch, &at, rings, &checks, &mut found);
+            batch.flags[i] = found.flags;
+            report_episodes(ch, batch, &at, &found, *clear_samples);
+        }
+        Ok(())
+    }
+}
 
-            // One event at each episode's onset and end. A saturated reading is invalid
-            // because it is saturated: that is its one episode.
-            for (k, (flag, kind)) in FAULTS.iter().enumerate() {
-                let faulty = if k == 0 {
-                    details[0].is_some()
-                } else {
-                    flag.is_set(flags)
-                };
-                match ch.episodes[k].observe(faulty, t_s, *clear_samples) {
-                    Step::None => {}
-                    Step::Onset => {
-                        let values = details[k].unwrap_or([f64::NAN; 6]);
-                        batch.push_event(
-                            Event::new(*kind, EventLevel::Warning, channel, seq, t_s)
-                                .with_values(&values),
-                        );
-                    }
-                    Step::Cleared {
-                        duration_s,
-                        flagged,
-                    } => {
-                        batch.push_event(
-                            Event::new(
-                                EventKind::HealthCleared,
-                                EventLevel::Info,
-                                channel,
-                                seq,
-                                t_s,
-                            )
-                            .with_values(&[
-                                *kind as u32 as f64,
-                                duration_s,
-                                flagged as f64,
-                                flagged.saturating_sub(1) as f64,
-                            ]),
-                        );
-                    }
+/// Which sample of the batch is being checked: its index, its channel's slot, its time,
+/// sequence number and channel id.
+struct At {
+    i: usize,
+    slot: usize,
+    t_s: f64,
+    seq: u64,
+    channel: u32,
+}
+
+/// What the checks found in one sample: its flags, and per kind of fault (in the order of
+/// [`FAULTS`]) the first faulty reading's detail.
+struct Found {
+    flags: u32,
+    details: [Option<Detail>; FAULTS.len()],
+}
+
+/// The per-axis checks' settings, the same for every sample of a batch.
+struct Checks<'a> {
+    stuck_samples: u32,
+    spike: Option<&'a SpikeParams>,
+    window: usize,
+}
+
+// The three steps of a sample below are called once a sample in the hot loop of
+// `process`: `#[inline]` keeps them in it, allocating nothing.
+
+/// Presence, from samples whose time is right: the detail of a time going backwards, or
+/// the sample observed, with an event for every channel that has vanished and for this one
+/// if it appears (what it read before its silence then says nothing about now).
+#[inline]
+fn observe_presence(
+    presence: &mut Presence,
+    channels: &mut [Channel],
+    batch: &mut Batch,
+    at: &At,
+    vanish_periods: f64,
+    found: &mut Found,
+) {
+    if Flag::TIME_BACKWARDS.is_set(found.flags) {
+        let previous = presence.last_t_s(at.slot);
+        found.details[4] = Some(detail(&[previous, previous - at.t_s]));
+    } else {
+        let periods = vanish_periods;
+        let appeared = {
+            let events = &mut *batch;
+            let ids_of = &*channels;
+            presence.observe(at.slot, at.t_s, at.seq, &mut |v| {
+                let id = ids_of[v.slot].id;
+                events.push_event(
+                    Event::new(
+                        EventKind::ChannelVanished,
+                        EventLevel::Warning,
+                        id,
+                        v.last_seq,
+                        v.t_s,
+                    )
+                    .with_values(&[v.last_t_s, v.nominal_s, periods]),
+                );
+            })
+        };
+        if let Some(a) = appeared {
+            found.flags |= Flag::CHANNEL_APPEARED.0;
+            batch.push_event(
+                Event::new(
+                    EventKind::ChannelAppeared,
+                    EventLevel::Info,
+                    at.channel,
+                    at.seq,
+                    at.t_s,
+                )
+                .with_values(&[a.previous_t_s, a.silent_s]),
+            );
+            // What it read before its silence says nothing about now.
+            channels[at.slot].restart_references();
+        }
+    }
+}
+
+/// The readings, raw: every axis of every triad the channel should have is failed (not
+/// finite), saturated, or judged stuck or spiking; a failed or saturated reading is
+/// emptied. Then the detail of a failed reading flagged upstream.
+#[inline]
+fn check_readings(
+    ch: &mut Channel,
+    batch: &mut Batch,
+    at: &At,
+    rings: &mut [f64],
+    checks: &Checks,
+    found: &mut Found,
+) {
+    let (i, slot, window) = (at.i, at.slot, checks.window);
+    for r in 0..READINGS {
+        if !ch.expected[r] {
+            continue;
+        }
+        let triad: [f64; 3] = std::array::from_fn(|a| {
+            let x = column(batch, r)[a][i];
+            if x.is_finite() { x } else { f64::NAN }
+        });
+        for a in 0..3 {
+            let x = column(batch, r)[a][i];
+            let (rf, af) = (r as f64, (a + 1) as f64);
+            if !x.is_finite() {
+                // Infinite is a failed reading as NaN is: never passed on.
+                column(batch, r)[a][i] = f64::NAN;
+                found.flags |= Flag::INVALID_INPUT.0;
+                found.details[0].get_or_insert(detail(&[rf, af]));
+                continue;
+            }
+            if let Some(limit) = ch.limits[r].map(|l| l[a])
+                && limit.saturated(x)
+            {
+                column(batch, r)[a][i] = f64::NAN;
+                found.flags |= Flag::SATURATED.0 | Flag::INVALID_INPUT.0;
+                found.details[1].get_or_insert(detail(&[
+                    rf,
+                    af,
+                    x,
+                    limit.reading(x),
+                    limit.full_scale,
+                ]));
+                continue;
+            }
+            let at = ((slot * READINGS + r) * 3 + a) * window;
+            let judged = Judge {
+                stuck_samples: checks.stuck_samples,
+                spike: checks.spike,
+                geometry: ch.geometry[r].as_ref(),
+                triad: &triad,
+            };
+            match judge(&mut ch.axes[r], a, x, &mut rings[at..at + window], &judged) {
+                Verdict::Fine => {}
+                Verdict::Stuck(run) => {
+                    found.flags |= Flag::STUCK.0;
+                    found.details[2].get_or_insert(detail(&[rf, af, x, run as f64]));
+                }
+                Verdict::Spike(s) => {
+                    found.flags |= Flag::SPIKE.0;
+                    let t = checks.spike.map_or(f64::NAN, |p| p.sigmas);
+                    found.details[3].get_or_insert(detail(&[rf, af, x, s.median, s.sigmas, t]));
                 }
             }
         }
-        Ok(())
+    }
+    if Flag::INVALID_INPUT.is_set(batch.flags[i]) && found.details[0].is_none() {
+        // Flagged upstream (the reader, the runtime) for a reading not checked here.
+        let reading = if batch.temp_c[i].is_finite() {
+            f64::NAN
+        } else {
+            TEMPERATURE
+        };
+        found.details[0] = Some(detail(&[reading, f64::NAN]));
+    }
+}
+
+/// One event at each episode's onset and end. A saturated reading is invalid because it
+/// is saturated: that is its one episode.
+#[inline]
+fn report_episodes(
+    ch: &mut Channel,
+    batch: &mut Batch,
+    at: &At,
+    found: &Found,
+    clear_samples: u32,
+) {
+    let (t_s, seq, channel) = (at.t_s, at.seq, at.channel);
+    for (k, (flag, kind)) in FAULTS.iter().enumerate() {
+        let faulty = if k == 0 {
+            found.details[0].is_some()
+        } else {
+            flag.is_set(found.flags)
+        };
+        match ch.episodes[k].observe(faulty, t_s, clear_samples) {
+            Step::None => {}
+            Step::Onset => {
+                let values = found.details[k].unwrap_or([f64::NAN; 6]);
+                batch.push_event(
+                    Event::new(*kind, EventLevel::Warning, channel, seq, t_s).with_values(&values),
+                );
+            }
+            Step::Cleared {
+                duration_s,
+                flagged,
+            } => {
+                batch.push_event(
+                    Event::new(
+                        EventKind::HealthCleared,
+                        EventLevel::Info,
+                        channel,
+                        seq,
+                        t_s,
+                    )
+                    .with_values(&[
+                        *kind as u32 as f64,
+                        duration_s,
+                        flagged as f64,
+                        flagged.saturating_sub(1) as f64,
+                    ]),
+                );
+            }
+        }
     }
 }
 
