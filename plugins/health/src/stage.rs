@@ -730,6 +730,8 @@ mod tests {
         assert!(flags.iter().all(|f| *f == 0));
     }
 
+    // Long on purpose: one scenario read top to bottom, the six faults injected, then
+    // each channel's flags and events checked in turn against them.
     /// Six channels, one fault each, at known samples; every faulty sample flagged and
     /// only those, one onset event with what the user needs, one end event with the
     /// count, whatever the batching.
