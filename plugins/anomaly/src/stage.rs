@@ -221,53 +221,7 @@ impl StagePlugin for AnomalyStage {
     type Config = AnomalyConfig;
 
     fn build(config: AnomalyConfig, site: &SiteContext) -> Result<Box<dyn Stage>, BuildError> {
-        for (key, v) in [
-            ("gravity_tolerance", config.gravity_tolerance),
-            ("field_tolerance_nt", config.field_tolerance_nt),
-            ("dip_tolerance_deg", config.dip_tolerance_deg),
-            ("min_sigma_nt", config.min_sigma_nt),
-            ("min_sigma_dip_deg", config.min_sigma_dip_deg),
-            ("cusum_h", config.cusum_h),
-            ("end_z", config.end_z),
-            ("estimate_change_nt", config.estimate_change_nt),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(key, format!("{v} is not a positive number")));
-            }
-        }
-        for (key, v) in [
-            ("cusum_k", config.cusum_k),
-            ("track_tau_s", config.track_tau_s),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(bad(key, format!("{v} is not a number >= 0")));
-            }
-        }
-        if !(10..=100_000_000).contains(&config.reference_samples) {
-            return Err(bad(
-                "reference_samples",
-                format!("{} is not in [10, 1e8]", config.reference_samples),
-            ));
-        }
-        if !(1..=1_000_000).contains(&config.end_samples) {
-            return Err(bad(
-                "end_samples",
-                format!("{} is not in [1, 1e6]", config.end_samples),
-            ));
-        }
-        if !(8..=10_000).contains(&config.estimate_window) {
-            return Err(bad(
-                "estimate_window",
-                format!("{} is not in [8, 10000]", config.estimate_window),
-            ));
-        }
-        let detector = one_of("detector", &config.detector, &["cusum", "none"])?;
-        let reference = one_of("reference", &config.reference, &["learn", "site"])?;
-        let azimuth_reference = one_of(
-            "azimuth_reference",
-            &config.azimuth_reference,
-            &["auto", "none"],
-        )?;
+        let (detector, reference, azimuth_reference) = checked_options(&config)?;
 
         let site_reference = &site.reference;
         let (Some(field_nt), Some(dip_deg)) = (site_reference.field_nt, site_reference.dip_deg)
@@ -282,58 +236,14 @@ impl StagePlugin for AnomalyStage {
         };
 
         let detection = (detector == "cusum").then(|| {
-            let window = config.estimate_window;
-            let params = Params {
-                learn: reference == "learn",
-                reference_samples: config.reference_samples,
-                min_sigma_nt: config.min_sigma_nt,
-                min_sigma_dip_rad: config.min_sigma_dip_deg.to_radians(),
-                k: config.cusum_k,
-                h: config.cusum_h,
-                end_samples: config.end_samples,
-                end_z: config.end_z,
-                window,
-                check_every: (window / 10).max(1),
-                change_nt: config.estimate_change_nt,
-                track_tau_s: config.track_tau_s,
-            };
-            let azimuth: Vec<AzimuthReference> = site
-                .channels
-                .iter()
-                .map(|c| match (azimuth_reference, c.installation_azimuth_deg) {
-                    ("none", _) => AzimuthReference::None,
-                    (_, Some(a)) => {
-                        let (sin, cos) = a.to_radians().sin_cos();
-                        AzimuthReference::Installation { sin, cos }
-                    }
-                    _ => match (site.inputs.gyro, site_reference.declination_deg) {
-                        (true, Some(d)) => AzimuthReference::Gyro { declination_deg: d },
-                        _ => AzimuthReference::None,
-                    },
-                })
-                .collect();
-            let channels = azimuth
-                .iter()
-                .map(|a| {
-                    if params.learn {
-                        ChannelDetector::learning()
-                    } else {
-                        ChannelDetector::with_reference(ChannelDetector::site_reference(
-                            &params,
-                            field_nt,
-                            dip_deg.to_radians(),
-                            *a != AzimuthReference::None,
-                        ))
-                    }
-                })
-                .collect();
-            Detection {
-                params,
-                ring: vec![[0.0; 3]; window * site.channels.len()],
-                scratch: vec![0.0; window],
-                channels,
-                azimuth,
-            }
+            detection(
+                &config,
+                site,
+                reference == "learn",
+                azimuth_reference,
+                field_nt,
+                dip_deg,
+            )
         });
 
         Ok(Box::new(AnomalyStage {
@@ -348,6 +258,126 @@ impl StagePlugin for AnomalyStage {
                 .map(|c| c.sensor.kind == inclino_sdk::SensorKind::Tilt)
                 .collect(),
         }))
+    }
+}
+
+/// The options' checks: every number in its range, every word one of its choices. Returns
+/// the words `detector`, `reference` and `azimuth_reference`.
+fn checked_options(
+    config: &AnomalyConfig,
+) -> Result<(&'static str, &'static str, &'static str), BuildError> {
+    for (key, v) in [
+        ("gravity_tolerance", config.gravity_tolerance),
+        ("field_tolerance_nt", config.field_tolerance_nt),
+        ("dip_tolerance_deg", config.dip_tolerance_deg),
+        ("min_sigma_nt", config.min_sigma_nt),
+        ("min_sigma_dip_deg", config.min_sigma_dip_deg),
+        ("cusum_h", config.cusum_h),
+        ("end_z", config.end_z),
+        ("estimate_change_nt", config.estimate_change_nt),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(bad(key, format!("{v} is not a positive number")));
+        }
+    }
+    for (key, v) in [
+        ("cusum_k", config.cusum_k),
+        ("track_tau_s", config.track_tau_s),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(bad(key, format!("{v} is not a number >= 0")));
+        }
+    }
+    if !(10..=100_000_000).contains(&config.reference_samples) {
+        return Err(bad(
+            "reference_samples",
+            format!("{} is not in [10, 1e8]", config.reference_samples),
+        ));
+    }
+    if !(1..=1_000_000).contains(&config.end_samples) {
+        return Err(bad(
+            "end_samples",
+            format!("{} is not in [1, 1e6]", config.end_samples),
+        ));
+    }
+    if !(8..=10_000).contains(&config.estimate_window) {
+        return Err(bad(
+            "estimate_window",
+            format!("{} is not in [8, 10000]", config.estimate_window),
+        ));
+    }
+    let detector = one_of("detector", &config.detector, &["cusum", "none"])?;
+    let reference = one_of("reference", &config.reference, &["learn", "site"])?;
+    let azimuth_reference = one_of(
+        "azimuth_reference",
+        &config.azimuth_reference,
+        &["auto", "none"],
+    )?;
+    Ok((detector, reference, azimuth_reference))
+}
+
+/// The detector's part of the stage: its parameters from the options, and per channel its
+/// azimuth reference and a detector that learns its reference or starts from the site's.
+fn detection(
+    config: &AnomalyConfig,
+    site: &SiteContext,
+    learn: bool,
+    azimuth_reference: &str,
+    field_nt: f64,
+    dip_deg: f64,
+) -> Detection {
+    let site_reference = &site.reference;
+    let window = config.estimate_window;
+    let params = Params {
+        learn,
+        reference_samples: config.reference_samples,
+        min_sigma_nt: config.min_sigma_nt,
+        min_sigma_dip_rad: config.min_sigma_dip_deg.to_radians(),
+        k: config.cusum_k,
+        h: config.cusum_h,
+        end_samples: config.end_samples,
+        end_z: config.end_z,
+        window,
+        check_every: (window / 10).max(1),
+        change_nt: config.estimate_change_nt,
+        track_tau_s: config.track_tau_s,
+    };
+    let azimuth: Vec<AzimuthReference> = site
+        .channels
+        .iter()
+        .map(|c| match (azimuth_reference, c.installation_azimuth_deg) {
+            ("none", _) => AzimuthReference::None,
+            (_, Some(a)) => {
+                let (sin, cos) = a.to_radians().sin_cos();
+                AzimuthReference::Installation { sin, cos }
+            }
+            _ => match (site.inputs.gyro, site_reference.declination_deg) {
+                (true, Some(d)) => AzimuthReference::Gyro { declination_deg: d },
+                _ => AzimuthReference::None,
+            },
+        })
+        .collect();
+    let channels = azimuth
+        .iter()
+        .map(|a| {
+            if params.learn {
+                ChannelDetector::learning()
+            } else {
+                ChannelDetector::with_reference(ChannelDetector::site_reference(
+                    &params,
+                    field_nt,
+                    dip_deg.to_radians(),
+                    *a != AzimuthReference::None,
+                ))
+            }
+        })
+        .collect();
+    Detection {
+        params,
+        ring: vec![[0.0; 3]; window * site.channels.len()],
+        scratch: vec![0.0; window],
+        channels,
+        azimuth,
     }
 }
 
