@@ -269,6 +269,19 @@ struct ChannelState {
     watched: bool,
 }
 
+/// Every channel's state for the overview: the count per state; a labelled marker
+/// (position, colour, label) per channel at alarm, action or without data; the channels
+/// without data; and, with the site's rules, each ruled channel's smoothed value against
+/// its lowest threshold.
+struct SiteStates {
+    counts: [usize; monitor::STATES.len()],
+    marks: Vec<[f32; 3]>,
+    mark_colors: Vec<rerun::Color>,
+    mark_labels: Vec<String>,
+    no_data: Vec<u32>,
+    near: Vec<monitor::Near>,
+}
+
 /// Everything between two sends.
 struct State {
     rec: RecordingStream,
@@ -591,6 +604,53 @@ impl State {
     /// site's rules) the table and the smoothed change of the channels nearest their
     /// thresholds.
     fn overview(&mut self) -> Result<(), SinkError> {
+        let SiteStates {
+            counts,
+            marks,
+            mark_colors,
+            mark_labels,
+            no_data,
+            near,
+        } = self.site_states();
+        self.rec.log(
+            layout::STATE_MARKERS,
+            &rerun::Points3D::new(marks)
+                .with_colors(mark_colors)
+                .with_labels(mark_labels)
+                .with_radii([0.9])
+                .with_show_labels(true),
+        )?;
+        for (state, n) in monitor::STATES.iter().zip(counts) {
+            self.rec.log(
+                format!(
+                    "{}/{}",
+                    layout::LEVEL_COUNTS,
+                    state.name().replace(' ', "_")
+                ),
+                &rerun::Scalars::single(n as f64),
+            )?;
+        }
+        let Some(watch) = &self.watch else {
+            return Ok(());
+        };
+        for (r, rule) in watch.rules.iter().enumerate() {
+            if rule.quantity != inclino_sdk::AlarmQuantity::Tilt {
+                continue;
+            }
+            for (level, t) in AlarmLevel::RAISED.iter().zip(rule.thresholds) {
+                if let Some(t) = t {
+                    self.rec.log(
+                        layout::threshold_path(rule.line, level.name()),
+                        &rerun::Scalars::single(watch.plotted(r, t)),
+                    )?;
+                }
+            }
+        }
+        self.nearest(&counts, &no_data, near)
+    }
+
+    /// Every channel's state now, gathered for the overview.
+    fn site_states(&self) -> SiteStates {
         let monitoring_site = self.watch.is_some();
         let mut counts = [0usize; monitor::STATES.len()];
         let (mut marks, mut mark_colors, mut mark_labels) = (Vec::new(), Vec::new(), Vec::new());
@@ -639,40 +699,27 @@ impl State {
                 });
             }
         }
-        self.rec.log(
-            layout::STATE_MARKERS,
-            &rerun::Points3D::new(marks)
-                .with_colors(mark_colors)
-                .with_labels(mark_labels)
-                .with_radii([0.9])
-                .with_show_labels(true),
-        )?;
-        for (state, n) in monitor::STATES.iter().zip(counts) {
-            self.rec.log(
-                format!(
-                    "{}/{}",
-                    layout::LEVEL_COUNTS,
-                    state.name().replace(' ', "_")
-                ),
-                &rerun::Scalars::single(n as f64),
-            )?;
+        SiteStates {
+            counts,
+            marks,
+            mark_colors,
+            mark_labels,
+            no_data,
+            near,
         }
+    }
+
+    /// With the site's rules: the table of the channels nearest their thresholds, and the
+    /// smoothed change of each that came near.
+    fn nearest(
+        &mut self,
+        counts: &[usize; monitor::STATES.len()],
+        no_data: &[u32],
+        near: Vec<monitor::Near>,
+    ) -> Result<(), SinkError> {
         let Some(watch) = &self.watch else {
             return Ok(());
         };
-        for (r, rule) in watch.rules.iter().enumerate() {
-            if rule.quantity != inclino_sdk::AlarmQuantity::Tilt {
-                continue;
-            }
-            for (level, t) in AlarmLevel::RAISED.iter().zip(rule.thresholds) {
-                if let Some(t) = t {
-                    self.rec.log(
-                        layout::threshold_path(rule.line, level.name()),
-                        &rerun::Scalars::single(watch.plotted(r, t)),
-                    )?;
-                }
-            }
-        }
         let ranked = monitor::rank(near);
         let rows = self.config.nearest_channels;
         self.rec.log(
@@ -680,8 +727,8 @@ impl State {
             &rerun::TextDocument::new(monitor::table(
                 watch,
                 &self.channels.ids,
-                &counts,
-                &no_data,
+                counts,
+                no_data,
                 &ranked,
                 rows,
             ))
