@@ -1097,6 +1097,32 @@ pub fn run(
     if let Some(p) = &opts.ready_file {
         let _ = std::fs::write(p, b"ready\n");
     }
+    let mut state = start_recording(opts, rec)?;
+    // Its own thread: a viewer that stops reading blocks this one inside the SDK.
+    let watching = delivery.clone().map(target::watch);
+    let signalled = || opts.stop_on_signal && node.wait(Duration::ZERO).is_err();
+    receive_until_stopped(
+        opts,
+        control,
+        &signalled,
+        &mut state,
+        &wakeups,
+        &mut sub,
+        &mut event_sub,
+    )?;
+    let (c, flushed) = close(state, watching.as_ref())?;
+    target::commit(&opts.target)?;
+    Ok(SinkSummary {
+        counters: c,
+        target: opts.target.clone(),
+        flushed,
+        delivery: delivery.map(|d| (d.link(), d.undelivered())),
+    })
+}
+
+/// The recording's start: on the samples' own time, its blueprint, the structure's
+/// coordinates, the sink's description, and the site's channels and monitoring announced.
+fn start_recording(opts: &SinkOptions, rec: RecordingStream) -> Result<State, SinkError> {
     // Every row is on the samples' own time: no wall-clock `log_time`.
     rec.set_log_time_enabled(false);
     let watch = Watch::new(&opts.monitoring, opts.channels.len());
@@ -1129,12 +1155,24 @@ pub fn run(
     );
     state.announce()?;
     state.announce_monitoring()?;
+    Ok(state)
+}
 
+/// Takes the results and events as they come and sends them every `send_interval_s`,
+/// until the stop (everything delivered before it taken), the duration or a signal (what
+/// has arrived taken once more).
+fn receive_until_stopped(
+    opts: &SinkOptions,
+    control: &SinkControl,
+    signalled: &dyn Fn() -> bool,
+    state: &mut State,
+    wakeups: &inclino_ipc::Wakeups,
+    sub: &mut inclino_ipc::BatchSubscriber<OrientationSample>,
+    event_sub: &mut inclino_ipc::BatchSubscriber<EventSample>,
+) -> Result<(), SinkError> {
     let started = Instant::now();
     let send_every = Duration::from_secs_f64(opts.config.send_interval_s);
     let mut last_send = Instant::now();
-    // Its own thread: a viewer that stops reading blocks this one inside the SDK.
-    let watching = delivery.clone().map(target::watch);
     let mut failed = None;
     let mut receive = |state: &mut State,
                        sub: &mut inclino_ipc::BatchSubscriber<OrientationSample>,
@@ -1169,7 +1207,7 @@ pub fn run(
     loop {
         wakeups.wait(Duration::from_millis(50));
         let stopping = control.stop.load(Ordering::SeqCst);
-        receive(&mut state, &mut sub, &mut event_sub)?;
+        receive(state, sub, event_sub)?;
         if stopping {
             // Everything delivered before the stop is taken now.
             control.drained.store(true, Ordering::SeqCst);
@@ -1182,12 +1220,22 @@ pub fn run(
         let out_of_time = opts
             .duration_s
             .is_some_and(|d| started.elapsed().as_secs_f64() >= d);
-        let signalled = opts.stop_on_signal && node.wait(Duration::ZERO).is_err();
+        let signalled = signalled();
         if out_of_time || signalled {
-            receive(&mut state, &mut sub, &mut event_sub)?;
+            receive(state, sub, event_sub)?;
             break;
         }
     }
+    Ok(())
+}
+
+/// The recording's end: the last rows, the structure as it ended, the summary line, the
+/// flush (30 s at most) and the recording closed. Returns the counters and whether the
+/// flush completed.
+fn close(
+    mut state: State,
+    watching: Option<&Arc<AtomicBool>>,
+) -> Result<(SinkCounters, bool), SinkError> {
     state.send(true)?;
     // The structure as it ended.
     if let (Some(kind), Some(t_s)) = (state.time, state.t_max_s) {
@@ -1212,18 +1260,12 @@ pub fn run(
         .rec
         .flush_with_timeout(Duration::from_secs(30))
         .is_ok();
-    if let Some(w) = &watching {
+    if let Some(w) = watching {
         w.store(false, Ordering::SeqCst);
     }
     let State { rec, .. } = state;
     drop(rec);
-    target::commit(&opts.target)?;
-    Ok(SinkSummary {
-        counters: c,
-        target: opts.target.clone(),
-        flushed,
-        delivery: delivery.map(|d| (d.link(), d.undelivered())),
-    })
+    Ok((c, flushed))
 }
 
 fn detail_channels(opts: &SinkOptions) -> Vec<u32> {
