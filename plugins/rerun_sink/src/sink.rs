@@ -269,6 +269,19 @@ struct ChannelState {
     watched: bool,
 }
 
+/// Every channel's state for the overview: the count per state; a labelled marker
+/// (position, colour, label) per channel at alarm, action or without data; the channels
+/// without data; and, with the site's rules, each ruled channel's smoothed value against
+/// its lowest threshold.
+struct SiteStates {
+    counts: [usize; monitor::STATES.len()],
+    marks: Vec<[f32; 3]>,
+    mark_colors: Vec<rerun::Color>,
+    mark_labels: Vec<String>,
+    no_data: Vec<u32>,
+    near: Vec<monitor::Near>,
+}
+
 /// Everything between two sends.
 struct State {
     rec: RecordingStream,
@@ -591,6 +604,53 @@ impl State {
     /// site's rules) the table and the smoothed change of the channels nearest their
     /// thresholds.
     fn overview(&mut self) -> Result<(), SinkError> {
+        let SiteStates {
+            counts,
+            marks,
+            mark_colors,
+            mark_labels,
+            no_data,
+            near,
+        } = self.site_states();
+        self.rec.log(
+            layout::STATE_MARKERS,
+            &rerun::Points3D::new(marks)
+                .with_colors(mark_colors)
+                .with_labels(mark_labels)
+                .with_radii([0.9])
+                .with_show_labels(true),
+        )?;
+        for (state, n) in monitor::STATES.iter().zip(counts) {
+            self.rec.log(
+                format!(
+                    "{}/{}",
+                    layout::LEVEL_COUNTS,
+                    state.name().replace(' ', "_")
+                ),
+                &rerun::Scalars::single(n as f64),
+            )?;
+        }
+        let Some(watch) = &self.watch else {
+            return Ok(());
+        };
+        for (r, rule) in watch.rules.iter().enumerate() {
+            if rule.quantity != inclino_sdk::AlarmQuantity::Tilt {
+                continue;
+            }
+            for (level, t) in AlarmLevel::RAISED.iter().zip(rule.thresholds) {
+                if let Some(t) = t {
+                    self.rec.log(
+                        layout::threshold_path(rule.line, level.name()),
+                        &rerun::Scalars::single(watch.plotted(r, t)),
+                    )?;
+                }
+            }
+        }
+        self.nearest(&counts, &no_data, near)
+    }
+
+    /// Every channel's state now, gathered for the overview.
+    fn site_states(&self) -> SiteStates {
         let monitoring_site = self.watch.is_some();
         let mut counts = [0usize; monitor::STATES.len()];
         let (mut marks, mut mark_colors, mut mark_labels) = (Vec::new(), Vec::new(), Vec::new());
@@ -639,40 +699,27 @@ impl State {
                 });
             }
         }
-        self.rec.log(
-            layout::STATE_MARKERS,
-            &rerun::Points3D::new(marks)
-                .with_colors(mark_colors)
-                .with_labels(mark_labels)
-                .with_radii([0.9])
-                .with_show_labels(true),
-        )?;
-        for (state, n) in monitor::STATES.iter().zip(counts) {
-            self.rec.log(
-                format!(
-                    "{}/{}",
-                    layout::LEVEL_COUNTS,
-                    state.name().replace(' ', "_")
-                ),
-                &rerun::Scalars::single(n as f64),
-            )?;
+        SiteStates {
+            counts,
+            marks,
+            mark_colors,
+            mark_labels,
+            no_data,
+            near,
         }
+    }
+
+    /// With the site's rules: the table of the channels nearest their thresholds, and the
+    /// smoothed change of each that came near.
+    fn nearest(
+        &mut self,
+        counts: &[usize; monitor::STATES.len()],
+        no_data: &[u32],
+        near: Vec<monitor::Near>,
+    ) -> Result<(), SinkError> {
         let Some(watch) = &self.watch else {
             return Ok(());
         };
-        for (r, rule) in watch.rules.iter().enumerate() {
-            if rule.quantity != inclino_sdk::AlarmQuantity::Tilt {
-                continue;
-            }
-            for (level, t) in AlarmLevel::RAISED.iter().zip(rule.thresholds) {
-                if let Some(t) = t {
-                    self.rec.log(
-                        layout::threshold_path(rule.line, level.name()),
-                        &rerun::Scalars::single(watch.plotted(r, t)),
-                    )?;
-                }
-            }
-        }
         let ranked = monitor::rank(near);
         let rows = self.config.nearest_channels;
         self.rec.log(
@@ -680,8 +727,8 @@ impl State {
             &rerun::TextDocument::new(monitor::table(
                 watch,
                 &self.channels.ids,
-                &counts,
-                &no_data,
+                counts,
+                no_data,
                 &ranked,
                 rows,
             ))
@@ -1050,6 +1097,32 @@ pub fn run(
     if let Some(p) = &opts.ready_file {
         let _ = std::fs::write(p, b"ready\n");
     }
+    let mut state = start_recording(opts, rec)?;
+    // Its own thread: a viewer that stops reading blocks this one inside the SDK.
+    let watching = delivery.clone().map(target::watch);
+    let signalled = || opts.stop_on_signal && node.wait(Duration::ZERO).is_err();
+    receive_until_stopped(
+        opts,
+        control,
+        &signalled,
+        &mut state,
+        &wakeups,
+        &mut sub,
+        &mut event_sub,
+    )?;
+    let (c, flushed) = close(state, watching.as_ref())?;
+    target::commit(&opts.target)?;
+    Ok(SinkSummary {
+        counters: c,
+        target: opts.target.clone(),
+        flushed,
+        delivery: delivery.map(|d| (d.link(), d.undelivered())),
+    })
+}
+
+/// The recording's start: on the samples' own time, its blueprint, the structure's
+/// coordinates, the sink's description, and the site's channels and monitoring announced.
+fn start_recording(opts: &SinkOptions, rec: RecordingStream) -> Result<State, SinkError> {
     // Every row is on the samples' own time: no wall-clock `log_time`.
     rec.set_log_time_enabled(false);
     let watch = Watch::new(&opts.monitoring, opts.channels.len());
@@ -1082,12 +1155,24 @@ pub fn run(
     );
     state.announce()?;
     state.announce_monitoring()?;
+    Ok(state)
+}
 
+/// Takes the results and events as they come and sends them every `send_interval_s`,
+/// until the stop (everything delivered before it taken), the duration or a signal (what
+/// has arrived taken once more).
+fn receive_until_stopped(
+    opts: &SinkOptions,
+    control: &SinkControl,
+    signalled: &dyn Fn() -> bool,
+    state: &mut State,
+    wakeups: &inclino_ipc::Wakeups,
+    sub: &mut inclino_ipc::BatchSubscriber<OrientationSample>,
+    event_sub: &mut inclino_ipc::BatchSubscriber<EventSample>,
+) -> Result<(), SinkError> {
     let started = Instant::now();
     let send_every = Duration::from_secs_f64(opts.config.send_interval_s);
     let mut last_send = Instant::now();
-    // Its own thread: a viewer that stops reading blocks this one inside the SDK.
-    let watching = delivery.clone().map(target::watch);
     let mut failed = None;
     let mut receive = |state: &mut State,
                        sub: &mut inclino_ipc::BatchSubscriber<OrientationSample>,
@@ -1122,7 +1207,7 @@ pub fn run(
     loop {
         wakeups.wait(Duration::from_millis(50));
         let stopping = control.stop.load(Ordering::SeqCst);
-        receive(&mut state, &mut sub, &mut event_sub)?;
+        receive(state, sub, event_sub)?;
         if stopping {
             // Everything delivered before the stop is taken now.
             control.drained.store(true, Ordering::SeqCst);
@@ -1135,12 +1220,22 @@ pub fn run(
         let out_of_time = opts
             .duration_s
             .is_some_and(|d| started.elapsed().as_secs_f64() >= d);
-        let signalled = opts.stop_on_signal && node.wait(Duration::ZERO).is_err();
+        let signalled = signalled();
         if out_of_time || signalled {
-            receive(&mut state, &mut sub, &mut event_sub)?;
+            receive(state, sub, event_sub)?;
             break;
         }
     }
+    Ok(())
+}
+
+/// The recording's end: the last rows, the structure as it ended, the summary line, the
+/// flush (30 s at most) and the recording closed. Returns the counters and whether the
+/// flush completed.
+fn close(
+    mut state: State,
+    watching: Option<&Arc<AtomicBool>>,
+) -> Result<(SinkCounters, bool), SinkError> {
     state.send(true)?;
     // The structure as it ended.
     if let (Some(kind), Some(t_s)) = (state.time, state.t_max_s) {
@@ -1165,18 +1260,12 @@ pub fn run(
         .rec
         .flush_with_timeout(Duration::from_secs(30))
         .is_ok();
-    if let Some(w) = &watching {
+    if let Some(w) = watching {
         w.store(false, Ordering::SeqCst);
     }
     let State { rec, .. } = state;
     drop(rec);
-    target::commit(&opts.target)?;
-    Ok(SinkSummary {
-        counters: c,
-        target: opts.target.clone(),
-        flushed,
-        delivery: delivery.map(|d| (d.link(), d.undelivered())),
-    })
+    Ok((c, flushed))
 }
 
 fn detail_channels(opts: &SinkOptions) -> Vec<u32> {
