@@ -773,6 +773,273 @@ pub(crate) type Positions = Vec<Option<(u64, f64)>>;
 /// How often the checkpoint is written: what a SIGKILL can make a restart publish again.
 const CHECKPOINT_EVERY: Duration = Duration::from_secs(1);
 
+/// One worker's shared-memory ports: raw samples in, results and events out (the raw
+/// wake-ups apart: the wait set holds them). The topics are kept for as long as the ports.
+struct WorkerPorts {
+    /// The node the ports live on (dropped last, with them).
+    _node: inclino_ipc::iceoryx2::node::Node<ipc::Service>,
+    /// Stale nodes of dead processes cleaned when the node was made.
+    cleaned: usize,
+    _topics: (RawTopic, OrientationTopic, EventTopic),
+    raw_in: inclino_ipc::BatchSubscriber<inclino_ipc::RawSample>,
+    out: inclino_ipc::BatchPublisher<inclino_ipc::OrientationSample>,
+    events: inclino_ipc::BatchPublisher<inclino_ipc::EventSample>,
+}
+
+impl WorkerPorts {
+    fn open(
+        site: &Site,
+        partition: ChannelShare,
+    ) -> Result<(Self, inclino_ipc::Wakeups), RunError> {
+        let (node, cleaned) = inclino_ipc::node(&format!(
+            "inclino-pipeline-{}-{}",
+            std::process::id(),
+            partition.index
+        ))?;
+        let names = SiteServices::for_site(&site.context.name);
+        let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
+        let orientation = OrientationTopic::open(&node, &names.orientation, Limits::ORIENTATION)?;
+        let event_topic = EventTopic::open(&node, &names.events, Limits::EVENTS)?;
+        let raw_in = raw.subscriber(Limits::RAW.subscriber_buffer)?;
+        let raw_wakeups = raw.wakeups()?;
+        // A slow consumer of results stalls the pipeline at most RESULTS_GRACE once; of
+        // events, never.
+        // Each worker is its own source: subscribers follow each one's batch sequence.
+        let source = pid_source_id(if partition.index == 0 {
+            2
+        } else {
+            0x10 + u64::from(partition.index)
+        });
+        let out =
+            orientation.publisher(source, 4096, Delivery::WaitForSlowSubscriber(RESULTS_GRACE))?;
+        let events = event_topic.publisher(source, 64, Delivery::DropForSlowSubscriber)?;
+        let ports = WorkerPorts {
+            _node: node,
+            cleaned,
+            _topics: (raw, orientation, event_topic),
+            raw_in,
+            out,
+            events,
+        };
+        Ok((ports, raw_wakeups))
+    }
+
+    /// Whatever has arrived, processed and published.
+    fn drain(&mut self, worker: &mut Worker) -> Result<(), RunError> {
+        drain(&mut self.raw_in, worker, &mut self.out, &mut self.events)?;
+        worker.counters.raw_batches_missed = self.raw_in.batches_missed;
+        Ok(())
+    }
+}
+
+impl Worker {
+    /// A worker of its share of the site's channels, with the stages built for it.
+    fn for_share(
+        site: &Site,
+        registry: &Registry,
+        partition: ChannelShare,
+    ) -> Result<Self, RunError> {
+        // Live input may carry any triad; a sensor file decides which it has.
+        let inputs = InputColumns {
+            magnetometer: true,
+            gyro: true,
+            temperature: true,
+        };
+        let pipeline =
+            Pipeline::build_for_share(site, inputs, partition, registry).map_err(|source| {
+                RunError::Build {
+                    path: site.path.clone(),
+                    source,
+                }
+            })?;
+        Ok(Worker {
+            partition,
+            pipeline,
+            batch: Batch::with_capacity(crate::pipeline::BATCH_SAMPLES),
+            slots: SlotTable::new(site.context.channels.iter().map(|c| c.id)),
+            intake: Intake::new(&site.context, site.gap_factor, inputs),
+            counters: Counters::default(),
+            health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect())
+                .with_alarms(!site.context.monitoring.alarms.is_empty()),
+            marks: None,
+            publish_rows: Vec::with_capacity(crate::pipeline::BATCH_SAMPLES),
+            overflow_said_t_s: f64::NAN,
+            warm_rows: Vec::with_capacity(crate::pipeline::BATCH_SAMPLES),
+            past_mark: vec![false; site.context.channels.len()],
+        })
+    }
+
+    /// From the checkpoint (`--checkpoint` with `--resume-from`): what the stages had
+    /// learned, and where each channel had got to: the marks the catch-up from the
+    /// archive stops at, or, without an archive, where the intake counts a gap from.
+    fn resume_from_checkpoint(
+        &mut self,
+        opts: &LiveOptions,
+        shared: &Shared,
+    ) -> Result<(), RunError> {
+        if let Some(r) = &opts.resume {
+            shared
+                .progress
+                .restore_learned(self, &r.checkpoint, opts.quiet)?;
+        }
+        let with_archive = opts.resume.as_ref().is_some_and(|r| r.archive.is_some());
+        match (&shared.progress.marks, with_archive) {
+            (Some(marks), true) => self.marks = Some(marks.clone()),
+            // A checkpoint alone: what came while no pipeline ran is a counted gap.
+            (Some(marks), false) => {
+                for (slot, m) in marks.iter().enumerate() {
+                    if let Some((seq, t_s)) = m {
+                        self.intake.resume_at(slot, *seq, *t_s);
+                    }
+                }
+            }
+            (None, _) => {}
+        }
+        Ok(())
+    }
+}
+
+/// The catch-up of a resumed worker from the raw archive, and what it says of it.
+fn catch_up_and_say(
+    worker: &mut Worker,
+    ports: &mut WorkerPorts,
+    opts: &LiveOptions,
+    stop: &AtomicBool,
+) -> Result<(), RunError> {
+    let (Some(r), true) = (&opts.resume, worker.marks.is_some()) else {
+        return Ok(());
+    };
+    let Some(archive) = &r.archive else {
+        return Ok(());
+    };
+    let done = resume::catch_up(
+        worker,
+        &mut ports.raw_in,
+        &mut ports.out,
+        &mut ports.events,
+        archive,
+        r,
+        stop,
+    )?;
+    if opts.quiet {
+        return Ok(());
+    }
+    eprintln!(
+        "[inclino] worker {}: resumed from {}{} in {:.1} s: {} archived samples taken ({} of them warm-up, unpublished), {} live ones it had given dropped{}",
+        worker.partition.index,
+        archive.display(),
+        if archive.is_dir() {
+            ""
+        } else {
+            " (no such folder: nothing archived)"
+        },
+        done.seconds,
+        worker.counters.from_archive,
+        worker.counters.warmed_up,
+        worker.counters.resume_overlap,
+        if done.not_reached > 0 {
+            format!(
+                "; on {} channel(s) the archive did not reach the live stream within {} s: the samples between are counted missing",
+                done.not_reached, r.wait_s
+            )
+        } else {
+            String::new()
+        }
+    );
+    for d in &done.damaged {
+        eprintln!("[inclino] resume: warning: {d}; read up to the damage");
+    }
+    Ok(())
+}
+
+/// A worker's periodic duties between batches: the checkpoint (worker 0 writes it, every
+/// `CHECKPOINT_EVERY`) and the status line and file (the sum of all workers').
+struct Duties {
+    started: Instant,
+    last_checkpoint: Instant,
+    checkpoint_failed: bool,
+    tty: bool,
+    status_every: Duration,
+    last_status: Instant,
+    last_processed: u64,
+}
+
+impl Duties {
+    fn new() -> Self {
+        let tty = std::io::stderr().is_terminal();
+        Duties {
+            started: Instant::now(),
+            last_checkpoint: Instant::now(),
+            checkpoint_failed: false,
+            tty,
+            status_every: if tty {
+                Duration::from_secs(1)
+            } else {
+                Duration::from_secs(10)
+            },
+            last_status: Instant::now(),
+            last_processed: 0,
+        }
+    }
+
+    fn checkpoint(&mut self, worker: &Worker, site: &Site, opts: &LiveOptions, shared: &Shared) {
+        let Some(r) = &opts.resume else { return };
+        if self.last_checkpoint.elapsed() < CHECKPOINT_EVERY {
+            return;
+        }
+        self.last_checkpoint = Instant::now();
+        shared.progress.note(worker);
+        if worker.partition.index != 0 {
+            return;
+        }
+        let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
+        match shared
+            .progress
+            .save(&r.checkpoint, &site.context.name, &ids)
+        {
+            Ok(()) => self.checkpoint_failed = false,
+            // Monitoring goes on; a restart would publish more again (repeats).
+            Err(e) if !self.checkpoint_failed => {
+                self.checkpoint_failed = true;
+                eprintln!("[inclino] warning: {e}; retrying every second");
+            }
+            Err(_) => {}
+        }
+    }
+
+    fn status(&mut self, worker: &Worker, opts: &LiveOptions, shared: &Shared) {
+        if self.last_status.elapsed() < self.status_every {
+            return;
+        }
+        let index = worker.partition.index;
+        let mut snapshots = shared.snapshots.lock().unwrap_or_else(|e| e.into_inner());
+        snapshots[index as usize] = (worker.counters, worker.health.clone());
+        let mut total = Counters::default();
+        let mut board = HealthBoard::default();
+        for (c, h) in snapshots.iter() {
+            total.add(c);
+            board.merge(h);
+        }
+        drop(snapshots);
+        let dt = self.last_status.elapsed().as_secs_f64();
+        let rate = (total.processed - self.last_processed) as f64 / dt;
+        self.last_processed = total.processed;
+        self.last_status = Instant::now();
+        let ran_s = self.started.elapsed().as_secs_f64();
+        let line = total.status_line(ran_s, rate, &board);
+        if index == 0 {
+            write_status_json(opts, &total, &board, ran_s, rate);
+        }
+        if opts.quiet || index != 0 {
+            // Only the first worker prints, the sum of all.
+        } else if self.tty {
+            eprint!("\r{line}");
+        } else {
+            eprintln!("{line}");
+        }
+    }
+}
+
 /// One pipeline worker: subscribes to raw samples, takes its share of the channels and
 /// publishes their results until stopped.
 fn worker_loop(
@@ -784,77 +1051,9 @@ fn worker_loop(
     partition: ChannelShare,
     shared: &Shared,
 ) -> Result<(Counters, HealthBoard, usize), RunError> {
-    let (node, cleaned) = inclino_ipc::node(&format!(
-        "inclino-pipeline-{}-{}",
-        std::process::id(),
-        partition.index
-    ))?;
-    let names = SiteServices::for_site(&site.context.name);
-    let raw = RawTopic::open(&node, &names.raw, Limits::RAW)?;
-    let orientation = OrientationTopic::open(&node, &names.orientation, Limits::ORIENTATION)?;
-    let event_topic = EventTopic::open(&node, &names.events, Limits::EVENTS)?;
-    let mut raw_in = raw.subscriber(Limits::RAW.subscriber_buffer)?;
-    let raw_wakeups = raw.wakeups()?;
-    // A slow consumer of results stalls the pipeline at most RESULTS_GRACE once; of
-    // events, never.
-    // Each worker is its own source: subscribers follow each one's batch sequence.
-    let source = pid_source_id(if partition.index == 0 {
-        2
-    } else {
-        0x10 + u64::from(partition.index)
-    });
-    let mut out =
-        orientation.publisher(source, 4096, Delivery::WaitForSlowSubscriber(RESULTS_GRACE))?;
-    let mut events = event_topic.publisher(source, 64, Delivery::DropForSlowSubscriber)?;
-    // Live input may carry any triad; a sensor file decides which it has.
-    let inputs = InputColumns {
-        magnetometer: true,
-        gyro: true,
-        temperature: true,
-    };
-    let pipeline =
-        Pipeline::build_for_share(site, inputs, partition, registry).map_err(|source| {
-            RunError::Build {
-                path: site.path.clone(),
-                source,
-            }
-        })?;
-    let mut worker = Worker {
-        partition,
-        pipeline,
-        batch: Batch::with_capacity(crate::pipeline::BATCH_SAMPLES),
-        slots: SlotTable::new(site.context.channels.iter().map(|c| c.id)),
-        intake: Intake::new(&site.context, site.gap_factor, inputs),
-        counters: Counters::default(),
-        health: HealthBoard::new(site.context.channels.iter().map(|c| c.id).collect())
-            .with_alarms(!site.context.monitoring.alarms.is_empty()),
-        marks: None,
-        publish_rows: Vec::with_capacity(crate::pipeline::BATCH_SAMPLES),
-        overflow_said_t_s: f64::NAN,
-        warm_rows: Vec::with_capacity(crate::pipeline::BATCH_SAMPLES),
-        past_mark: vec![false; site.context.channels.len()],
-    };
-    let resume_from = opts
-        .resume
-        .as_ref()
-        .and_then(|r| r.archive.clone().map(|a| (a, r)));
-    if let Some(r) = &opts.resume {
-        shared
-            .progress
-            .restore_learned(&mut worker, &r.checkpoint, opts.quiet)?;
-    }
-    match (&shared.progress.marks, resume_from) {
-        (Some(marks), Some(_)) => worker.marks = Some(marks.clone()),
-        // A checkpoint alone: what came while no pipeline ran is a counted gap.
-        (Some(marks), None) => {
-            for (slot, m) in marks.iter().enumerate() {
-                if let Some((seq, t_s)) = m {
-                    worker.intake.resume_at(slot, *seq, *t_s);
-                }
-            }
-        }
-        (None, _) => {}
-    }
+    let (mut ports, raw_wakeups) = WorkerPorts::open(site, partition)?;
+    let mut worker = Worker::for_share(site, registry, partition)?;
+    worker.resume_from_checkpoint(opts, shared)?;
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| RunError::Wait(format!("{e:?}")))?;
@@ -868,59 +1067,8 @@ fn worker_loop(
     if shared.ready.wait().is_leader() {
         touch(&opts.ready_file);
     }
-    if worker.marks.is_some()
-        && let Some(r) = &opts.resume
-        && let Some(archive) = &r.archive
-    {
-        let done = resume::catch_up(
-            &mut worker,
-            &mut raw_in,
-            &mut out,
-            &mut events,
-            archive,
-            r,
-            stop,
-        )?;
-        if !opts.quiet {
-            eprintln!(
-                "[inclino] worker {}: resumed from {}{} in {:.1} s: {} archived samples taken ({} of them warm-up, unpublished), {} live ones it had given dropped{}",
-                partition.index,
-                archive.display(),
-                if archive.is_dir() {
-                    ""
-                } else {
-                    " (no such folder: nothing archived)"
-                },
-                done.seconds,
-                worker.counters.from_archive,
-                worker.counters.warmed_up,
-                worker.counters.resume_overlap,
-                if done.not_reached > 0 {
-                    format!(
-                        "; on {} channel(s) the archive did not reach the live stream within {} s: the samples between are counted missing",
-                        done.not_reached, r.wait_s
-                    )
-                } else {
-                    String::new()
-                }
-            );
-            for d in &done.damaged {
-                eprintln!("[inclino] resume: warning: {d}; read up to the damage");
-            }
-        }
-    }
-    let mut last_checkpoint = Instant::now();
-    let mut checkpoint_failed = false;
-
-    let started = Instant::now();
-    let tty = std::io::stderr().is_terminal();
-    let status_every = if tty {
-        Duration::from_secs(1)
-    } else {
-        Duration::from_secs(10)
-    };
-    let mut last_status = Instant::now();
-    let mut last_processed = 0;
+    catch_up_and_say(&mut worker, &mut ports, opts, stop)?;
+    let mut duties = Duties::new();
     loop {
         let result = waitset
             .wait_and_process_once(|_| {
@@ -929,82 +1077,34 @@ fn worker_loop(
             .map_err(|e| RunError::Wait(format!("{e:?}")))?;
         raw_wakeups.drain();
         let before = worker.counters.received;
-        drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
-        worker.counters.raw_batches_missed = raw_in.batches_missed;
+        ports.drain(&mut worker)?;
         let idle = worker.counters.received == before;
-        if let Some(r) = &opts.resume
-            && last_checkpoint.elapsed() >= CHECKPOINT_EVERY
-        {
-            last_checkpoint = Instant::now();
-            shared.progress.note(&worker);
-            if partition.index == 0 {
-                let ids: Vec<u32> = site.context.channels.iter().map(|c| c.id).collect();
-                match shared
-                    .progress
-                    .save(&r.checkpoint, &site.context.name, &ids)
-                {
-                    Ok(()) => checkpoint_failed = false,
-                    // Monitoring goes on; a restart would publish more again (repeats).
-                    Err(e) if !checkpoint_failed => {
-                        checkpoint_failed = true;
-                        eprintln!("[inclino] warning: {e}; retrying every second");
-                    }
-                    Err(_) => {}
-                }
-            }
-        }
-
-        if last_status.elapsed() >= status_every {
-            let mut snapshots = shared.snapshots.lock().unwrap_or_else(|e| e.into_inner());
-            snapshots[partition.index as usize] = (worker.counters, worker.health.clone());
-            let mut total = Counters::default();
-            let mut board = HealthBoard::default();
-            for (c, h) in snapshots.iter() {
-                total.add(c);
-                board.merge(h);
-            }
-            drop(snapshots);
-            let dt = last_status.elapsed().as_secs_f64();
-            let rate = (total.processed - last_processed) as f64 / dt;
-            last_processed = total.processed;
-            last_status = Instant::now();
-            let line = total.status_line(started.elapsed().as_secs_f64(), rate, &board);
-            if partition.index == 0 {
-                write_status_json(opts, &total, &board, started.elapsed().as_secs_f64(), rate);
-            }
-            if opts.quiet || partition.index != 0 {
-                // Only the first worker prints, the sum of all.
-            } else if tty {
-                eprint!("\r{line}");
-            } else {
-                eprintln!("{line}");
-            }
-        }
+        duties.checkpoint(&worker, site, opts, shared);
+        duties.status(&worker, opts, shared);
         let signalled = matches!(
             result,
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
         );
         let out_of_time = opts
             .duration_s
-            .is_some_and(|d| started.elapsed().as_secs_f64() >= d);
+            .is_some_and(|d| duties.started.elapsed().as_secs_f64() >= d);
         let source_ended = source_done.is_some_and(|d| d.load(Ordering::SeqCst)) && idle;
         if signalled || out_of_time || source_ended || stop.load(Ordering::SeqCst) {
             break;
         }
     }
     // Whatever arrived last is processed and published before stopping.
-    drain(&mut raw_in, &mut worker, &mut out, &mut events)?;
-    worker.counters.raw_batches_missed = raw_in.batches_missed;
+    ports.drain(&mut worker)?;
     if opts.resume.is_some() {
         shared.progress.note(&worker);
     }
     if let Some(hook) = &opts.before_close {
         (hook.0)();
     }
-    if !opts.quiet && tty && partition.index == 0 {
+    if !opts.quiet && duties.tty && partition.index == 0 {
         eprintln!();
     }
-    Ok((worker.counters, worker.health, cleaned))
+    Ok((worker.counters, worker.health, ports.cleaned))
 }
 
 #[cfg(test)]
