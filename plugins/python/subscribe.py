@@ -204,6 +204,10 @@ def main() -> int:
                     break
                 header, batch = samples(sample, OrientationSample)
                 expected = next_batch.get(header.source_id, header.batch_seq)
+                if header.batch_seq < expected:
+                    # Sent again for a subscriber not yet connected: had it already.
+                    del sample
+                    continue
                 missed += max(0, header.batch_seq - expected)
                 next_batch[header.source_id] = header.batch_seq + 1
                 for s in batch:

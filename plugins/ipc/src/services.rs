@@ -14,6 +14,7 @@
 
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::Listener;
@@ -286,6 +287,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
             port,
             reason,
         };
+        // What the backpressure handler discarded: the rest of a send's missed deliveries
+        // went to subscribers not yet attached (see `BatchPublisher::publish_with`).
+        let discards = Arc::new(AtomicU64::new(0));
         let builder = self
             .pubsub
             .publisher_builder()
@@ -303,6 +307,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
                 // no full buffer is reported, the strike ages out and it gets a grace again.
                 let strikes: std::sync::Mutex<HashMap<u128, std::time::Instant>> =
                     std::sync::Mutex::new(HashMap::new());
+                let discards = discards.clone();
                 builder
                     .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
                     .set_backpressure_handler(move |info: &BackpressureInfo| {
@@ -313,6 +318,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
                             .is_some_and(|t| now.duration_since(*t) < 2 * grace);
                         if struck || info.elapsed_time >= grace {
                             strikes.insert(info.receiver_port_id, now);
+                            discards.fetch_add(1, Ordering::Relaxed);
                             BackpressureAction::DiscardData
                         } else {
                             BackpressureAction::Retry
@@ -336,6 +342,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
             batch_seq: 0,
             factory: self.pubsub.clone(),
             drops: DropCounter::default(),
+            attach_grace: match delivery {
+                Delivery::DropForSlowSubscriber => None,
+                Delivery::WaitForSlowSubscriber(grace) => Some(grace),
+            },
+            discards,
+            unattached_struck_at: None,
         })
     }
 
@@ -372,6 +384,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Topic<T> {
             subscriber,
             next_batch: HashMap::new(),
             batches_missed: 0,
+            batches_repeated: 0,
             batches: 0,
             samples: 0,
         })
@@ -396,6 +409,15 @@ pub struct DropCounter {
     pub samples: u64,
 }
 
+/// A loaned slice of `T`, not yet written.
+type Loan<T> = iceoryx2::sample_mut_uninit::SampleMutUninit<
+    ipc::Service,
+    [core::mem::MaybeUninit<T>],
+    BatchHeader,
+>;
+/// A loaned slice of `T`, written, to send.
+type Written<T> = iceoryx2::sample_mut::SampleMut<ipc::Service, [T], BatchHeader>;
+
 /// Publishes batches (slices) of `T` with a header, then wakes the subscribers.
 pub struct BatchPublisher<T: Debug + ZeroCopySend + 'static> {
     service: String,
@@ -405,15 +427,96 @@ pub struct BatchPublisher<T: Debug + ZeroCopySend + 'static> {
     batch_seq: u64,
     factory: Arc<publish_subscribe::PortFactory<ipc::Service, [T], BatchHeader>>,
     drops: DropCounter,
+    /// `WaitForSlowSubscriber`'s grace: how long a batch is sent again for a subscriber
+    /// not yet attached; `None`: dropped for it at once.
+    attach_grace: Option<std::time::Duration>,
+    /// Deliveries the backpressure handler discarded, all time.
+    discards: Arc<AtomicU64>,
+    /// When a subscriber last stayed unattached for a whole grace (it never receives):
+    /// for twice the grace after, it is dropped for at once, as the handler's strikes do.
+    unattached_struck_at: Option<std::time::Instant>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> BatchPublisher<T> {
     /// Sends one batch of `n` samples made by `fill(i)`; returns the batch sequence number.
+    ///
+    /// iceoryx2 attaches a subscriber's end of a connection only when that subscriber next
+    /// receives; a publisher made after its subscribers (a replay started while the
+    /// pipeline waits) finds the buffer of one that has not woken yet full with "no
+    /// connected receiver" and the batch is discarded for it at once, whatever the
+    /// backpressure strategy. With `WaitForSlowSubscriber` the same batch (same
+    /// `batch_seq`) is then sent again until every subscriber took it or the grace ran
+    /// out; those that had it already see its `batch_seq` again and `BatchSubscriber`
+    /// skips it. So `fill` may be called more than once for the same `i`.
     pub fn publish_with(
         &mut self,
         n: usize,
-        fill: impl FnMut(usize) -> T,
+        mut fill: impl FnMut(usize) -> T,
     ) -> Result<u64, PublishError> {
+        self.publish_written(n, |sample| sample.write_from_fn(&mut fill))
+    }
+
+    /// Sends a batch copied from a slice (one copy, no work a sample).
+    pub fn publish(&mut self, samples: &[T]) -> Result<u64, PublishError> {
+        self.publish_written(samples.len(), |sample| sample.write_from_slice(samples))
+    }
+
+    /// `publish_with` with the loaned slice written by `write` (maybe more than once).
+    fn publish_written(
+        &mut self,
+        n: usize,
+        mut write: impl FnMut(Loan<T>) -> Written<T>,
+    ) -> Result<u64, PublishError> {
+        let mut first_try: Option<std::time::Instant> = None;
+        let mut pause = std::time::Duration::from_micros(200);
+        loop {
+            let discards = self.discards.load(Ordering::Relaxed);
+            let subscribers = self.factory.dynamic_config().number_of_subscribers();
+            let recipients = self.send_once(n, &mut write)?;
+            // A subscriber that connected or left during the send can skew one batch's
+            // count by one; a full buffer is what this counts.
+            let missed = subscribers.saturating_sub(recipients) as u64;
+            let discarded = self.discards.load(Ordering::Relaxed) - discards;
+            let unattached = missed.saturating_sub(discarded);
+            if unattached > 0
+                && let Some(grace) = self.attach_grace
+            {
+                let now = std::time::Instant::now();
+                let struck = self
+                    .unattached_struck_at
+                    .is_some_and(|t| now.duration_since(t) < 2 * grace);
+                let started = *first_try.get_or_insert(now);
+                if !struck && now.duration_since(started) < grace {
+                    // Its wake-up is pending (the notifications of the batches in its
+                    // buffer): give it the core. Each try puts a repeat in the buffers of
+                    // the others, so the tries thin out (at most one per 5 ms).
+                    std::thread::sleep(pause);
+                    pause = (pause * 2).min(std::time::Duration::from_millis(5));
+                    continue;
+                }
+                if !struck {
+                    self.unattached_struck_at = Some(now);
+                }
+            } else if unattached == 0 {
+                self.unattached_struck_at = None;
+            }
+            self.drops.batches += missed;
+            self.drops.samples += missed * n as u64;
+            break;
+        }
+        let seq = self.batch_seq;
+        self.batch_seq += 1;
+        // A subscriber that misses a wake-up still finds the batch on its next one.
+        let _ = self.notifier.notify();
+        Ok(seq)
+    }
+
+    /// One send of batch `self.batch_seq`; returns its recipients.
+    fn send_once(
+        &mut self,
+        n: usize,
+        write: &mut impl FnMut(Loan<T>) -> Written<T>,
+    ) -> Result<usize, PublishError> {
         let mut sample = self
             .publisher
             .loan_slice_uninit(n)
@@ -429,26 +532,10 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> BatchPublisher<T> {
             sample_count: n as u32,
             reserved: 0,
         };
-        let sample = sample.write_from_fn(fill);
-        let subscribers = self.factory.dynamic_config().number_of_subscribers();
-        let recipients = sample.send().map_err(|e| PublishError::Send {
+        write(sample).send().map_err(|e| PublishError::Send {
             service: self.service.clone(),
             reason: format!("{e:?}"),
-        })?;
-        // A subscriber that connected or left during the send can skew one batch's count
-        // by one; a full buffer is what this counts.
-        let missed = subscribers.saturating_sub(recipients) as u64;
-        self.drops.batches += missed;
-        self.drops.samples += missed * n as u64;
-        self.batch_seq += 1;
-        // A subscriber that misses a wake-up still finds the batch on its next one.
-        let _ = self.notifier.notify();
-        Ok(seq)
-    }
-
-    /// Sends a batch copied from a slice.
-    pub fn publish(&mut self, samples: &[T]) -> Result<u64, PublishError> {
-        self.publish_with(samples.len(), |i| samples[i])
+        })
     }
 
     /// Batches dropped for full subscribers so far.
@@ -483,6 +570,8 @@ pub struct BatchSubscriber<T: Debug + ZeroCopySend + 'static> {
     next_batch: HashMap<u64, u64>,
     /// Batches of known publishers that never arrived here.
     pub batches_missed: u64,
+    /// Batches that arrived again (a publisher's resend for another subscriber), skipped.
+    pub batches_repeated: u64,
     pub batches: u64,
     pub samples: u64,
 }
@@ -508,6 +597,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> BatchSubscriber<T> {
                 .next_batch
                 .entry(header.source_id)
                 .or_insert(header.batch_seq);
+            if header.batch_seq < *expected {
+                // Sent again for a subscriber that was not attached yet
+                // (`BatchPublisher::publish_with`): this one has it already.
+                self.batches_repeated += 1;
+                continue;
+            }
             if header.batch_seq > *expected {
                 self.batches_missed += header.batch_seq - *expected;
             }
@@ -644,6 +739,93 @@ mod tests {
                 assert_eq!(publisher.drops(), DropCounter::default());
             }
         }
+    }
+
+    /// The bench's "4096 samples missing" (issue 16): the pipeline subscribes first, then
+    /// `inclino replay` makes its publisher. iceoryx2 attaches the subscriber's end of that
+    /// connection only at the subscriber's next receive; until then a full buffer is
+    /// "no connected receiver" and the batch is discarded at once, whatever the
+    /// backpressure strategy. A replay at full speed fills the 64 batches before a pipeline
+    /// descheduled for ~30 ms wakes, and lost the next batch (4096 samples). Here the
+    /// buffer is 2 and the subscriber first receives 100 ms after the third batch is due:
+    /// it must still get all three, and nothing is counted dropped. A subscriber attached
+    /// from the start gets the third batch once, its resends skipped.
+    #[test]
+    fn a_publisher_that_comes_after_its_subscriber_waits_for_it_to_attach() {
+        let name = unique("late-publisher");
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        let reader_name = name.clone();
+        let reader = std::thread::spawn(move || {
+            let (reader_node, _) = super::node("inclino-test-reader").unwrap();
+            let topic = RawTopic::open(&reader_node, &reader_name, Limits::RAW).unwrap();
+            let mut sub = topic.subscriber(2).unwrap();
+            ready_tx.send(()).unwrap();
+            go_rx.recv().unwrap();
+            // The pipeline slow to wake: the publisher is at its third batch by now.
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            let mut seen = Vec::new();
+            loop {
+                sub.receive_all(|h, _| seen.push(h.batch_seq)).unwrap();
+                if seen.contains(&2) {
+                    break;
+                }
+                if done_rx.try_recv().is_ok() {
+                    sub.receive_all(|h, _| seen.push(h.batch_seq)).unwrap();
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+            (seen, sub.batches_missed)
+        });
+        ready_rx.recv().unwrap();
+        // The publisher made after the subscriber, as the replay's after the pipeline's.
+        let (node, _) = node("inclino-test-node").unwrap();
+        let topic = RawTopic::open(&node, &name, Limits::RAW).unwrap();
+        let mut publisher = topic
+            .publisher(
+                5,
+                4,
+                Delivery::WaitForSlowSubscriber(std::time::Duration::from_secs(30)),
+            )
+            .unwrap();
+        // A subscriber made after the publisher (attached at once) that keeps reading.
+        let (attached_tx, attached_rx) = std::sync::mpsc::channel();
+        let (stop_tx, stop_rx) = std::sync::mpsc::channel::<()>();
+        let attached_name = name.clone();
+        let attached = std::thread::spawn(move || {
+            let (node, _) = super::node("inclino-test-attached").unwrap();
+            let topic = RawTopic::open(&node, &attached_name, Limits::RAW).unwrap();
+            let mut sub = topic.subscriber(16).unwrap();
+            attached_tx.send(()).unwrap();
+            let mut seen = Vec::new();
+            loop {
+                let stop = stop_rx.try_recv().is_ok();
+                sub.receive_all(|h, s| seen.push((h.batch_seq, s[0].seq)))
+                    .unwrap();
+                if stop {
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+            (seen, sub.batches_repeated, sub.batches_missed)
+        });
+        attached_rx.recv().unwrap();
+        publisher.publish(&[raw(0)]).unwrap();
+        publisher.publish(&[raw(1)]).unwrap();
+        go_tx.send(()).unwrap();
+        publisher.publish(&[raw(2)]).unwrap();
+        done_tx.send(()).unwrap();
+        let (seen, missed) = reader.join().unwrap();
+        assert_eq!(seen, vec![0, 1, 2]);
+        assert_eq!(missed, 0);
+        assert_eq!(publisher.drops(), DropCounter::default());
+        stop_tx.send(()).unwrap();
+        let (attached_seen, repeated, attached_missed) = attached.join().unwrap();
+        assert_eq!(attached_seen, vec![(0, 0), (1, 1), (2, 2)]);
+        assert!(repeated >= 1, "{repeated}");
+        assert_eq!(attached_missed, 0);
     }
 
     #[test]

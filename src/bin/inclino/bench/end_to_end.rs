@@ -52,6 +52,8 @@ pub struct EndToEnd {
     pub complete: bool,
     /// The pipeline's summary (its stdout).
     pub pipeline_summary: String,
+    /// The replay's output (its summary and warnings).
+    pub replay_summary: String,
 }
 
 /// A child process stopped (SIGTERM, then SIGKILL) on drop.
@@ -296,6 +298,7 @@ pub fn run(
     replay.stop(Duration::from_secs(5));
     pipeline.stop(Duration::from_secs(10));
     out.pipeline_summary = pipeline.log_text();
+    out.replay_summary = replay.log_text();
     if out.received == 0 {
         return Err(replay.failed("no result arrived"));
     }

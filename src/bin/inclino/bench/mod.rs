@@ -65,11 +65,13 @@ pub enum BenchError {
         expected: u64,
         got: u64,
     },
-    #[error("{what}: {missing} samples missing and {repeated} repeated in the results")]
+    #[error("{what}: {missing} samples missing and {repeated} repeated in the results{losses}")]
     Incomplete {
         what: &'static str,
         missing: u64,
         repeated: u64,
+        /// What the replay and the pipeline counted lost, to say where.
+        losses: String,
     },
     #[error("numpy: {0}")]
     Numpy(String),
@@ -224,10 +226,33 @@ fn run_numpy_script(
 
 fn check_complete(what: &'static str, e: &EndToEnd) -> Result<(), BenchError> {
     if e.missing > 0 || e.repeated > 0 {
+        // The pipeline's and the replay's own counts say on which hop samples were lost.
+        let counted: Vec<&str> = e
+            .pipeline_summary
+            .lines()
+            .chain(e.replay_summary.lines())
+            .map(str::trim)
+            .filter(|l| {
+                [
+                    "gaps (samples missing)",
+                    "raw batches missed",
+                    "dropped for slow",
+                    "replayed ",
+                    "inclino replay: warning",
+                ]
+                .iter()
+                .any(|k| l.starts_with(k))
+            })
+            .collect();
         return Err(BenchError::Incomplete {
             what,
             missing: e.missing,
             repeated: e.repeated,
+            losses: if counted.is_empty() {
+                String::new()
+            } else {
+                format!("; counted on the way: {}", counted.join("; "))
+            },
         });
     }
     Ok(())
