@@ -236,6 +236,8 @@ pub(crate) struct GapDetector {
     /// Per slot: steps in the ring (up to `NOMINAL_STEPS`) and where the next goes.
     steps_len: Vec<u8>,
     steps_next: Vec<u8>,
+    /// Per slot: the smallest step in the ring (`+inf` while empty).
+    steps_min: Vec<f64>,
     /// Samples refused for their time since the slot's last accepted one: they came in
     /// between, so the next step may be that many nominal steps longer without a gap.
     refused: Vec<u32>,
@@ -254,7 +256,8 @@ pub(crate) struct TimeStep {
     pub gap: bool,
     /// s; NaN for a channel's first sample.
     pub step_s: f64,
-    /// The channel's nominal step before this sample, s (NaN while unknown).
+    /// The channel's nominal step before this sample, s (NaN while unknown, and when
+    /// neither the gap decision nor the caller needed it: `GapDetector::observe`).
     pub nominal_s: f64,
 }
 
@@ -266,6 +269,7 @@ impl GapDetector {
             steps_s: vec![[0.0; NOMINAL_STEPS]; slots],
             steps_len: vec![0; slots],
             steps_next: vec![0; slots],
+            steps_min: vec![f64::INFINITY; slots],
             refused: vec![0; slots],
         }
     }
@@ -295,25 +299,52 @@ impl GapDetector {
 
     fn record_step(&mut self, slot: usize, step_s: f64) {
         let next = usize::from(self.steps_next[slot]);
+        let full = usize::from(self.steps_len[slot]) == NOMINAL_STEPS;
+        let replaced = self.steps_s[slot][next];
         self.steps_s[slot][next] = step_s;
         self.steps_next[slot] = ((next + 1) % NOMINAL_STEPS) as u8;
-        if usize::from(self.steps_len[slot]) < NOMINAL_STEPS {
+        if !full {
             self.steps_len[slot] += 1;
         }
+        let min = &mut self.steps_min[slot];
+        if full && replaced <= *min {
+            // The smallest left the ring: look again (one step in 31 on a jittered clock).
+            *min = self.steps_s[slot]
+                .iter()
+                .fold(f64::INFINITY, |m, s| m.min(*s));
+        } else {
+            *min = min.min(step_s);
+        }
+    }
+
+    /// A lower bound of `nominal_s(slot)`, cheap: the nominal step is a mean of some of
+    /// the ring's steps, so no less than the smallest of them (less a margin for the
+    /// rounding of the mean of up to 31 terms); `+inf` for an empty ring.
+    #[inline]
+    fn nominal_lower_bound(&self, slot: usize) -> f64 {
+        self.steps_min[slot] * (1.0 - 1e-12)
     }
 
     /// Records a sample of `slot` at `t_s`: its step (a `gap` or not), or an error when
     /// time does not increase within the channel (the channel's newest time is kept).
-    pub(crate) fn observe(&mut self, slot: usize, t_s: f64) -> Result<TimeStep, TimeOrderError> {
+    /// The step's `nominal_s` is worked out (a median of 31) only when the gap decision
+    /// needs it or `want_nominal` (an event will carry it); otherwise it is NaN. A step no
+    /// longer than `gap_factor` times the smallest step in the ring is no gap whatever the
+    /// nominal step, which is most steps: the decision is the same as with the nominal
+    /// step worked out every time (`lazy_nominal_decides_as_the_full_rule`).
+    pub(crate) fn observe(
+        &mut self,
+        slot: usize,
+        t_s: f64,
+        want_nominal: bool,
+    ) -> Result<TimeStep, TimeOrderError> {
         let last = self.last_t_s[slot];
         self.last_t_s[slot] = t_s;
-        let nominal_s = self.nominal_s(slot);
-        let nominal = nominal_s;
         if last.is_nan() {
             return Ok(TimeStep {
                 gap: false,
                 step_s: f64::NAN,
-                nominal_s,
+                nominal_s: self.nominal_s(slot),
             });
         }
         let dt = t_s - last;
@@ -323,9 +354,16 @@ impl GapDetector {
             return Err(TimeOrderError { previous_t_s: last });
         }
         let between = f64::from(std::mem::take(&mut self.refused[slot]));
-        let gap = self.gap_factor > 0.0
-            && nominal.is_finite()
-            && dt > self.gap_factor * nominal * (1.0 + between);
+        let surely_no_gap = self.gap_factor <= 0.0
+            || dt <= self.gap_factor * self.nominal_lower_bound(slot) * (1.0 + between);
+        let nominal_s = if want_nominal || !surely_no_gap {
+            self.nominal_s(slot)
+        } else {
+            f64::NAN
+        };
+        let gap = !surely_no_gap
+            && nominal_s.is_finite()
+            && dt > self.gap_factor * nominal_s * (1.0 + between);
         self.record_step(slot, dt / (1.0 + between));
         Ok(TimeStep {
             gap,
@@ -507,7 +545,8 @@ impl Intake {
             } => (first_missing as f64, missing),
             SequenceVerdict::InOrder => (f64::NAN, 0),
         };
-        let (step, backwards) = match self.gaps.observe(slot, s.t_s) {
+        // A sequence gap's event carries the nominal step; a time gap works it out.
+        let (step, backwards) = match self.gaps.observe(slot, s.t_s, missing > 0) {
             Ok(step) => (step, None),
             // Time that does not advance is a logger or link fault: flagged, kept.
             Err(e) => (
@@ -597,21 +636,30 @@ mod tests {
     #[test]
     fn gaps_and_time_order() {
         let mut g = GapDetector::new(2, 1.5);
-        let gap = |g: &mut GapDetector, slot, t| g.observe(slot, t).map(|s| s.gap);
+        let gap = |g: &mut GapDetector, slot, t| g.observe(slot, t, false).map(|s| s.gap);
         assert_eq!(gap(&mut g, 0, 0.0), Ok(false));
         assert_eq!(gap(&mut g, 0, 1.0), Ok(false));
         assert_eq!(gap(&mut g, 1, 0.5), Ok(false));
         assert_eq!(gap(&mut g, 0, 2.1), Ok(false));
-        let step = g.observe(0, 4.1).unwrap();
+        let step = g.observe(0, 4.1, false).unwrap();
         // The nominal step: the mean of the steps around their median, 1.0 and 1.1.
         assert!(step.gap && (step.step_s - 2.0).abs() < 1e-12);
         assert!((step.nominal_s - 1.05).abs() < 1e-12, "{}", step.nominal_s);
         assert_eq!(gap(&mut g, 0, 5.1), Ok(false));
-        assert_eq!(g.observe(0, 5.1), Err(TimeOrderError { previous_t_s: 5.1 }));
-        assert_eq!(g.observe(0, 5.0), Err(TimeOrderError { previous_t_s: 5.1 }));
+        assert_eq!(
+            g.observe(0, 5.1, false),
+            Err(TimeOrderError { previous_t_s: 5.1 })
+        );
+        assert_eq!(
+            g.observe(0, 5.0, false),
+            Err(TimeOrderError { previous_t_s: 5.1 })
+        );
         // Two samples came in between with wrong times: 3 steps is no gap, 5 is.
         assert_eq!(gap(&mut g, 0, 8.1), Ok(false));
-        assert_eq!(g.observe(0, 7.0), Err(TimeOrderError { previous_t_s: 8.1 }));
+        assert_eq!(
+            g.observe(0, 7.0, false),
+            Err(TimeOrderError { previous_t_s: 8.1 })
+        );
         assert_eq!(gap(&mut g, 0, 12.1), Ok(true));
     }
 
@@ -637,7 +685,7 @@ mod tests {
             let t = k as f64 * 0.1 + rng.uniform(-0.02, 0.02);
             smallest = smallest.min(t - last);
             last = t;
-            if g.observe(0, t).unwrap().gap {
+            if g.observe(0, t, false).unwrap().gap {
                 flagged.push(k);
             }
         }
@@ -645,6 +693,103 @@ mod tests {
         assert_eq!(flagged, want);
         assert!((g.nominal_s(0) - 0.1).abs() < 0.01, "{}", g.nominal_s(0));
         assert!(smallest < 0.065, "{smallest}");
+    }
+
+    /// The rule before the lazy nominal step: worked out at every sample.
+    fn observe_full(
+        g: &mut GapDetector,
+        slot: usize,
+        t_s: f64,
+    ) -> Result<TimeStep, TimeOrderError> {
+        let last = g.last_t_s[slot];
+        g.last_t_s[slot] = t_s;
+        let nominal_s = g.nominal_s(slot);
+        if last.is_nan() {
+            return Ok(TimeStep {
+                gap: false,
+                step_s: f64::NAN,
+                nominal_s,
+            });
+        }
+        let dt = t_s - last;
+        if dt.is_nan() || dt <= 0.0 {
+            g.last_t_s[slot] = last;
+            g.refused[slot] = g.refused[slot].saturating_add(1);
+            return Err(TimeOrderError { previous_t_s: last });
+        }
+        let between = f64::from(std::mem::take(&mut g.refused[slot]));
+        let gap = g.gap_factor > 0.0
+            && nominal_s.is_finite()
+            && dt > g.gap_factor * nominal_s * (1.0 + between);
+        g.record_step(slot, dt / (1.0 + between));
+        Ok(TimeStep {
+            gap,
+            step_s: dt,
+            nominal_s,
+        })
+    }
+
+    /// Jittered clocks, gaps of every length, steps right at the gap threshold, times
+    /// going back or repeating, NaN times and rate changes: the lazy nominal step gives
+    /// the same gap decision as working it out at every sample, and the same nominal
+    /// step bit for bit wherever it is given.
+    #[test]
+    fn lazy_nominal_decides_as_the_full_rule() {
+        let mut rng = inclino_sdk::rng::Rng::new(23);
+        for gap_factor in [1.5, 1.0, 3.0, 0.0] {
+            let mut lazy = GapDetector::new(4, gap_factor);
+            let mut full = lazy.clone();
+            let mut t = [0.0f64; 4];
+            let (mut gaps, mut computed) = (0, 0);
+            for k in 0..200_000usize {
+                let slot = k % 4;
+                let period = if (k / 50_000) % 2 == 0 { 0.1 } else { 1.0 };
+                let r = rng.uniform(0.0, 1.0);
+                let step = if r < 0.01 {
+                    period * rng.uniform(1.0, 6.0)
+                } else if r < 0.02 {
+                    // Right at the threshold: a gap or not by a few ulps.
+                    full.nominal_s(slot) * gap_factor * (1.0 + rng.uniform(-1e-15, 1e-15))
+                } else if r < 0.025 {
+                    -period * rng.uniform(0.0, 2.0)
+                } else if r < 0.027 {
+                    0.0
+                } else {
+                    period * (1.0 + rng.uniform(-0.2, 0.2))
+                };
+                let time = if r > 0.9995 { f64::NAN } else { t[slot] + step };
+                if time.is_finite() && step.is_finite() {
+                    t[slot] = time;
+                }
+                let want = r > 0.999;
+                let a = lazy.observe(slot, time, want);
+                let b = observe_full(&mut full, slot, time);
+                match (a, b) {
+                    (Ok(a), Ok(b)) => {
+                        assert_eq!(a.gap, b.gap, "sample {k}: {a:?} vs {b:?}");
+                        assert_eq!(a.step_s.to_bits(), b.step_s.to_bits(), "sample {k}");
+                        if want || a.gap || !a.nominal_s.is_nan() {
+                            assert_eq!(a.nominal_s.to_bits(), b.nominal_s.to_bits(), "sample {k}");
+                            computed += 1;
+                        }
+                        gaps += usize::from(a.gap);
+                    }
+                    (a, b) => assert_eq!(a, b, "sample {k}"),
+                }
+            }
+            assert_eq!(lazy.steps_s, full.steps_s);
+            for slot in 0..4 {
+                let n = usize::from(lazy.steps_len[slot]);
+                let min = lazy.steps_s[slot][..n]
+                    .iter()
+                    .fold(f64::INFINITY, |m, s| m.min(*s));
+                assert_eq!(lazy.steps_min[slot], min);
+            }
+            if gap_factor > 0.0 {
+                assert!(gaps > 1000, "{gap_factor}: {gaps}");
+            }
+            assert!(computed > 50, "{gap_factor}: {computed}");
+        }
     }
 
     #[test]
