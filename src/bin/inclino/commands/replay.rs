@@ -178,6 +178,40 @@ impl Plan {
     }
 }
 
+/// One pass laid out on the output channels, in publishing order: pass `l` publishes
+/// it with `l * period_s` added to `t_s` and `l * seq_period` to `seq`, a copy a batch
+/// and no lookup a sample.
+struct PassImage {
+    samples: Vec<RawSample>,
+    /// Per sample: its recording channel's last seq + 1.
+    seq_period: Vec<u64>,
+}
+
+/// Output samples a pass may hold for `PassImage` (104 B each: 218 MB); a longer pass is
+/// laid out sample by sample as it goes (`Plan::expand`).
+const IMAGE_LIMIT: u64 = 1 << 21;
+
+impl PassImage {
+    /// The pass of `plan`, or `None` when it is longer than `IMAGE_LIMIT`.
+    fn new(samples: &[RawSample], plan: &Plan) -> Option<PassImage> {
+        if plan.per_pass > IMAGE_LIMIT {
+            return None;
+        }
+        let mut image = PassImage {
+            samples: Vec::with_capacity(plan.per_pass as usize),
+            seq_period: Vec::with_capacity(plan.per_pass as usize),
+        };
+        for i in 0..samples.len() {
+            let period = plan.seq_period[plan.channel_index[i] as usize];
+            plan.expand(samples, i, 0, |s| {
+                image.samples.push(s);
+                image.seq_period.push(period);
+            });
+        }
+        Some(image)
+    }
+}
+
 /// What a replay loop did.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Published {
@@ -197,6 +231,11 @@ pub fn publish_passes(
     publisher: &mut inclino_ipc::BatchPublisher<RawSample>,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<Published, ReplayError> {
+    if !pacer.paced()
+        && let Some(image) = PassImage::new(samples, plan)
+    {
+        return publish_image(&image, plan, loops, node, publisher, progress);
+    }
     let tick_s = 0.01;
     let batch = BATCH;
     let mut buffer: Vec<RawSample> =
@@ -240,6 +279,48 @@ pub fn publish_passes(
         }
     }
     flush(&mut buffer, &mut published)?;
+    Ok(published)
+}
+
+/// As fast as the subscribers take them: each pass's image in batches of `BATCH`, the
+/// first pass copied as it is, the later ones with their time and sequence offsets
+/// added as they are copied (the same sums as `Plan::expand`'s).
+fn publish_image(
+    image: &PassImage,
+    plan: &Plan,
+    loops: u64,
+    node: &inclino_ipc::iceoryx2::node::Node<inclino_ipc::iceoryx2::prelude::ipc::Service>,
+    publisher: &mut inclino_ipc::BatchPublisher<RawSample>,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<Published, ReplayError> {
+    let mut published = Published::default();
+    for pass in 0..loops {
+        let t_offset = pass as f64 * plan.period_s;
+        for (chunk, periods) in image
+            .samples
+            .chunks(BATCH)
+            .zip(image.seq_period.chunks(BATCH))
+        {
+            if pass == 0 {
+                publisher.publish(chunk)?;
+            } else {
+                publisher.publish_with(chunk.len(), |i| {
+                    let s = &chunk[i];
+                    RawSample {
+                        t_s: s.t_s + t_offset,
+                        seq: s.seq + pass * periods[i],
+                        ..*s
+                    }
+                })?;
+            }
+            published.samples += chunk.len() as u64;
+            progress(published.samples, pass);
+            if node.wait(Duration::ZERO).is_err() {
+                published.stopped = true;
+                return Ok(published);
+            }
+        }
+    }
     Ok(published)
 }
 
