@@ -600,3 +600,68 @@ print(sum(n), n)
     );
     assert_eq!(said.trim(), "2400 [400, 400, 400, 400, 400, 400]");
 }
+
+/// Issue 16's "4096 samples missing", end to end: a replay started after the pipeline
+/// subscribed is not connected to the pipeline's subscribers (iceoryx2's sense) until
+/// they next receive. With the pipeline stopped (SIGSTOP) as the replay starts, the
+/// 64-batch buffers fill, and the batches after were dropped at once, the replay's 10 s
+/// wait for a slow pipeline notwithstanding. Resumed half a second later, the pipeline
+/// must get every sample, none missing or dropped on the way.
+#[test]
+fn a_replay_into_a_pipeline_slow_to_wake_loses_nothing() {
+    let _serial = serial();
+    let dir = scratch();
+    let d = dir.path();
+    let archive = d.join("archive");
+    let run = inclino(
+        d,
+        &[
+            "import",
+            "--input",
+            raw_csv().to_str().unwrap(),
+            "--output",
+            archive.to_str().unwrap(),
+        ],
+    );
+    assert!(run.ok(), "{}", run.stderr);
+    let files = archive_files(&archive);
+    let site_name = unique_site("late-replay");
+    let site = ipc_site(d, &site_name);
+    let ready = d.join("late.pipeline.ready");
+    let pipeline = Proc::spawn(
+        "pipeline",
+        bin()
+            .args(["run", "--role", "pipeline", "--quiet", "--config"])
+            .arg(&site)
+            .arg("--ready-file")
+            .arg(&ready),
+    );
+    wait_for(&ready, Duration::from_secs(20));
+    const SIGSTOP: i32 = 19;
+    const SIGCONT: i32 = 18;
+    pipeline.signal(SIGSTOP);
+    // 200 passes of 2400: 480 000 samples, 118 batches, against buffers of 64.
+    let replay = Proc::spawn(
+        "replay",
+        bin()
+            .args(["replay", "--site", &site_name, "--speed", "max"])
+            .args(["--loop", "200", "--recording"])
+            .args(&files),
+    );
+    // Long enough for the replay to fill the buffers: the race, forced.
+    std::thread::sleep(Duration::from_millis(500));
+    pipeline.signal(SIGCONT);
+    let (code, out, err) = replay.finish(Duration::from_secs(120));
+    assert_eq!(code, Some(0), "replay: {err}");
+    assert!(out.contains("replayed 480000 samples"), "{out}");
+    assert!(
+        out.contains("dropped for slow subscribers: 0 batches"),
+        "{out}"
+    );
+    pipeline.signal(crate::live::SIGTERM);
+    let (code, out, err) = pipeline.finish(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "pipeline: {err}");
+    assert!(out.contains("raw batches missed         0\n"), "{out}");
+    assert!(out.contains("gaps (samples missing)     0 (0)"), "{out}");
+    assert!(out.contains("results published          480000"), "{out}");
+}
